@@ -1,0 +1,34 @@
+# dcreact_ros: set-up, tests and the paper's demo, from nothing.
+#   make test   create .venv (pinned requirements + this package, editable), then lint and every test
+#   make demo   create .venv, then run the paper's Sec. IV simulation study end to end
+#   make lint   ruff check + ruff format --check
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.dcreact-installed
+PYTEST_ARGS ?=
+
+.PHONY: venv test lint format clean
+
+venv: $(STAMP)
+
+# Rebuilt only when the requirements or the package metadata change.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: venv
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+test: venv lint
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

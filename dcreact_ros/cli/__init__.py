@@ -1,0 +1,1 @@
+"""The ``dcreact`` command line: one module per sub-command, each with ``register(subparsers)``."""

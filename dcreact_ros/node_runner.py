@@ -1,0 +1,63 @@
+"""One ``main()`` for every node: init, build, spin, and a clean exit on SIGINT/SIGTERM.
+
+A bad start-up parameter ends the process with exit code 2 and a one-line error
+that names the parameter, instead of a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from dcreact_ros.params import ParameterError
+
+__all__ = ["EXIT_BAD_PARAMETER", "run_node"]
+
+EXIT_BAD_PARAMETER = 2
+
+
+def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
+    """Run one node until shutdown.
+
+    Parameters
+    ----------
+    factory : callable
+        Builds the node (after ``rclpy.init``); may raise ParameterError.
+    name : str
+        Node name, for the error message.
+    args : sequence of str, optional
+        Command line (default ``sys.argv``), including ``--ros-args``.
+
+    Returns
+    -------
+    int
+        Process exit code: 0, or 2 for an invalid parameter.
+    """
+    rclpy.init(args=list(sys.argv if args is None else args))
+    node: Node | None = None
+    try:
+        try:
+            node = factory()
+        except ParameterError as exc:
+            print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETER
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+        return 0
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,182 @@
+"""Message plumbing shared by the nodes: QoS, stamps, and JointState <-> arrays.
+
+Nodes stay thin: they turn messages into numpy arrays here, call the core and
+publish. Every rejection of an input message is counted by reason so that nodes
+can report it (log, diagnostics) instead of crashing.
+"""
+
+from __future__ import annotations
+
+import array
+from collections import Counter
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+__all__ = [
+    "CONTROL_QOS",
+    "LATCHED_QOS",
+    "JointStateReader",
+    "JointStateWriter",
+    "RejectCounter",
+    "ns_to_stamp",
+    "stamp_to_ns",
+    "to_double_array",
+]
+
+#: Control streams (states, commands, residuals): the newest sample matters; reliable so
+#: that lockstep never loses the one command it waits for.
+CONTROL_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Latched states (collision state, controller state): a late joiner gets the current value.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def stamp_to_ns(stamp: TimeMsg) -> int:
+    """``builtin_interfaces/Time`` → integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, out: TimeMsg | None = None) -> TimeMsg:
+    """Integer nanoseconds → ``builtin_interfaces/Time`` (filled in place when ``out`` is given)."""
+    msg = TimeMsg() if out is None else out
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    msg.sec = sec
+    msg.nanosec = nanosec
+    return msg
+
+
+def to_double_array(values: np.ndarray | Sequence[float]) -> array.array:
+    """numpy vector → ``array.array('d')``, the cheapest thing to assign to a message field."""
+    return array.array("d", np.ascontiguousarray(values, dtype=float).tobytes())
+
+
+class RejectCounter(Counter):
+    """Counts rejected inputs by reason; ``total`` is their sum."""
+
+    @property
+    def total(self) -> int:
+        return sum(self.values())
+
+    def summary(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in sorted(self.items())) or "none"
+
+
+class JointStateReader:
+    """Validates ``sensor_msgs/JointState`` and returns arrays in model joint order.
+
+    A message is accepted when it names every robot joint exactly once (in any
+    order, extra joints ignored), its ``position``/``velocity``/``effort`` arrays
+    have one entry per name (the ones not ``required`` may be empty) and every
+    used value is finite. Anything else is rejected with a reason, counted in
+    :attr:`rejects`.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        The robot's joints, in model order.
+    required : iterable of {"position", "velocity", "effort"}
+        Fields that must be present.
+    """
+
+    FIELDS = ("position", "velocity", "effort")
+
+    def __init__(self, joint_names: Sequence[str], required: Sequence[str] = FIELDS) -> None:
+        self.joint_names = tuple(joint_names)
+        self.n = len(self.joint_names)
+        unknown = set(required) - set(self.FIELDS)
+        if unknown:
+            raise ValueError(f"unknown JointState fields {sorted(unknown)}")
+        self.required = tuple(f for f in self.FIELDS if f in required)
+        self.rejects = RejectCounter()
+        self.last_reason = ""
+        self._cached_names: tuple[str, ...] | None = None
+        self._cached_order: np.ndarray | object | None = _INVALID
+
+    def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
+        """Message index of each model joint; ``None`` when already in model order; ``_INVALID``."""
+        key = tuple(names)
+        if key != self._cached_names:
+            self._cached_names = key
+            self._cached_order = _message_order(key, self.joint_names)
+        return self._cached_order
+
+    def read(self, msg: JointState) -> dict[str, np.ndarray] | None:
+        """The required fields as float arrays in model order, or ``None`` (counted) if invalid."""
+        names = msg.name
+        if len(names) < self.n:
+            return self._reject("missing_joints")
+        order = self._order(names)
+        if order is _INVALID:
+            return self._reject("unknown_or_duplicate_names")
+        out: dict[str, np.ndarray] = {}
+        for field in self.required:
+            raw = getattr(msg, field)
+            if len(raw) != len(names):
+                return self._reject(f"{field}_length")
+            values = np.frombuffer(raw, dtype=float) if isinstance(raw, array.array) else np.asarray(raw, float)
+            if order is not None:
+                values = values[order]
+            if not np.isfinite(values).all():
+                return self._reject(f"{field}_not_finite")
+            out[field] = values
+        return out
+
+    def _reject(self, reason: str) -> None:
+        self.rejects[reason] += 1
+        self.last_reason = reason
+        return None
+
+
+_INVALID = object()
+
+
+def _message_order(names: tuple[str, ...], joint_names: tuple[str, ...]) -> np.ndarray | object | None:
+    if len(set(names)) != len(names):
+        return _INVALID
+    position = {name: i for i, name in enumerate(names)}
+    if any(name not in position for name in joint_names):
+        return _INVALID
+    order = np.array([position[name] for name in joint_names], dtype=np.intp)
+    if len(names) == len(joint_names) and np.array_equal(order, np.arange(len(names))):
+        return None
+    return order
+
+
+class JointStateWriter:
+    """Fills one reusable ``JointState`` with the robot's joint names and arrays."""
+
+    def __init__(self, joint_names: Sequence[str], frame_id: str = "") -> None:
+        self.msg = JointState()
+        self.msg.name = list(joint_names)
+        self.msg.header.frame_id = frame_id
+
+    def fill(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> JointState:
+        msg = self.msg
+        ns_to_stamp(stamp_ns, msg.header.stamp)
+        if position is not None:
+            msg.position = to_double_array(position)
+        if velocity is not None:
+            msg.velocity = to_double_array(velocity)
+        if effort is not None:
+            msg.effort = to_double_array(effort)
+        return msg

@@ -1,0 +1,155 @@
+"""ROS test plumbing: one ROS domain per test, in-process executors and node subprocesses.
+
+Every test that touches DDS gets its own ``ROS_DOMAIN_ID``, claimed with a file lock
+so that concurrent pytest runs on one machine never share a domain, and discovery is
+limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config" / "dcreact.yaml"
+_LOCK_DIR = Path(tempfile.gettempdir()) / "dcreact_ros_domains"
+# Fast DDS maps a domain to UDP ports 7400 + 250·id (+ offsets); ids above 232 overflow.
+_DOMAINS = range(1, 233)
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+@contextmanager
+def claim_domain() -> Iterator[int]:
+    """Hold an unused ROS domain id (exclusive across processes) and export it in the environment."""
+    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    start = (os.getpid() * 37) % len(_DOMAINS)
+    for k in range(len(_DOMAINS)):
+        domain = _DOMAINS[(start + k) % len(_DOMAINS)]
+        handle = open(_LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the test's duration
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        previous = os.environ.get("ROS_DOMAIN_ID")
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        try:
+            yield domain
+        finally:
+            if previous is None:
+                os.environ.pop("ROS_DOMAIN_ID", None)
+            else:
+                os.environ["ROS_DOMAIN_ID"] = previous
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
+        return
+    raise RuntimeError("no free ROS domain id")
+
+
+class RosHarness:
+    """An rclpy context of its own, on a given domain, with one executor for test nodes."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Node] = []
+
+    def node(self, name: str, **kwargs: Any) -> Node:
+        """A plain helper node in this context."""
+        return self.add(Node(name, context=self.context, **kwargs))
+
+    def add(self, node: Node) -> Node:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float, what: str = "condition") -> None:
+        """Spin until ``predicate()`` holds; fail the test with ``what`` after ``timeout_s`` of wall time."""
+        end = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def shutdown(self) -> None:
+        for node in reversed(self.nodes):
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+
+class NodeProcess:
+    """A node started from its installed executable, the way ``ros2 run`` starts it."""
+
+    def __init__(
+        self,
+        executable: str,
+        ros_args: Sequence[str] = (),
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+        args: Sequence[str] = (),
+        executable_dir: Path = BIN,
+    ) -> None:
+        self.executable = executable
+        log_dir = log_dir or Path(tempfile.mkdtemp(prefix="dcreact_logs_"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = log_dir / f"{executable}.log"
+        self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
+        cmd = [str(executable_dir / executable), *args]
+        if ros_args:
+            cmd += ["--ros-args", *ros_args]
+        self.proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env or dict(os.environ), text=True
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
+        """Stop with ``sig`` (then SIGKILL after ``timeout_s``); returns the exit code."""
+        if self.alive():
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self._log.close()
+        return self.proc.returncode
+
+    def wait(self, timeout_s: float) -> int:
+        return self.proc.wait(timeout=timeout_s)
