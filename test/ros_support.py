@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -135,7 +136,7 @@ class NodeProcess:
         self._log.flush()
         return self.log_path.read_text()
 
-    def signal(self, sig: int) -> None:
+    def send_signal(self, sig: int) -> None:
         if self.alive():
             self.proc.send_signal(sig)
 

@@ -1,0 +1,170 @@
+"""Collision detection on the observer residual: |r_j| > r_limit,j (paper Sec. II).
+
+The detector latches: once a collision is declared it stays declared until
+:meth:`CollisionDetector.reset`. Optional debouncing requires a joint to stay
+over its limit for N consecutive samples, trading N − 1 samples of delay for
+immunity to single-sample spikes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PAPER_THRESHOLDS", "CollisionDetector", "CollisionEvent", "propose_thresholds"]
+
+#: The paper's limits τ_limit [Nm] (Sec. V, Exp. 2).
+PAPER_THRESHOLDS = np.array([9.0, 9.0, 4.0, 4.0, 1.5, 1.5, 1.5])
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """One detection.
+
+    Attributes
+    ----------
+    time : float
+        Time of the sample at which the collision was declared [s].
+    first_exceed_time : float
+        Time of the first sample of the debounce window [s] (= ``time`` without debouncing).
+    joints : tuple of int
+        Indices of the joints over their limit at ``time``.
+    residuals : (k,) array
+        Their residuals r_j [Nm].
+    thresholds : (k,) array
+        Their limits [Nm].
+    """
+
+    time: float
+    first_exceed_time: float
+    joints: tuple[int, ...]
+    residuals: np.ndarray
+    thresholds: np.ndarray
+
+
+class CollisionDetector:
+    """Per-joint threshold detector with latching and optional debouncing.
+
+    Parameters
+    ----------
+    thresholds : (n,) array
+        Limits r_limit,j > 0 [Nm].
+    debounce_samples : int
+        Consecutive samples a joint must stay over its limit (≥ 1; 1 = no debouncing).
+
+    Attributes
+    ----------
+    latched : bool
+        Whether a collision has been declared since the last reset.
+    event : CollisionEvent or None
+        The detection that set the latch.
+    """
+
+    def __init__(self, thresholds: np.ndarray, debounce_samples: int = 1) -> None:
+        thresholds = np.asarray(thresholds, dtype=float)
+        if thresholds.ndim != 1 or thresholds.size == 0:
+            raise ValueError(f"thresholds must be a non-empty vector, got shape {thresholds.shape}")
+        if not np.isfinite(thresholds).all() or np.any(thresholds <= 0):
+            raise ValueError(f"thresholds must be positive and finite, got {thresholds.tolist()}")
+        if int(debounce_samples) != debounce_samples or debounce_samples < 1:
+            raise ValueError(f"debounce_samples must be an integer >= 1, got {debounce_samples}")
+        self.thresholds = thresholds.copy()
+        self.debounce_samples = int(debounce_samples)
+        self._over_count = np.zeros(thresholds.size, dtype=int)
+        self._first_exceed = np.full(thresholds.size, np.nan)
+        self.latched = False
+        self.event: CollisionEvent | None = None
+
+    def set_thresholds(self, thresholds: np.ndarray) -> None:
+        """Replace the limits (keeps the latch)."""
+        replacement = CollisionDetector(thresholds, self.debounce_samples)
+        if replacement.thresholds.size != self.thresholds.size:
+            raise ValueError(f"thresholds must have {self.thresholds.size} values")
+        self.thresholds = replacement.thresholds
+
+    def reset(self) -> None:
+        """Clear the latch and the debounce counters."""
+        self.latched = False
+        self.event = None
+        self._over_count[:] = 0
+        self._first_exceed[:] = np.nan
+
+    def update(self, r: np.ndarray, time: float) -> CollisionEvent | None:
+        """Check one residual sample.
+
+        Parameters
+        ----------
+        r : (n,) array
+            Residual [Nm]. A non-finite entry raises ValueError.
+        time : float
+            Sample time [s].
+
+        Returns
+        -------
+        CollisionEvent or None
+            The new detection, only on the sample that sets the latch.
+        """
+        r = np.asarray(r, dtype=float)
+        if r.shape != self.thresholds.shape:
+            raise ValueError(f"residual must have shape {self.thresholds.shape}, got {r.shape}")
+        if not np.isfinite(r).all():
+            raise ValueError(f"residual is not finite: {r.tolist()}")
+        over = np.abs(r) > self.thresholds
+        newly = over & (self._over_count == 0)
+        self._first_exceed[newly] = time
+        self._over_count = np.where(over, self._over_count + 1, 0)
+        self._first_exceed[~over] = np.nan
+        if self.latched:
+            return None
+        confirmed = self._over_count >= self.debounce_samples
+        if not confirmed.any():
+            return None
+        joints = tuple(int(j) for j in np.flatnonzero(over))
+        self.latched = True
+        self.event = CollisionEvent(
+            time=float(time),
+            first_exceed_time=float(np.nanmin(self._first_exceed[confirmed])),
+            joints=joints,
+            residuals=r[list(joints)].copy(),
+            thresholds=self.thresholds[list(joints)].copy(),
+        )
+        return self.event
+
+
+def propose_thresholds(
+    residuals: np.ndarray, factor: float = 3.0, minimum: float | np.ndarray = 0.1, quantile: float = 1.0
+) -> np.ndarray:
+    """Propose per-joint limits from a collision-free recording of r.
+
+    The noise floor of joint j is the ``quantile`` of |r_j| over the recording
+    (1.0 = the largest value seen); the proposal is ``factor`` times that floor,
+    and never below ``minimum``.
+
+    Parameters
+    ----------
+    residuals : (T, n) array
+        Residual samples [Nm] from a run without contact.
+    factor : float
+        Safety factor (> 1 keeps false alarms away).
+    minimum : float or (n,) array
+        Smallest limit to propose [Nm].
+    quantile : float
+        Quantile of |r_j| used as the floor, in (0, 1].
+
+    Returns
+    -------
+    (n,) array
+        Proposed limits [Nm].
+    """
+    residuals = np.asarray(residuals, dtype=float)
+    if residuals.ndim != 2 or residuals.shape[0] < 2:
+        raise ValueError(f"residuals must be a (T, n) array with T >= 2, got shape {residuals.shape}")
+    if not np.isfinite(residuals).all():
+        raise ValueError("residuals hold non-finite values")
+    if not factor > 0:
+        raise ValueError(f"factor must be positive, got {factor}")
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"quantile must be in (0, 1], got {quantile}")
+    floor = np.quantile(np.abs(residuals), quantile, axis=0)
+    return np.maximum(factor * floor, minimum)

@@ -1,0 +1,97 @@
+"""Collision detector: latching, joint naming, debouncing, reset, threshold proposals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector, propose_thresholds
+
+
+def test_paper_thresholds() -> None:
+    assert_allclose(PAPER_THRESHOLDS, [9, 9, 4, 4, 1.5, 1.5, 1.5])
+
+
+def test_latches_names_the_joints_and_resets() -> None:
+    det = CollisionDetector(PAPER_THRESHOLDS)
+    assert det.update(np.array([8.9, -8.9, 3.9, 3.9, 1.4, 1.4, 1.4]), 0.001) is None
+    event = det.update(np.array([0.0, -9.5, 0.0, 4.2, 0.0, 0.0, 1.2]), 0.002)
+    assert event is not None
+    assert event.joints == (1, 3)
+    assert event.time == 0.002
+    assert_allclose(event.residuals, [-9.5, 4.2])
+    assert_allclose(event.thresholds, [9.0, 4.0])
+    assert det.latched
+    # Latched: quiet residuals do not clear it, and a second crossing is no new event.
+    assert det.update(np.zeros(7), 0.003) is None
+    assert det.update(np.full(7, 20.0), 0.004) is None
+    assert det.latched and det.event is event
+    det.reset()
+    assert not det.latched and det.event is None
+    assert det.update(np.zeros(7), 0.005) is None
+    again = det.update(np.array([0, 0, 0, 0, 0, 0, -1.6]), 0.006)
+    assert again is not None and again.joints == (6,)
+
+
+def test_the_limit_itself_is_not_a_collision() -> None:
+    det = CollisionDetector(PAPER_THRESHOLDS)
+    assert det.update(PAPER_THRESHOLDS.copy(), 0.0) is None
+    assert det.update(-PAPER_THRESHOLDS, 0.001) is None
+
+
+def test_debouncing_needs_consecutive_samples() -> None:
+    det = CollisionDetector(PAPER_THRESHOLDS, debounce_samples=3)
+    over = np.array([10.0, 0, 0, 0, 0, 0, 0])
+    quiet = np.zeros(7)
+    # Two spikes separated by a quiet sample never make three in a row.
+    for k, r in enumerate([over, over, quiet, over, over, quiet]):
+        assert det.update(r, k * 1e-3) is None
+    assert det.update(over, 0.010) is None
+    assert det.update(over, 0.011) is None
+    event = det.update(over, 0.012)
+    assert event is not None
+    assert event.time == 0.012 and event.first_exceed_time == 0.010 and event.joints == (0,)
+
+
+@pytest.mark.parametrize(
+    ("thresholds", "debounce"),
+    [(np.zeros(7), 1), (np.full(7, -1.0), 1), (np.full(7, np.nan), 1), (np.ones(7), 0), (np.ones(7), 1.5)],
+)
+def test_bad_configuration_is_refused(thresholds: np.ndarray, debounce: float) -> None:
+    with pytest.raises(ValueError):
+        CollisionDetector(thresholds, debounce)  # type: ignore[arg-type]
+
+
+def test_bad_residuals_are_refused() -> None:
+    det = CollisionDetector(PAPER_THRESHOLDS)
+    with pytest.raises(ValueError, match="shape"):
+        det.update(np.zeros(6), 0.0)
+    with pytest.raises(ValueError, match="not finite"):
+        det.update(np.full(7, np.nan), 0.0)
+    assert not det.latched
+
+
+def test_propose_thresholds_from_noise_floor() -> None:
+    rng = np.random.default_rng(5)
+    sigma = np.array([0.5, 0.5, 0.2, 0.2, 0.05, 0.05, 0.02])
+    residuals = rng.normal(size=(20000, 7)) * sigma
+    proposed = propose_thresholds(residuals, factor=2.0, minimum=0.0)
+    # The floor is max |r|, about 4 σ for 20000 Gaussian samples; the proposal is twice that.
+    assert_allclose(proposed, 2.0 * np.abs(residuals).max(axis=0))
+    assert np.all(proposed > 7.0 * sigma) and np.all(proposed < 10.0 * sigma)
+    q99 = propose_thresholds(residuals, factor=3.0, minimum=0.0, quantile=0.99)
+    assert_allclose(q99, 3.0 * np.quantile(np.abs(residuals), 0.99, axis=0))
+    assert_allclose(propose_thresholds(residuals, factor=2.0, minimum=1.0)[4:], 1.0)
+    # A detector using the proposal raises no alarm on the recording itself.
+    det = CollisionDetector(proposed)
+    assert all(det.update(r, k * 1e-3) is None for k, r in enumerate(residuals))
+
+
+def test_propose_thresholds_bad_input() -> None:
+    with pytest.raises(ValueError):
+        propose_thresholds(np.zeros(7))
+    with pytest.raises(ValueError):
+        propose_thresholds(np.full((10, 7), np.nan))
+    with pytest.raises(ValueError):
+        propose_thresholds(np.zeros((10, 7)), quantile=0.0)
