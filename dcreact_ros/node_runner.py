@@ -37,7 +37,11 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
     int
         Process exit code: 0, or 2 for an invalid parameter.
     """
-    rclpy.init(args=list(sys.argv if args is None else args))
+    try:
+        rclpy.init(args=list(sys.argv if args is None else args))
+    except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args
+        print(f"[{name}] invalid command line arguments: {exc}", file=sys.stderr, flush=True)
+        return EXIT_BAD_PARAMETER
     node: Node | None = None
     try:
         try:
@@ -51,6 +55,11 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except Exception:
+            # A signal can shut the context down while the executor is taking a message; rclpy
+            # then raises from inside spin(). That is a normal stop, anything else is not.
+            if rclpy.ok():
+                raise
         finally:
             executor.shutdown(timeout_sec=1.0)
         return 0

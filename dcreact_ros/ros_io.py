@@ -13,15 +13,18 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 __all__ = [
     "CONTROL_QOS",
+    "HEARTBEAT_LEASE_S",
     "LATCHED_QOS",
     "JointStateReader",
     "JointStateWriter",
     "RejectCounter",
+    "heartbeat_qos",
     "ns_to_stamp",
     "stamp_to_ns",
     "to_double_array",
@@ -43,6 +46,27 @@ LATCHED_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+#: Liveliness lease that a suite node offers on its heartbeat topic [s]. DDS declares the
+#: writer dead this long after its process stops (even after SIGKILL).
+HEARTBEAT_LEASE_S = 0.25
+
+
+def heartbeat_qos(base: QoSProfile, lease_s: float = HEARTBEAT_LEASE_S) -> QoSProfile:
+    """``base`` with AUTOMATIC liveliness and a finite lease, so that a subscriber notices a dead writer.
+
+    A subscriber asking for a lease must ask for one at least as long as the writer offers
+    (DDS QoS matching); the suite's readers ask for twice :data:`HEARTBEAT_LEASE_S`.
+    """
+    return QoSProfile(
+        history=base.history,
+        depth=base.depth,
+        reliability=base.reliability,
+        durability=base.durability,
+        liveliness=LivelinessPolicy.AUTOMATIC,
+        liveliness_lease_duration=Duration(seconds=lease_s),
+    )
 
 
 def stamp_to_ns(stamp: TimeMsg) -> int:
@@ -90,12 +114,16 @@ class JointStateReader:
         The robot's joints, in model order.
     required : iterable of {"position", "velocity", "effort"}
         Fields that must be present.
+    allow_extra : bool
+        Accept (and ignore) joints that are not the robot's; when False, a message must
+        name exactly the robot's joints (a command to the hardware must).
     """
 
     FIELDS = ("position", "velocity", "effort")
 
-    def __init__(self, joint_names: Sequence[str], required: Sequence[str] = FIELDS) -> None:
+    def __init__(self, joint_names: Sequence[str], required: Sequence[str] = FIELDS, allow_extra: bool = True) -> None:
         self.joint_names = tuple(joint_names)
+        self.allow_extra = allow_extra
         self.n = len(self.joint_names)
         unknown = set(required) - set(self.FIELDS)
         if unknown:
@@ -119,6 +147,8 @@ class JointStateReader:
         names = msg.name
         if len(names) < self.n:
             return self._reject("missing_joints")
+        if not self.allow_extra and len(names) > self.n:
+            return self._reject("extra_joints")
         order = self._order(names)
         if order is _INVALID:
             return self._reject("unknown_or_duplicate_names")

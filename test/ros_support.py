@@ -116,6 +116,7 @@ class NodeProcess:
         env: dict[str, str] | None = None,
         args: Sequence[str] = (),
         executable_dir: Path = BIN,
+        cwd: Path | None = None,
     ) -> None:
         self.executable = executable
         log_dir = log_dir or Path(tempfile.mkdtemp(prefix="dcreact_logs_"))
@@ -126,14 +127,15 @@ class NodeProcess:
         if ros_args:
             cmd += ["--ros-args", *ros_args]
         self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env or dict(os.environ), text=True
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env or dict(os.environ), text=True, cwd=cwd
         )
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
     def log(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text()
 
     def send_signal(self, sig: int) -> None:

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: Sub-command modules, in the order ``dcreact --help`` lists them.
-COMMAND_MODULES = ("info",)
+COMMAND_MODULES = ("info", "bag")
 
 
 class CliError(Exception):

@@ -28,7 +28,7 @@ from enum import Enum
 import numpy as np
 import pinocchio as pin
 
-from dcreact_ros.core.impedance import CartesianImpedance, JointHold
+from dcreact_ros.core.impedance import CartesianImpedance, JointHold, TargetRamp
 from dcreact_ros.core.limits import TorqueLimiter
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
 from dcreact_ros.core.profiles import RetreatProfile, scale_a_des0
@@ -310,6 +310,9 @@ class ControllerConfig:
         PD+ hold gains (inertia-scaled, see :class:`JointHold`).
     impedance : CartesianImpedance
         The pre-collision impedance (its gains).
+    ramp : TargetRamp, optional
+        In IMPEDANCE, move the set-point from the start pose with this ramp (the paper's moving
+        experiments); a target given with :meth:`SwitchingController.set_impedance_target` replaces it.
     reaction : ReactionConfig
         The reaction.
     rate_limit : float
@@ -322,6 +325,7 @@ class ControllerConfig:
     hold_frequency_hz: float = 5.0
     hold_damping_ratio: float = 1.0
     impedance: CartesianImpedance = field(default_factory=CartesianImpedance)
+    ramp: TargetRamp | None = None
     reaction: ReactionConfig = field(default_factory=ReactionConfig)
     rate_limit: float = 5.0e4
     limit_fraction: float = 1.0
@@ -361,6 +365,9 @@ class SwitchingController:
         self._started = False
         self._pending: tuple[np.ndarray | None, np.ndarray | None, str] | None = None
         self._last_time: float | None = None
+        self._explicit_target = False
+        self._anchor_position = np.zeros(3)
+        self._anchor_rotation = np.eye(3)
         self.last_torque = np.zeros(model.n)
 
     # ------------------------------------------------------------------ events
@@ -389,7 +396,13 @@ class SwitchingController:
         self._pending = None
 
     def reset(self, time: float) -> None:
-        """Back to the initial mode at the current configuration (clears reactions and faults)."""
+        """Back to the initial mode at the current configuration (clears reactions and faults).
+
+        The impedance set-point restarts at the current pose: neither an earlier target nor the
+        scripted ramp (which belongs to the run before the reaction) pulls the arm back.
+        """
+        self._explicit_target = False
+        self.config.ramp = None
         self.session = None
         self._pending = None
         self.fault_reason = ""
@@ -402,8 +415,12 @@ class SwitchingController:
         """Use new reaction parameters from the next reaction on (a running one keeps its own)."""
         self.config.reaction = replace(reaction)
 
-    def set_impedance_target(self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None):
+    def set_impedance_target(
+        self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
+    ) -> None:
+        """New impedance set-point (base frame); it replaces any scripted ramp."""
         self.config.impedance.set_target(position, rotation, velocity)
+        self._explicit_target = True
 
     # ------------------------------------------------------------------ cycle
     def update(
@@ -447,7 +464,9 @@ class SwitchingController:
         self._hold.start(terms.q, terms.M)
         if self.config.initial_mode == "impedance":
             imp = self.config.impedance
-            if not np.any(imp.velocity_desired) and np.allclose(imp.position_desired, 0.0):
+            self._anchor_position = terms.position.copy()
+            self._anchor_rotation = terms.rotation.copy()
+            if not self._explicit_target:
                 imp.set_target(terms.position, terms.rotation)
             imp.set_nullspace_target(terms.q)
             self._set_state(ControllerState.IMPEDANCE, time)
@@ -491,6 +510,10 @@ class SwitchingController:
         if state is ControllerState.HOLD:
             return self._hold.torque(terms)
         if state is ControllerState.IMPEDANCE:
+            ramp = self.config.ramp
+            if ramp is not None and ramp.active and not self._explicit_target:
+                position, twist = ramp.target(time, self._anchor_position)
+                self.config.impedance.set_target(position, self._anchor_rotation, twist)
             return self.config.impedance.torque(terms)
         if state is ControllerState.REACTION:
             return self.session.torque(terms, residual, time)

@@ -24,7 +24,7 @@ import pinocchio as pin
 from dcreact_ros.core.model import DynamicsTerms
 from dcreact_ros.core.reaction import SINGULARITY_EPSILON, damped_inverse_spd
 
-__all__ = ["CartesianImpedance", "JointHold", "max_discrete_frequency", "orientation_error"]
+__all__ = ["CartesianImpedance", "JointHold", "TargetRamp", "max_discrete_frequency", "orientation_error"]
 
 
 def max_discrete_frequency(M: np.ndarray, K: np.ndarray) -> float:
@@ -173,3 +173,42 @@ class CartesianImpedance:
             N = np.eye(terms.n) - J.T @ Lambda @ J @ terms.M_inv
             tau = tau + N @ tau_null
         return tau
+
+
+class TargetRamp:
+    """A flange set-point moving at constant velocity for a while (the paper's moving experiments).
+
+    p_d(t) = p_0 + v · clip(t − t_start, 0, T), with feed-forward velocity v inside the window.
+
+    Parameters
+    ----------
+    velocity : (3,) array
+        Target velocity v in base axes [m/s].
+    start_time : float
+        Time t_start at which the target starts to move [s].
+    duration : float
+        How long it moves, T [s]; 0 = it never moves.
+    """
+
+    def __init__(self, velocity: np.ndarray, start_time: float, duration: float) -> None:
+        velocity = np.asarray(velocity, dtype=float)
+        if velocity.shape != (3,) or not np.isfinite(velocity).all():
+            raise ValueError(f"ramp velocity must be a finite 3-vector, got {velocity}")
+        if not (np.isfinite(start_time) and np.isfinite(duration) and duration >= 0):
+            raise ValueError(f"ramp start {start_time} / duration {duration} must be finite, duration >= 0")
+        self.velocity = velocity
+        self.start_time = float(start_time)
+        self.duration = float(duration)
+
+    @property
+    def active(self) -> bool:
+        return self.duration > 0 and bool(np.any(self.velocity))
+
+    def target(self, time: float, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Set-point position [m] and twist [v; ω] at ``time`` [s] for a ramp that started at ``anchor``."""
+        elapsed = min(max(time - self.start_time, 0.0), self.duration)
+        moving = self.start_time <= time < self.start_time + self.duration
+        twist = np.zeros(6)
+        if moving:
+            twist[:3] = self.velocity
+        return anchor + self.velocity * elapsed, twist

@@ -1,0 +1,1 @@
+"""The ROS 2 nodes of the suite (thin wrappers over dcreact_ros.core)."""

@@ -1,0 +1,169 @@
+"""``collision_monitor``: |r_j| > r_limit,j → a latched collision state and one event per detection.
+
+* subscribes ``/observer/external_torque`` (the residual r);
+* publishes ``/collision/detected`` (std_msgs/Bool, latched: TRANSIENT_LOCAL, published on
+  every change, with a DDS liveliness lease so that readers notice a dead monitor) and
+  ``/collision/event`` (JointState: stamp = detection time, ``name`` = the joints over their
+  limit, ``effort`` = their residuals);
+* ``~/reset`` (std_srvs/Trigger) clears the latch;
+* ``~/propose_thresholds`` (std_srvs/Trigger) answers, as JSON in the message, per-joint limits
+  proposed from the residuals seen since start-up or the last reset while no collision was
+  latched: ``proposal_factor`` × max |r_j| (never below ``proposal_minimum``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector
+from dcreact_ros.diagnostics import DiagnosticsPublisher
+from dcreact_ros.node_runner import run_node
+from dcreact_ros.params import Param, ParameterSet
+from dcreact_ros.ros_io import (
+    CONTROL_QOS,
+    LATCHED_QOS,
+    JointStateReader,
+    JointStateWriter,
+    RejectCounter,
+    heartbeat_qos,
+    stamp_to_ns,
+)
+
+__all__ = ["JOINT_NAMES", "PARAMETERS", "CollisionMonitorNode", "main"]
+
+NODE_NAME = "collision_monitor"
+JOINT_NAMES = tuple(f"lwr_joint_{i}" for i in range(1, 8))
+
+PARAMETERS = [
+    Param(
+        "thresholds",
+        PAPER_THRESHOLDS.tolist(),
+        "per-joint limits r_limit,j on |r_j| [Nm] (the paper's 9, 9, 4, 4, 1.5, 1.5, 1.5)",
+        length=7,
+        min=0.0,
+        exclusive_min=True,
+    ),
+    Param(
+        "debounce_samples",
+        1,
+        "consecutive samples a joint must stay over its limit before a collision is declared",
+        min=1,
+        max=1000,
+    ),
+    Param("proposal_factor", 3.0, "threshold proposal = factor × max |r_j| of the collision-free run", min=1.0),
+    Param("proposal_minimum", 0.1, "smallest threshold the proposal gives [Nm]", min=0.0),
+    Param("diagnostics_rate_hz", 2.0, "rate of the /diagnostics status [Hz, wall time]", min=0.1, max=100.0),
+]
+
+
+class CollisionMonitorNode(Node):
+    """Thin node over :class:`dcreact_ros.core.detection.CollisionDetector`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = ParameterSet(self, PARAMETERS)
+        self.detector = CollisionDetector(self.params["thresholds"], self.params["debounce_samples"])
+        self.params.on_change(self._on_params)
+        self.reader = JointStateReader(JOINT_NAMES, required=("effort",))
+        self.rejects: RejectCounter = self.reader.rejects
+        self.events = 0
+        self._quiet_max = np.zeros(len(JOINT_NAMES))
+        self._quiet_samples = 0
+        self._event_writer = JointStateWriter(())
+        self._pub_detected = self.create_publisher(Bool, "collision/detected", heartbeat_qos(LATCHED_QOS))
+        self._pub_event = self.create_publisher(JointState, "collision/event", CONTROL_QOS)
+        self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/propose_thresholds", self._on_propose)
+        self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
+        self._pub_detected.publish(Bool(data=False))
+        self.get_logger().info(f"thresholds {np.asarray(self.params['thresholds']).tolist()} Nm")
+
+    def _on_params(self, changes: dict[str, Any]) -> None:
+        if "thresholds" in changes:
+            self.detector.set_thresholds(changes["thresholds"])
+        if "debounce_samples" in changes:
+            self.detector.debounce_samples = int(changes["debounce_samples"])
+
+    def _on_residual(self, msg: JointState) -> None:
+        arrays = self.reader.read(msg)
+        if arrays is None:
+            self.get_logger().warning(
+                f"rejected a residual ({self.reader.last_reason}); rejected so far: {self.rejects.summary()}",
+                throttle_duration_sec=1.0,
+            )
+            return
+        r = arrays["effort"]
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        event = self.detector.update(r, stamp_ns * 1e-9)
+        if not self.detector.latched:
+            np.maximum(self._quiet_max, np.abs(r), out=self._quiet_max)
+            self._quiet_samples += 1
+        if event is None:
+            return
+        self.events += 1
+        names = [JOINT_NAMES[j] for j in event.joints]
+        out = self._event_writer.msg
+        out.header.stamp = msg.header.stamp
+        out.name = names
+        out.effort = event.residuals.tolist()
+        out.position = []
+        out.velocity = []
+        self._pub_event.publish(out)
+        self._pub_detected.publish(Bool(data=True))
+        self.get_logger().warning(
+            f"collision at t = {event.time:.4f} s: "
+            + ", ".join(
+                f"{n} r = {v:+.2f} Nm (limit {t:.2f})"
+                for n, v, t in zip(names, event.residuals, event.thresholds, strict=True)
+            )
+        )
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was_latched = self.detector.latched
+        self.detector.reset()
+        self._quiet_max[:] = 0.0
+        self._quiet_samples = 0
+        self._pub_detected.publish(Bool(data=False))
+        response.success = True
+        response.message = "collision latch cleared" if was_latched else "no collision was latched"
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_propose(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._quiet_samples < 100:
+            response.success = False
+            response.message = f"only {self._quiet_samples} collision-free residual samples so far (need 100)"
+            return response
+        proposal = np.maximum(self.params["proposal_factor"] * self._quiet_max, self.params["proposal_minimum"])
+        response.success = True
+        response.message = json.dumps(
+            {
+                "thresholds": [round(float(v), 4) for v in proposal],
+                "noise_floor": [round(float(v), 5) for v in self._quiet_max],
+                "factor": self.params["proposal_factor"],
+                "samples": self._quiet_samples,
+            }
+        )
+        return response
+
+    def _status(self) -> tuple[bytes, str, dict[str, object]]:
+        latched = self.detector.latched
+        return (
+            DiagnosticStatus.WARN if latched else DiagnosticStatus.OK,
+            "collision latched" if latched else "monitoring",
+            {"events": self.events, "rejected": self.rejects.total, "rejected_by_reason": self.rejects.summary()},
+        )
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(CollisionMonitorNode, NODE_NAME, args)
