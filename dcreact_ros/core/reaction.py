@@ -66,6 +66,7 @@ __all__ = [
     "STRATEGIES",
     "TASK_STRATEGIES",
     "TaskSplit",
+    "basis_axis_names",
     "damped_inverse_spd",
     "direction_basis",
     "reaction_torque",
@@ -123,6 +124,16 @@ def direction_basis(direction: np.ndarray) -> np.ndarray:
     u = axis - (axis @ d) * d
     u /= np.linalg.norm(u)
     return np.vstack([d, u, np.cross(d, u)])
+
+
+def basis_axis_names(direction: np.ndarray) -> tuple[str, str, str]:
+    """Names of the frame axes that :func:`direction_basis` puts first, second and third.
+
+    A direction along x gives ("x", "y", "z"), along z ("z", "x", "y"); in general the
+    dominant axis of the direction and the two that follow it cyclically.
+    """
+    k = int(np.argmax(np.abs(unit_direction(direction))))
+    return tuple("xyz"[(k + i) % 3] for i in range(3))  # type: ignore[return-value]
 
 
 def damped_inverse_spd(A: np.ndarray, epsilon: float = SINGULARITY_EPSILON) -> tuple[np.ndarray, float]:

@@ -51,7 +51,7 @@ from dcreact_ros.core.controller import (
 )
 from dcreact_ros.core.impedance import CartesianImpedance, TargetRamp
 from dcreact_ros.core.model import RobotModel
-from dcreact_ros.core.reaction import STRATEGIES, TASK_STRATEGIES, unit_direction
+from dcreact_ros.core.reaction import STRATEGIES, TASK_STRATEGIES, basis_axis_names, unit_direction
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.node_runner import run_node
 from dcreact_ros.params import Param, ParameterError, ParameterSet
@@ -335,6 +335,8 @@ class ReactionControllerNode(Node):
         self._reported_session: object | None = None
         self._writer = JointStateWriter(self.model.joint_names)
         self._last_command: JointState | None = None
+        self._reaction_frame = BASE_FRAME
+        self._reaction_axes: tuple[str, str, str] = ("x", "y", "z")
         self.repeated_states = 0
 
         self._pub_command = self.create_publisher(JointState, "torque_command", CONTROL_QOS)
@@ -444,10 +446,13 @@ class ReactionControllerNode(Node):
     def _start_reaction(self, q: np.ndarray, cause: str) -> None:
         strategy = self.controller.config.reaction.strategy
         direction = basis = None
+        self._reaction_frame = BASE_FRAME
         if strategy in TASK_STRATEGIES:
             given = self._given_direction()
             if given is not None:
                 direction, basis = resolve_direction(self.model, q, *given)
+                self._reaction_frame = given[1]
+                self._reaction_axes = basis_axis_names(given[0])
             else:
                 self.get_logger().info("no reaction direction set: moving away from the estimated contact force")
         if not self.controller.request_reaction(direction, basis, cause):
@@ -479,6 +484,13 @@ class ReactionControllerNode(Node):
                 "cause": session.cause,
                 "time_s": t,
                 "retreat_distance": session.config.retreat_distance,
+                # The basis rows are these axes of this frame (at the switch), e.g. x, y, z of lwr_flange.
+                "frame": self._reaction_frame,
+                "axes": list(
+                    self._reaction_axes
+                    if session.direction_source == "given"
+                    else (basis_axis_names(session.direction) if session.direction is not None else "xyz")
+                ),
             }
             self._pub_active.publish(String(data=json.dumps(info)))
             self.get_logger().info(f"REACTION: {json.dumps(info)}")
