@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
 
-.PHONY: venv test lint format clean
+.PHONY: venv test lint format demo clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,12 @@ format: venv
 
 test: venv lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The paper's Sec. IV study end to end: three runs of the whole suite, bags, figures, metrics, report.
+demo: venv
+	rm -rf out/sim_sec4
+	$(BIN)/dcreact run sim_sec4 --out out/sim_sec4
+	@echo "report: out/sim_sec4/report.md"
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache

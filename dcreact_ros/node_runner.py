@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from dcreact_ros.params import ParameterError
@@ -18,6 +18,32 @@ from dcreact_ros.params import ParameterError
 __all__ = ["EXIT_BAD_PARAMETER", "run_node"]
 
 EXIT_BAD_PARAMETER = 2
+
+
+#: Executors a node can spin in (``DCREACT_EXECUTOR``); see BENCHMARKS.md for their cost.
+EXECUTORS = ("waitset", "single", "events")
+
+
+def make_executor(kind: str | None = None) -> Executor:
+    """The executor for a node.
+
+    ``waitset`` (default): :class:`dcreact_ros.executor.WaitSetExecutor`; ``single``: rclpy's
+    SingleThreadedExecutor; ``events``: rclpy's experimental EventsExecutor.
+    """
+    import os
+
+    kind = kind or os.environ.get("DCREACT_EXECUTOR", "waitset")
+    if kind == "waitset":
+        from dcreact_ros.executor import WaitSetExecutor
+
+        return WaitSetExecutor()
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    raise ValueError(f"DCREACT_EXECUTOR must be one of {EXECUTORS}, got {kind!r}")
 
 
 def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
@@ -49,7 +75,7 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
         except ParameterError as exc:
             print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         try:
             executor.spin()

@@ -1,21 +1,19 @@
 """ROS test plumbing: one ROS domain per test, in-process executors and node subprocesses.
 
-Every test that touches DDS gets its own ``ROS_DOMAIN_ID``, claimed with a file lock
-so that concurrent pytest runs on one machine never share a domain, and discovery is
-limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+Every test that touches DDS gets its own ``ROS_DOMAIN_ID`` (:func:`dcreact_ros.domains.claim_domain`:
+a file lock, so that concurrent pytest runs on one machine never share a domain), and discovery
+is limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -24,42 +22,15 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from dcreact_ros.domains import claim_domain
+
+__all__ = ["BIN", "CONFIG", "ROOT", "NodeProcess", "RosHarness", "claim_domain"]
+
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "dcreact.yaml"
-_LOCK_DIR = Path(tempfile.gettempdir()) / "dcreact_ros_domains"
-# Fast DDS maps a domain to UDP ports 7400 + 250·id (+ offsets); ids above 232 overflow.
-_DOMAINS = range(1, 233)
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-
-
-@contextmanager
-def claim_domain() -> Iterator[int]:
-    """Hold an unused ROS domain id (exclusive across processes) and export it in the environment."""
-    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    start = (os.getpid() * 37) % len(_DOMAINS)
-    for k in range(len(_DOMAINS)):
-        domain = _DOMAINS[(start + k) % len(_DOMAINS)]
-        handle = open(_LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the test's duration
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        previous = os.environ.get("ROS_DOMAIN_ID")
-        os.environ["ROS_DOMAIN_ID"] = str(domain)
-        try:
-            yield domain
-        finally:
-            if previous is None:
-                os.environ.pop("ROS_DOMAIN_ID", None)
-            else:
-                os.environ["ROS_DOMAIN_ID"] = previous
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            handle.close()
-        return
-    raise RuntimeError("no free ROS domain id")
 
 
 class RosHarness:

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: Sub-command modules, in the order ``dcreact --help`` lists them.
-COMMAND_MODULES = ("info", "bag")
+COMMAND_MODULES = ("run", "analyze", "bag", "info")
 
 
 class CliError(Exception):
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Options whose value is a comma-separated list of numbers, which may start with a minus sign.
-VECTOR_OPTIONS = ("--q", "--q0", "--direction")
+VECTOR_OPTIONS = ("--q", "--q0", "--direction", "--time-range", "--thresholds")
 
 
 def _join_vector_values(argv: Sequence[str]) -> list[str]:

@@ -161,7 +161,12 @@ class CollisionMonitorNode(Node):
         return (
             DiagnosticStatus.WARN if latched else DiagnosticStatus.OK,
             "collision latched" if latched else "monitoring",
-            {"events": self.events, "rejected": self.rejects.total, "rejected_by_reason": self.rejects.summary()},
+            {
+                "events": self.events,
+                "rejected": self.rejects.total,
+                "rejected_by_reason": self.rejects.summary(),
+                "thresholds": json.dumps([float(v) for v in self.detector.thresholds]),
+            },
         )
 
 

@@ -1,0 +1,62 @@
+"""``dcreact run SCENARIO``: the paper's studies through the whole node suite, with a report."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dcreact_ros.cli.main import CliError
+from dcreact_ros.core.reaction import STRATEGIES
+from dcreact_ros.scenarios.catalog import SCENARIOS
+
+
+def _floats(text: str, count: int, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise CliError(f"{option} needs {count} comma-separated numbers, got {text!r}") from None
+    if len(values) != count:
+        raise CliError(f"{option} needs {count} comma-separated numbers, got {len(values)}")
+    return values
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "run",
+        help="run a scenario of the paper through the node suite, record a bag per run, analyse and report",
+        description="Scenarios: " + "; ".join(f"{k}: {v.title}" for k, v in SCENARIOS.items()),
+    )
+    parser.add_argument("scenario", choices=list(SCENARIOS), help="which study")
+    parser.add_argument("--out", type=Path, default=None, help="output directory (default out/<scenario>)")
+    parser.add_argument(
+        "--strategy", nargs="+", choices=STRATEGIES, default=None, help="run these strategies instead of the scenario's"
+    )
+    parser.add_argument("--q0", help="start configuration Q1,...,Q7 [rad]")
+    parser.add_argument("--direction", help="reaction direction X,Y,Z in --frame axes")
+    parser.add_argument("--frame", help="URDF frame of --direction (e.g. lwr_flange, lwr_link_0)")
+    parser.add_argument("--a-des0", type=float, default=None, help="a_des0 of every run [m/s²]")
+    parser.add_argument("--duration", type=float, default=None, help="simulated time of every run [s]")
+    parser.add_argument("--realtime", action="store_true", help="run lwr_sim in realtime mode instead of lockstep")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dcreact_ros.scenarios.report import run_and_report
+    from dcreact_ros.scenarios.runner import RunError, RunOptions, plan_runs
+
+    options = RunOptions(
+        strategies=args.strategy,
+        q0=_floats(args.q0, 7, "--q0") if args.q0 else None,
+        direction=_floats(args.direction, 3, "--direction") if args.direction else None,
+        frame=args.frame,
+        a_des0=args.a_des0,
+        duration_s=args.duration,
+        realtime=args.realtime,
+    )
+    out = args.out or Path("out") / args.scenario
+    try:
+        planned = plan_runs(args.scenario, out, options)
+        run_and_report(planned, out)
+    except RunError as exc:
+        raise CliError(str(exc)) from exc
+    return 0

@@ -1,0 +1,187 @@
+"""A lean single-threaded executor: one cached wait set, every ready entity served per wake-up.
+
+rclpy's ``SingleThreadedExecutor`` rebuilds its wait set on every ``spin_once`` (it
+walks every node's entities, enters each handle, allocates a new ``WaitSet``) and
+routes each callback through a task and a generator. For a 1 kHz loop that overhead
+dominates the cost of a message. :class:`WaitSetExecutor` keeps the entity lists and
+the wait set until the nodes' entities change, and after each wait runs every ready
+timer, subscription (draining what is queued), service, client, guard condition and
+waitable (QoS events) directly. Callbacks run in the spinning thread, in that order.
+
+It supports what the suite's nodes use: plain (non-async) callbacks of timers,
+subscriptions (including raw ones), services, clients, guard conditions, and QoS
+event handlers; a coroutine callback is driven to completion synchronously.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from contextlib import ExitStack
+from typing import Any
+
+from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.subscription import Subscription
+from rclpy.utilities import timeout_sec_to_nsec
+
+__all__ = ["WaitSetExecutor"]
+
+
+def _run(result: Any) -> None:
+    """Drive a coroutine returned by a callback to its end (the suite's callbacks are synchronous)."""
+    if inspect.iscoroutine(result):
+        try:
+            while True:
+                result.send(None)
+        except StopIteration:
+            pass
+
+
+class WaitSetExecutor(Executor):
+    """Single-threaded executor with a cached wait set (see the module docstring)."""
+
+    def __init__(self, *, context: Any = None) -> None:
+        super().__init__(context=context)
+        self._sigint_gc = SignalHandlerGuardCondition(context)
+        self._key: tuple[int, ...] | None = None
+        self._wait_set: Any = None
+        self._entities: dict[str, list[Any]] = {}
+        self.wakeups = 0
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        done = super().shutdown(timeout_sec)
+        if self._sigint_gc is not None:
+            self._sigint_gc.destroy()
+            self._sigint_gc = None
+        return done
+
+    # ------------------------------------------------------------------ entities and wait set
+    def _current_key(self, nodes: list[Any]) -> tuple[int, ...]:
+        # The nodes' entity collections are generators: their identities fingerprint the set.
+        key: list[int] = []
+        for node in nodes:
+            key.append(id(node))
+            for kind in ("subscriptions", "timers", "services", "clients", "guards", "waitables"):
+                key += [id(entity) for entity in getattr(node, kind)]
+        return tuple(key)
+
+    def _rebuild(self, nodes: list[Any]) -> None:
+        entities: dict[str, list[Any]] = {
+            k: [] for k in ("subs", "timers", "services", "clients", "guards", "waitables")
+        }
+        for node in nodes:
+            entities["subs"] += list(node.subscriptions)
+            entities["timers"] += list(node.timers)
+            entities["services"] += list(node.services)
+            entities["clients"] += list(node.clients)
+            entities["guards"] += list(node.guards)
+            entities["waitables"] += list(node.waitables)
+        entities["guards"] += [self._guard, self._sigint_gc]
+        counts = [
+            len(entities["subs"]),
+            len(entities["guards"]),
+            len(entities["timers"]),
+            len(entities["clients"]),
+            len(entities["services"]),
+            0,
+        ]
+        for waitable in entities["waitables"]:
+            extra = waitable.get_num_entities()
+            counts[0] += extra.num_subscriptions
+            counts[1] += extra.num_guard_conditions
+            counts[2] += extra.num_timers
+            counts[3] += extra.num_clients
+            counts[4] += extra.num_services
+            counts[5] += extra.num_events
+        self._wait_set = _rclpy.WaitSet(*counts, self._context.handle)
+        self._entities = entities
+
+    # ------------------------------------------------------------------ spinning
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        nodes = self.get_nodes()
+        key = self._current_key(nodes)
+        if key != self._key:
+            self._rebuild(nodes)
+            self._key = key
+        e = self._entities
+        wait_set = self._wait_set
+        with ExitStack() as stack:
+            for kind in ("subs", "timers", "services", "clients", "guards"):
+                for entity in e[kind]:
+                    stack.enter_context(entity.handle)
+            for waitable in e["waitables"]:
+                stack.enter_context(waitable)
+            stack.enter_context(self._context.handle)
+            wait_set.clear_entities()
+            for sub in e["subs"]:
+                wait_set.add_subscription(sub.handle)
+            for tmr in e["timers"]:
+                wait_set.add_timer(tmr.handle)
+            for srv in e["services"]:
+                wait_set.add_service(srv.handle)
+            for cli in e["clients"]:
+                wait_set.add_client(cli.handle)
+            for gc in e["guards"]:
+                wait_set.add_guard_condition(gc.handle)
+            for waitable in e["waitables"]:
+                waitable.add_to_wait_set(wait_set)
+            wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+            if self._is_shutdown:
+                raise ShutdownException()
+            if not self._context.ok():
+                raise ExternalShutdownException()
+            self.wakeups += 1
+            ready_waitables = [w for w in e["waitables"] if w.is_ready(wait_set)]
+            timers_ready = set(wait_set.get_ready_entities("timer"))
+            subs_ready = set(wait_set.get_ready_entities("subscription"))
+            services_ready = set(wait_set.get_ready_entities("service"))
+            clients_ready = set(wait_set.get_ready_entities("client"))
+            guards_ready = set(wait_set.get_ready_entities("guard_condition"))
+            data = [(w, w.take_data()) for w in ready_waitables]
+            for tmr in e["timers"]:
+                if tmr.handle.pointer in timers_ready and tmr.handle.is_timer_ready():
+                    tmr.handle.call_timer()
+                    _run(tmr.callback())
+            for sub in e["subs"]:
+                if sub.handle.pointer in subs_ready:
+                    self._drain(sub)
+            for srv in e["services"]:
+                if srv.handle.pointer in services_ready:
+                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                    if header is not None:
+                        response = srv.callback(request, srv.srv_type.Response())
+                        srv.send_response(response, header)
+            for cli in e["clients"]:
+                if cli.handle.pointer in clients_ready:
+                    header, response = cli.handle.take_response(cli.srv_type.Response)
+                    if header is not None:
+                        try:
+                            future = cli.get_pending_request(header.request_id.sequence_number)
+                        except KeyError:
+                            continue  # the request was cancelled
+                        future._set_executor(self)
+                        future.set_result(response)
+            for gc in e["guards"]:
+                if gc.handle.pointer in guards_ready and gc.callback is not None:
+                    _run(gc.callback())
+            for waitable, taken in data:
+                for future in waitable._futures:
+                    future._set_executor(self)
+                _run(waitable.execute(taken))
+
+    @staticmethod
+    def _drain(sub: Subscription) -> None:
+        take: Callable[..., Any] = sub.handle.take_message
+        message_only = sub._callback_type is Subscription.CallbackType.MessageOnly
+        callback = sub.callback
+        # Everything queued since the last wake-up, not just one message.
+        for _ in range(1000):
+            taken = take(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            _run(callback(taken[0]) if message_only else callback(*taken))
+
+    def spin_once_until_future_complete(self, future: Any, timeout_sec: float | None = None) -> None:
+        self.spin_once(timeout_sec)

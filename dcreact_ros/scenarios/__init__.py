@@ -1,0 +1,1 @@
+"""The paper's studies as runs of the whole node suite (``dcreact run``)."""

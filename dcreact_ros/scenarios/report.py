@@ -1,0 +1,190 @@
+"""Run a planned scenario, analyse every bag, and report against the paper.
+
+Writes into the output directory: ``<label>/bag`` (one rosbag2 per run, with its
+``params.yaml`` and node logs), ``metrics.json`` (the interface's format; per run an
+``extra`` object with the label, the paper comparison figures and the run's facts),
+the paper-style figures of all runs overlaid, and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from dcreact_ros.analysis.data import load_run
+from dcreact_ros.analysis.figures import save_figures
+from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
+from dcreact_ros.core.model import RobotModel
+from dcreact_ros.resources import urdf_path
+from dcreact_ros.scenarios.runner import PlannedRun, execute_run
+
+__all__ = ["run_and_report", "summary_table", "write_scenario_report"]
+
+
+def _mm(value: float | None) -> str:
+    return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{1e3 * value:.1f}"
+
+
+def _num(value: float | None, digits: int = 3) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def summary_table(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Markdown table of the runs: ours next to the paper's numbers where it has them."""
+    lines = [
+        "| run | strategy | a_des0 [m/s²] | travel [m] | off-axis 1 [mm] | off-axis 2 [mm] | rotation [mrad] "
+        "| peak accel [m/s²] | max τ/τmax | contact [N] | paper travel [m] | paper off-axis [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        m, paper = row["metrics"], row.get("paper") or {}
+        off = m.get("off_axis_max_m") or [None, None]
+        paper_off = paper.get("off_axis_max_m")
+        lines.append(
+            f"| {row['label']} | {m.get('strategy') or '–'} | {_num(m.get('a_des0'), 2)} | {_num(m.get('travel_m'))} "
+            f"| {_mm(off[0])} | {_mm(off[1])} | {_mm(m.get('rotation_max_rad'))} "
+            f"| {_num(m.get('peak_accel_mps2'), 2)} | {_num(m.get('max_torque_ratio'), 2)} "
+            f"| {_num(m.get('max_contact_force_N'), 1)} | {_num(paper.get('travel_m'), 2)} "
+            f"| {' / '.join(_mm(v) for v in paper_off) if paper_off else '–'} |"
+        )
+    return lines
+
+
+def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Sentences that set ours against the paper and say by how much they differ."""
+    scenario = planned[0].scenario
+    by_label = {row["label"]: row for row in rows}
+    lines: list[str] = []
+
+    def drift(label: str) -> list[float] | None:
+        row = by_label.get(label)
+        return None if row is None else row["metrics"].get("off_axis_max_m")
+
+    pairs = [("projected", "unprojected"), ("projected_imperfect", "unprojected_imperfect")]
+    for proj, unproj in pairs:
+        a, b = drift(proj), drift(unproj)
+        if a is None or b is None:
+            continue
+        ratios = [x / y if y else math.inf for x, y in zip(a, b, strict=True)]
+        verdict = "reduces" if max(ratios) < 1 else "does not reduce"
+        lines.append(
+            f"- `{proj}` / `{unproj}` off-axis drift: {_mm(a[0])} / {_mm(b[0])} mm and {_mm(a[1])} / {_mm(b[1])} mm "
+            f"(ratios {ratios[0]:.2f} and {ratios[1]:.2f}: the projection {verdict} the coupling in both axes)."
+        )
+        for label in (proj, unproj):
+            paper = scenario.paper.get(label, {}).get("off_axis_max_m")
+            ours = drift(label)
+            if paper and ours:
+                lines.append(
+                    f"  - `{label}`: paper {_mm(paper[0])} / {_mm(paper[1])} mm, "
+                    f"ours {_mm(ours[0])} / {_mm(ours[1])} mm."
+                )
+    exact = drift("projected_exact")
+    if exact is not None:
+        lines.append(f"- `projected_exact` (our extension) off-axis drift: {_mm(exact[0])} / {_mm(exact[1])} mm.")
+    for row in rows:
+        extra = row["extra"]
+        if row["metrics"].get("detection_time_s") is not None:
+            lines.append(
+                f"- `{row['label']}`: detection {_num(extra.get('detection_delay_s'), 4)} s after the first contact, "
+                f"peak contact force {_num(row['metrics'].get('max_contact_force_N'), 1)} N, largest speed away "
+                f"{_num(extra.get('max_speed_mps'), 3)} m/s, high-frequency (> {extra.get('hf_cutoff_hz')} Hz) "
+                f"acceleration RMS {_hf(extra)} m/s²."
+            )
+    return lines
+
+
+def _hf(extra: dict[str, Any]) -> str:
+    values = extra.get("hf_accel_rms_mps2")
+    return "–" if not values else " / ".join(f"{v:.3f}" for v in values)
+
+
+def write_scenario_report(
+    planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]], out_dir: Path, figures: Sequence[str]
+) -> Path:
+    """``report.md``: the runs against the paper, the differences and why, the figures."""
+    scenario = planned[0].scenario
+    lines = [f"# {scenario.name}: {scenario.title}", ""]
+    lines += [
+        f"{len(planned)} runs of the node suite (lwr_sim in lockstep at 1 kHz, momentum_observer, collision_monitor, "
+        f"reaction_controller, bag_recorder), {scenario.duration_s:g} s of simulated time each, "
+        f"q0 = {list(scenario.q0)}, direction "
+        f"{list(scenario.direction) if scenario.direction else 'away from the contact'} "
+        f"in `{scenario.frame}` axes, trigger: {scenario.trigger}.",
+        "",
+        "## Results",
+        "",
+    ]
+    lines += [*summary_table(rows), ""]
+    lines += [
+        "Off-axis 1 and 2 are the two axes orthogonal to the direction (the frame's axes listed per run below).",
+        "",
+    ]
+    lines += ["## Against the paper", "", *_comparisons(planned, rows), ""]
+    for label, paper in scenario.paper.items():
+        if "note" in paper:
+            lines.append(f"- paper, `{label}`: {paper['note']}")
+    lines += ["", "## How this differs from the paper, and why", "", scenario.notes, ""]
+    lines += ["## Runs", ""]
+    for run, row in zip(planned, rows, strict=True):
+        extra = row["extra"]
+        lines.append(
+            f"- `{run.label}`: strategy {run.spec.strategy}, a_des0 {run.a_des0:.3f} m/s², axes "
+            f"{extra.get('axes')} of `{extra.get('frame')}`, {row['metrics'].get('cycles')} cycles "
+            f"({row['metrics'].get('late_cycles')} late), wall time {extra['wall_time_s']:.1f} s, "
+            f"exit codes {extra['exit_codes']}; bag `{run.label}/bag`, parameters `{run.label}/params.yaml`."
+        )
+    lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures] + [""]
+    lines += [
+        f"Machine: {platform.node()} ({platform.machine()}, {os.cpu_count()} cores), "
+        f"Python {platform.python_version()}.",
+        "",
+    ]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+def run_and_report(
+    planned: Sequence[PlannedRun], out_dir: Path, progress: Callable[[str], None] = print
+) -> dict[str, Any]:
+    """Execute every run, analyse the bags, write metrics.json, the figures and report.md; print the table."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scenario = planned[0].scenario
+    progress(f"{scenario.name}: {scenario.title}")
+    for i, run in enumerate(planned, 1):
+        progress(f"  [{i}/{len(planned)}] {run.label}: {run.spec.strategy}, a_des0 = {run.a_des0:.2f} m/s²")
+    facts = []
+    for i, run in enumerate(planned, 1):
+        progress(f"[{i}/{len(planned)}] running {run.label} ...")
+        started = time.monotonic()
+        facts.append(execute_run(run, progress))
+        progress(f"[{i}/{len(planned)}] {run.label} done in {time.monotonic() - started:.1f} s")
+    model = RobotModel.from_urdf(urdf_path())
+    analyses: list[RunAnalysis] = []
+    rows = []
+    for run, fact in zip(planned, facts, strict=True):
+        progress(f"analysing {run.label} ...")
+        data = load_run(run.bag_dir, progress=None, name=run.label)
+        analysis = analyze_run(data, model)
+        analyses.append(analysis)
+        extra = {"label": run.label, **analysis.extras, **fact}
+        rows.append(
+            {"label": run.label, "metrics": analysis.metrics, "extra": extra, "paper": scenario.paper.get(run.label)}
+        )
+    figures = save_figures(analyses, out_dir)
+    document = {"scenario": scenario.name, "runs": [dict(row["metrics"], extra=row["extra"]) for row in rows]}
+    (out_dir / "metrics.json").write_text(json.dumps(document, indent=2, default=str) + "\n", encoding="utf-8")
+    write_scenario_report(planned, rows, out_dir, [Path(p).name for p in figures.values()])
+    progress("")
+    for line in summary_table(rows):
+        progress(line)
+    progress(f"\nwrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures")
+    return document

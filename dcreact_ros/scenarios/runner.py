@@ -1,0 +1,383 @@
+"""``dcreact run``: the whole node suite, launch-free, once per run of a scenario.
+
+For every run the runner claims a ROS domain of its own, writes the run's parameter
+file, starts the recorder, the observer, the monitor and the controller from their
+installed executables, waits until they see each other, starts ``lwr_sim`` last (it
+does not step before its readers are matched, so the bag misses nothing), follows
+the simulated time on ``/clock`` (publishing ``/reaction/trigger`` for the paper's
+manual trigger), and stops everything with SIGINT once the run's duration is over.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from dcreact_ros.core.controller import resolve_direction
+from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.reaction import STRATEGIES, split_task
+from dcreact_ros.domains import claim_domain
+from dcreact_ros.resources import config_path, urdf_path
+from dcreact_ros.scenarios.catalog import SCENARIOS, RunSpec, Scenario
+
+__all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executable", "plan_runs"]
+
+#: Nodes started for every run, in start order (lwr_sim comes last, see the module docstring).
+SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reaction_controller")
+#: Readers of /joint_states the simulator waits for: the observer, the controller, the recorder.
+JOINT_STATE_READERS = 3
+#: Abort a run when simulated time does not advance for this long [s of wall time].
+STALL_TIMEOUT_S = 60.0
+
+
+class RunError(RuntimeError):
+    """A run could not be set up or did not complete; the message says why."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """User overrides of a scenario (``dcreact run`` options); ``None`` keeps the scenario's value."""
+
+    strategies: Sequence[str] | None = None
+    q0: Sequence[float] | None = None
+    direction: Sequence[float] | None = None
+    frame: str | None = None
+    a_des0: float | None = None
+    duration_s: float | None = None
+    realtime: bool = False
+
+
+@dataclass
+class PlannedRun:
+    """A run with every parameter resolved, ready to execute."""
+
+    scenario: Scenario
+    spec: RunSpec
+    a_des0: float
+    out_dir: Path
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return self.spec.label
+
+    @property
+    def bag_dir(self) -> Path:
+        return self.out_dir / "bag"
+
+
+def find_executable(name: str) -> Path:
+    """An installed executable of the suite: next to this Python, on PATH, or in a colcon ``lib/dcreact_ros``."""
+    candidates = [Path(sys.executable).parent / name]
+    found = shutil.which(name)
+    if found:
+        candidates.append(Path(found))
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.append(Path(prefix) / "lib" / "dcreact_ros" / name)
+    for path in candidates:
+        if path.is_file() and os.access(path, os.X_OK):
+            return path
+    raise RunError(f"executable {name!r} not found (install the package: pip install -e . or colcon build)")
+
+
+def initial_acceleration_gain(
+    model: RobotModel, q0: np.ndarray, direction: np.ndarray, basis: np.ndarray, strategy: str
+) -> float:
+    """Initial acceleration along the direction per unit a_des, at rest at q0 [1].
+
+    ``unprojected`` (eq. 9) and ``projected_exact`` realise a_des exactly at rest; ``projected``
+    (eq. 6) realises J_c M⁻¹ N_dyn J_cᵀ Ω_c of it.
+    """
+    if strategy != "projected":
+        return 1.0
+    split = split_task(model.compute(q0, np.zeros(model.n)), direction, basis)
+    return float(split.JMinv[0] @ split.N_dyn @ split.J_c) * split.Omega_c
+
+
+def _scenario_with_options(scenario: Scenario, options: RunOptions, model: RobotModel) -> Scenario:
+    changes: dict[str, Any] = {}
+    if options.q0 is not None:
+        q0 = np.asarray(options.q0, dtype=float)
+        if q0.shape != (model.n,) or not np.isfinite(q0).all():
+            raise RunError(f"--q0 needs {model.n} finite values, got {list(options.q0)}")
+        outside = (q0 < model.position_lower) | (q0 > model.position_upper)
+        if outside.any():
+            raise RunError(
+                f"--q0 is outside the joint limits at joints {[int(j) + 1 for j in np.flatnonzero(outside)]}"
+            )
+        changes["q0"] = tuple(float(v) for v in q0)
+    if options.frame is not None:
+        if options.frame not in model.frame_names():
+            raise RunError(f"--frame {options.frame!r} is not a frame of the URDF")
+        changes["frame"] = options.frame
+    if options.direction is not None:
+        d = np.asarray(options.direction, dtype=float)
+        if d.shape != (3,) or not np.isfinite(d).all() or np.linalg.norm(d) < 1e-9:
+            raise RunError(f"--direction needs 3 finite values, not all zero, got {list(options.direction)}")
+        changes["direction"] = tuple(float(v) for v in d)
+    if options.duration_s is not None:
+        if not (math.isfinite(options.duration_s) and options.duration_s > 0):
+            raise RunError(f"--duration must be positive, got {options.duration_s}")
+        changes["duration_s"] = float(options.duration_s)
+    if options.strategies:
+        bad = [s for s in options.strategies if s not in STRATEGIES]
+        if bad:
+            raise RunError(f"--strategy {bad}: choose from {', '.join(STRATEGIES)}")
+        changes["runs"] = tuple(RunSpec(s, s, options.a_des0) for s in options.strategies)
+        changes["reference"] = scenario.reference if scenario.reference in options.strategies else ""
+    if options.a_des0 is not None:
+        if not (math.isfinite(options.a_des0) and options.a_des0 > 0):
+            raise RunError(f"--a-des0 must be positive, got {options.a_des0}")
+        runs = changes.get("runs", scenario.runs)
+        changes["runs"] = tuple(replace(r, a_des0=options.a_des0) for r in runs)
+    return scenario.with_overrides(**changes)
+
+
+def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> list[PlannedRun]:
+    """Resolve a scenario and the user's options into runs; every check happens here, before anything starts.
+
+    Raises
+    ------
+    RunError
+        Unknown scenario, or an invalid option (naming it).
+    """
+    if name not in SCENARIOS:
+        raise RunError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    model = RobotModel.from_urdf(urdf_path())
+    scenario = _scenario_with_options(SCENARIOS[name], options or RunOptions(), model)
+    q0 = np.array(scenario.q0)
+    direction = basis = None
+    if scenario.direction is not None:
+        direction, basis = resolve_direction(model, q0, np.array(scenario.direction), scenario.frame)
+    reference = next((r for r in scenario.runs if r.label == scenario.reference), None)
+    planned = []
+    for spec in scenario.runs:
+        a_des0 = spec.a_des0
+        if a_des0 is None:
+            if reference is None or reference.a_des0 is None or direction is None:
+                a_des0 = 30.0  # no reference to match (e.g. reflex): a_des0 is unused or the default
+            else:
+                # Same initial acceleration along the direction as the reference run (paper Sec. IV).
+                a_ref = reference.a_des0 * initial_acceleration_gain(model, q0, direction, basis, reference.strategy)
+                a_des0 = a_ref / initial_acceleration_gain(model, q0, direction, basis, spec.strategy)
+        run = PlannedRun(scenario, spec, float(a_des0), Path(out_dir) / spec.label)
+        run.params = _node_parameters(scenario, spec, run.a_des0, options or RunOptions(), run)
+        planned.append(run)
+    return planned
+
+
+def _node_parameters(
+    scenario: Scenario, spec: RunSpec, a_des0: float, options: RunOptions, run: PlannedRun
+) -> dict[str, dict[str, Any]]:
+    """Complete parameter blocks of the run (the shipped defaults, then the scenario, then the run)."""
+    with open(config_path()) as handle:
+        defaults = yaml.safe_load(handle)
+    params = {name: dict(block["ros__parameters"]) for name, block in defaults.items()}
+    sim = params["lwr_sim"]
+    sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS})
+    if options.realtime:
+        sim["mode"] = "realtime"
+    for key, value in {**scenario.sim, **spec.sim}.items():
+        sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
+    controller = params["reaction_controller"]
+    controller.update(scenario.controller)
+    controller.update({"strategy": spec.strategy, "a_des0": a_des0, "direction_frame": scenario.frame})
+    controller["direction"] = list(scenario.direction) if scenario.direction is not None else [0.0, 0.0, 0.0]
+    if scenario.trigger == "scheduled":
+        controller["trigger_at_s"] = scenario.trigger_time_s
+    if scenario.trigger == "none":
+        controller["trigger_on_collision"] = False  # a detection is only counted (a false positive)
+    controller.update(spec.controller)
+    params["bag_recorder"]["output"] = str(run.bag_dir.resolve())
+    return params
+
+
+class _QuotedDumper(yaml.SafeDumper):
+    """Quotes every string: rcl's YAML parser reads an unquoted ``nan`` or ``1e3`` as a number."""
+
+
+_QuotedDumper.add_representer(str, lambda dumper, value: dumper.represent_scalar("tag:yaml.org,2002:str", value, "'"))
+
+
+def params_yaml(params: dict[str, dict[str, Any]]) -> str:
+    """A ROS 2 parameter file (``node: {ros__parameters: ...}``) for the given blocks."""
+    return yaml.dump(
+        {name: {"ros__parameters": block} for name, block in params.items()}, Dumper=_QuotedDumper, sort_keys=False
+    )
+
+
+# ---------------------------------------------------------------------------------------------- execution
+class _Process:
+    def __init__(self, name: str, params_file: Path, log_dir: Path) -> None:
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
+        cmd = [str(find_executable(name)), "--ros-args", "--params-file", str(params_file)]
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ))
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 20.0) -> int:
+        if self.alive():
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self._log.close()
+        return int(self.proc.returncode)
+
+    def tail(self, lines: int = 15) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+
+
+class _Follower:
+    """An rclpy node on the run's domain: follows /clock and /controller/state, sends the manual trigger."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Empty, String
+
+        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("dcreact_run", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.sim_time = -1.0
+        self.states: list[str] = []
+        self._empty = Empty
+        self.node.create_subscription(
+            Clock, "/clock", lambda m: setattr(self, "sim_time", stamp_to_ns(m.clock) * 1e-9), CONTROL_QOS
+        )
+        self.node.create_subscription(String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_QOS)
+        self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def graph_ready(self) -> bool:
+        n = self.node
+        return (
+            n.count_subscribers("/joint_states") >= JOINT_STATE_READERS
+            and n.count_publishers("/torque_command") >= 1
+            and n.count_publishers("/observer/external_torque") >= 1
+            and n.count_publishers("/collision/detected") >= 1
+            and n.count_subscribers("/torque_command") >= 1  # the recorder
+            and n.count_subscribers("/reaction/trigger") >= 2  # the controller and the recorder
+        )
+
+    def trigger(self) -> None:
+        self.trigger_pub.publish(self._empty())
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def execute_run(run: PlannedRun, progress: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run one planned run to its end; returns facts about it (exit codes, wall time, domain).
+
+    Raises
+    ------
+    RunError
+        If a node dies, the graph does not come up, or simulated time stops advancing.
+    """
+    if run.bag_dir.exists() and any(run.bag_dir.iterdir()):
+        raise RunError(f"{run.bag_dir} already holds a bag; choose another --out or remove it")
+    log_dir = run.out_dir / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    params_file = run.out_dir / "params.yaml"
+    params_file.write_text(params_yaml(run.params))
+    scenario = run.scenario
+    duration = scenario.duration_s
+    with claim_domain() as domain:
+        follower = _Follower(domain)
+        processes: dict[str, _Process] = {}
+        started = time.monotonic()
+        try:
+            for name in SUITE_NODES:
+                processes[name] = _Process(name, params_file, log_dir)
+            _wait(follower, processes, follower.graph_ready, 60.0, "the nodes to discover each other")
+            follower.spin(0.5)  # let the nodes' own discovery of each other settle too
+            processes["lwr_sim"] = _Process("lwr_sim", params_file, log_dir)
+            _wait(follower, processes, lambda: follower.sim_time >= 0.0, 60.0, "lwr_sim to start")
+            triggered = False
+            last_report = last_progress = time.monotonic()
+            last_time = follower.sim_time
+            while follower.sim_time < duration:
+                follower.spin(0.05)
+                _check_alive(processes)
+                now = time.monotonic()
+                if scenario.trigger == "topic" and not triggered and follower.sim_time >= scenario.trigger_time_s:
+                    follower.trigger()
+                    triggered = True
+                if follower.sim_time > last_time:
+                    last_time, last_progress = follower.sim_time, now
+                elif now - last_progress > STALL_TIMEOUT_S:
+                    raise RunError(f"simulated time stuck at {follower.sim_time:.3f} s\n" + _tails(processes))
+                if now - last_report > 2.0:
+                    last_report = now
+                    rate = follower.sim_time / max(now - started, 1e-9)
+                    progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
+        finally:
+            codes = {}
+            if "lwr_sim" in processes:
+                codes["lwr_sim"] = processes.pop("lwr_sim").stop()
+            follower.spin(0.3)  # the last messages reach the recorder
+            for name in ("reaction_controller", "collision_monitor", "momentum_observer", "bag_recorder"):
+                if name in processes:
+                    codes[name] = processes.pop(name).stop()
+            controller_states = list(follower.states)
+            follower.close()
+    wall = time.monotonic() - started
+    if codes.get("bag_recorder", 0) != 0:
+        raise RunError(f"bag_recorder exited with {codes['bag_recorder']}: see {log_dir / 'bag_recorder.log'}")
+    return {"exit_codes": codes, "wall_time_s": wall, "domain_id": domain, "controller_states": controller_states}
+
+
+def _wait(
+    follower: _Follower, processes: dict[str, _Process], ready: Callable[[], bool], timeout_s: float, what: str
+) -> None:
+    end = time.monotonic() + timeout_s
+    while not ready():
+        if time.monotonic() > end:
+            raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}\n" + _tails(processes))
+        follower.spin(0.05)
+        _check_alive(processes)
+
+
+def _check_alive(processes: dict[str, _Process]) -> None:
+    for name, process in processes.items():
+        if not process.alive():
+            raise RunError(f"{name} exited with {process.proc.returncode}:\n{process.tail()}")
+
+
+def _tails(processes: dict[str, _Process]) -> str:
+    return "\n".join(f"--- {name}\n{p.tail(8)}" for name, p in processes.items())
