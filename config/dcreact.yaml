@@ -8,6 +8,7 @@ lwr_sim:
     q0: [-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6]   # [rad], the paper's q0 of Sec. IV
     gravity_compensation: true  # the hardware adds g(q) to /torque_command, as FRI does
     command_timeout_s: 0.1      # lockstep: wall time to wait for a step's command [s]
+    velocity_stop_factor: 1.2   # safety stop above 1.2 × the joint speed limits (0 = off)
     min_subscribers: 0          # wait for this many /joint_states readers before starting (e.g. a recorder)
     watchdog_timeout_s: 0.005   # simulated time without a valid command before the brakes-like hold [s]
     urdf_path: ''               # '' = the package's urdf/lwr4plus.urdf

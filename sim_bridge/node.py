@@ -96,6 +96,14 @@ PARAMETERS: list[Param] = [
         max=10.0,
     ),
     Param(
+        "velocity_stop_factor",
+        1.2,
+        "safety stop (brakes, latched until ~/reset) when a joint speed exceeds this factor × its URDF velocity "
+        "limit, like the LWR's own speed monitoring; 0 = off",
+        min=0.0,
+        max=100.0,
+    ),
+    Param(
         "min_subscribers",
         0,
         "do not start before this many readers of /joint_states are matched (e.g. the suite plus a recorder)",
@@ -254,6 +262,8 @@ class LwrSimNode(Node):
         self.late = 0
         self.missed = 0
         self.watchdog_trips = 0
+        self.safety_stops = 0
+        self._safety_stop_ns: int | None = None
         self.numerical_resets = 0
 
         self._started = False
@@ -450,8 +460,25 @@ class LwrSimNode(Node):
             self.wrench_rejects["unknown_link" if "cannot push" in str(exc) else "invalid_wrench"] += 1
             self.get_logger().warning(f"rejected /sim/apply_wrench: {exc}", throttle_duration_sec=1.0)
 
+    def _check_speed(self, state: SimState) -> None:
+        factor = self.params["velocity_stop_factor"]
+        if factor <= 0.0 or self._safety_stop_ns is not None:
+            return
+        ratio = np.abs(state.dq_true) / self.world.model.velocity_limit
+        if ratio.max() > factor:
+            joint = int(np.argmax(ratio))
+            self._safety_stop_ns = state.t_ns
+            self.safety_stops += 1
+            self.world.brake(True)
+            self.get_logger().error(
+                f"safety stop at t = {state.t:.4f} s: {self.world.joint_names[joint]} at {state.dq_true[joint]:+.2f} "
+                f"rad/s, {ratio[joint]:.2f} × its limit; brakes on until ~/reset"
+            )
+            self.publish_diagnostics()
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request
+        self._safety_stop_ns = None
         state = self.world.reset(self.params["q0"], keep_time=self._started)
         self._last_cmd[:] = 0.0
         self._pending = None
@@ -497,7 +524,7 @@ class LwrSimNode(Node):
             self._last_cmd = tau
             self._last_valid_ns = stamp
             self._steps_without_cmd = 0
-            if world.braked:
+            if world.braked and self._safety_stop_ns is None:
                 world.brake(False)
                 held = (world.t_ns - self._hold_since_ns) * 1e-9 if self._hold_since_ns is not None else 0.0
                 self._hold_since_ns = None
@@ -519,6 +546,7 @@ class LwrSimNode(Node):
                 self.publish_diagnostics()
         state = world.step(self._last_cmd)
         self.steps += 1
+        self._check_speed(state)
         if not (np.isfinite(state.q_true).all() and np.isfinite(state.dq_true).all()):
             # Should never happen; if PyBullet ever diverges, start over instead of publishing garbage.
             self.numerical_resets += 1
@@ -582,7 +610,11 @@ class LwrSimNode(Node):
         wall = time.monotonic() - self._wall_start
         sim = (world.t_ns - self._sim_start_ns) * 1e-9
         values = {
-            "state": "WATCHDOG_HOLD" if world.braked else "RUNNING",
+            "state": "SAFETY_STOP"
+            if self._safety_stop_ns is not None
+            else ("WATCHDOG_HOLD" if world.braked else "RUNNING"),
+            "safety_stops": str(self.safety_stops),
+            "safety_stop_s": "" if self._safety_stop_ns is None else f"{self._safety_stop_ns * 1e-9:.6f}",
             "mode": self.params["mode"],
             "started": str(self._started).lower(),
             "sim_time_s": f"{world.t:.6f}",
@@ -615,7 +647,10 @@ class LwrSimNode(Node):
         status.hardware_id = "lwr4plus_sim"
         held = values["state"] == "WATCHDOG_HOLD"
         status.level = DiagnosticStatus.WARN if held else DiagnosticStatus.OK
-        if held:
+        if values["state"] == "SAFETY_STOP":
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"safety stop (joint speed) at t = {values['safety_stop_s']} s; ~/reset to release"
+        elif held:
             status.message = "watchdog hold: no valid /torque_command"
         elif not self._started:
             status.message = "waiting for the first /torque_command"

@@ -15,7 +15,8 @@ Obstacle entries (world frame = ``lwr_link_0``, metres, radians, kilograms)::
 
 * ``box``: ``size`` = full extents [m], ``position`` = centre [m], ``rpy`` = roll, pitch,
   yaw [rad] (default 0), ``mass`` [kg] (omitted or 0 = fixed in the world),
-  ``friction`` = Coulomb coefficient μ of its contacts with the robot (default 0.5).
+  ``friction`` = Coulomb coefficient μ of its contacts with the robot (default 0.5),
+  ``stiffness`` [N/m] and ``damping`` [N·s/m] of a compliant contact (default 0 = rigid).
 * ``table``: a fixed block standing on z = 0 whose top is at ``height`` [m];
   ``size`` = top extents [x, y], ``position`` = centre of the top in x, y.
 * ``floor``: a fixed plane z = ``height`` [m] (something for movable boxes to rest on).
@@ -54,7 +55,7 @@ MAX_PUSH_FORCE_N = 1000.0
 MAX_PUSH_TORQUE_NM = 200.0
 
 _OBSTACLE_KEYS = {
-    "box": {"type", "name", "size", "position", "rpy", "mass", "friction"},
+    "box": {"type", "name", "size", "position", "rpy", "mass", "friction", "stiffness", "damping"},
     "table": {"type", "name", "size", "height", "position", "friction"},
     "floor": {"type", "name", "height", "friction"},
 }
@@ -85,6 +86,9 @@ class ObstacleSpec:
         [kg]; 0 = fixed in the world.
     friction : float
         Coulomb coefficient μ of contacts with the robot.
+    stiffness, damping : float
+        Contact stiffness [N/m] and damping [N·s/m] of a compliant box (a cardboard box
+        gives way by millimetres); 0 = PyBullet's rigid contact.
     """
 
     kind: str
@@ -94,6 +98,8 @@ class ObstacleSpec:
     rpy: Vec3 = (0.0, 0.0, 0.0)
     mass: float = 0.0
     friction: float = 0.5
+    stiffness: float = 0.0
+    damping: float = 0.0
 
     @property
     def fixed(self) -> bool:
@@ -230,7 +236,11 @@ def parse_obstacles(value: str | Sequence[Any] | None, what: str = "obstacles") 
         mass = _number(entry, "mass", where, 0.0)
         if mass < 0.0:
             raise ScenarioError(f"{where}: 'mass' must be >= 0 (0 = fixed), got {mass:g}")
-        out.append(ObstacleSpec("box", name, size, position, rpy, mass, friction))
+        stiffness = _number(entry, "stiffness", where, 0.0)
+        damping = _number(entry, "damping", where, 0.0)
+        if stiffness < 0.0 or damping < 0.0 or (damping > 0.0 and stiffness == 0.0):
+            raise ScenarioError(f"{where}: 'stiffness' and 'damping' must be >= 0, and a damping needs a stiffness")
+        out.append(ObstacleSpec("box", name, size, position, rpy, mass, friction, stiffness, damping))
     return tuple(out)
 
 

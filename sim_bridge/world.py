@@ -601,6 +601,9 @@ class LwrWorld:
         p.changeDynamics(
             body, -1, lateralFriction=spec.friction, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
         )
+        if spec.stiffness > 0.0:
+            # A compliant contact (PyBullet's soft contact model): the box gives way like cardboard.
+            p.changeDynamics(body, -1, contactStiffness=spec.stiffness, contactDamping=spec.damping, physicsClientId=c)
         self.obstacle_ids.append(body)
         self._obstacle_poses.append((body, tuple(spec.position), tuple(quat)))
         return body

@@ -30,15 +30,32 @@ HARDWARE_LIKE: dict[str, Any] = {
     "seed": 7,
 }
 
-#: The paper's light "paper box" of Exp. 2, on a table, 2.5 cm below the flange at q0_exp.
+#: The paper's light "paper box" of Exp. 2: 0.3 kg of cardboard (a compliant contact, 3 kN/m) on a table,
+#: its top 2.5 cm below the flange at q0_exp.
 PAPER_BOX = [
     {"type": "table", "size": [0.8, 0.8], "height": 0.2, "position": [-0.6375, 0.2020]},
-    {"type": "box", "size": [0.2, 0.2, 0.1], "position": [-0.6375, 0.2020, 0.25], "mass": 0.3, "friction": 0.6},
+    {
+        "type": "box",
+        "size": [0.2, 0.2, 0.1],
+        "position": [-0.6375, 0.2020, 0.25],
+        "mass": 0.3,
+        "friction": 0.6,
+        "stiffness": 3000.0,
+        "damping": 60.0,
+    },
 ]
-#: Exp. 3: a box in the path of a motion in x and z.
+#: Exp. 3: a cardboard box in the path of a motion in x and z.
 EXP3_BOX = [
     {"type": "table", "size": [0.8, 0.8], "height": 0.2, "position": [-0.55, 0.2020]},
-    {"type": "box", "size": [0.3, 0.3, 0.1], "position": [-0.50, 0.2020, 0.25], "mass": 0.3, "friction": 0.6},
+    {
+        "type": "box",
+        "size": [0.3, 0.3, 0.1],
+        "position": [-0.50, 0.2020, 0.25],
+        "mass": 0.3,
+        "friction": 0.6,
+        "stiffness": 3000.0,
+        "damping": 60.0,
+    },
 ]
 
 

@@ -17,9 +17,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dcreact_ros.analysis.data import load_run
 from dcreact_ros.analysis.figures import save_figures
 from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
+from dcreact_ros.core.detection import propose_thresholds
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.scenarios.runner import PlannedRun, execute_run
@@ -90,6 +93,11 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
         lines.append(f"- `projected_exact` (our extension) off-axis drift: {_mm(exact[0])} / {_mm(exact[1])} mm.")
     for row in rows:
         extra = row["extra"]
+        if extra.get("safety_stop_s"):
+            lines.append(
+                f"- `{row['label']}`: the simulated hardware's joint-speed monitoring stopped the arm at "
+                f"t = {float(extra['safety_stop_s']):.3f} s (a joint above 1.2 × its speed limit): unstable."
+            )
         if row["metrics"].get("detection_time_s") is not None:
             lines.append(
                 f"- `{row['label']}`: detection {_num(extra.get('detection_delay_s'), 4)} s after the first contact, "
@@ -103,6 +111,23 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
 def _hf(extra: dict[str, Any]) -> str:
     values = extra.get("hf_accel_rms_mps2")
     return "–" if not values else " / ".join(f"{v:.3f}" for v in values)
+
+
+def _residual_lines(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Noise floor of the residual in runs without a reaction, and the thresholds it suggests."""
+    lines = []
+    for row in rows:
+        extra = row["extra"]
+        floor = extra.get("residual_max_nm")
+        if row["metrics"].get("trigger_time_s") is None and floor is not None:
+            lines += [
+                f"- `{row['label']}`: max |r_j| = {[round(v, 3) for v in floor]} Nm over "
+                f"{row['metrics'].get('cycles')} cycles; detections: "
+                f"{'none' if row['metrics'].get('detection_time_s') is None else 'at least one (false positive)'}; "
+                f"thresholds proposed at 3 × the floor: {extra.get('proposed_thresholds_nm')} Nm "
+                f"(the paper's: {extra.get('thresholds_nm')} Nm)."
+            ]
+    return lines
 
 
 def write_scenario_report(
@@ -130,6 +155,7 @@ def write_scenario_report(
     for label, paper in scenario.paper.items():
         if "note" in paper:
             lines.append(f"- paper, `{label}`: {paper['note']}")
+    lines += _residual_lines(rows)
     lines += ["", "## How this differs from the paper, and why", "", scenario.notes, ""]
     lines += ["## Runs", ""]
     for run, row in zip(planned, rows, strict=True):
@@ -176,6 +202,10 @@ def run_and_report(
         analysis = analyze_run(data, model)
         analyses.append(analysis)
         extra = {"label": run.label, **analysis.extras, **fact}
+        extra["safety_stop_s"] = (data.sim_diagnostics or {}).get("safety_stop_s") or None
+        if analysis.residual.shape[0] >= 2:
+            extra["residual_max_nm"] = np.abs(analysis.residual).max(axis=0).round(4).tolist()
+            extra["proposed_thresholds_nm"] = propose_thresholds(analysis.residual, 3.0, 0.1).round(3).tolist()
         rows.append(
             {"label": run.label, "metrics": analysis.metrics, "extra": extra, "paper": scenario.paper.get(run.label)}
         )
