@@ -33,10 +33,8 @@ from dcreact_ros.core.limits import TorqueLimiter
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
 from dcreact_ros.core.profiles import RetreatProfile, scale_a_des0
 from dcreact_ros.core.reaction import (
-    SINGULARITY_EPSILON,
     STRATEGIES,
     TASK_STRATEGIES,
-    damped_inverse_spd,
     direction_basis,
     projected_exact_torque,
     projected_torque,
@@ -284,11 +282,12 @@ class ReactionSession:
         drift_rate = split.J[1:] @ terms.dq
         constrained_accel = -(omega**2) * drift - 2.0 * zeta * omega * drift_rate
         tau = projected_exact_torque(split, terms.c, self.a_des, constrained_accel)
-        # Damp the one redundant DoF through the dynamically-consistent null space of the
-        # whole task, N = I − Jᵀ Λ J M⁻¹, which leaves the six task accelerations unchanged.
-        Lambda, _ = damped_inverse_spd(split.A, SINGULARITY_EPSILON)
-        null_projector = np.eye(terms.n) - split.J.T @ Lambda @ split.JMinv
-        tau += null_projector @ (-self.config.nullspace_damping * (terms.M @ terms.dq))
+        # Damp the one redundant DoF through the dynamically-consistent null space of the whole
+        # task, N = I − Jᵀ Λ J M⁻¹, which leaves the six task accelerations unchanged:
+        # N (−d M q̇) = −d (M q̇ − Jᵀ Λ J q̇).
+        damping = self.config.nullspace_damping
+        if damping > 0.0:
+            tau -= damping * (terms.M @ terms.dq - split.J.T @ (split.Lambda @ (split.J @ terms.dq)))
         return tau
 
     def finished(self, time: float) -> bool:
@@ -424,7 +423,13 @@ class SwitchingController:
 
     # ------------------------------------------------------------------ cycle
     def update(
-        self, time: float, q: np.ndarray, dq: np.ndarray, residual: np.ndarray | None = None
+        self,
+        time: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        residual: np.ndarray | None = None,
+        *,
+        check: bool = True,
     ) -> np.ndarray | None:
         """One control cycle.
 
@@ -433,8 +438,9 @@ class SwitchingController:
         time : float
             Sample time [s].
         q, dq : (n,) arrays
-            Measured joint positions [rad] and velocities [rad/s] (validated by the caller
-            or here: invalid input raises ValueError and leaves the state unchanged).
+            Measured joint positions [rad] and velocities [rad/s]. With ``check`` they are
+            validated here (invalid input raises ValueError and leaves the state unchanged);
+            a caller that already validated them passes ``check=False``.
         residual : (n,) array, optional
             Latest observer residual [Nm] (needed by ``reflex`` and the automatic direction).
 
@@ -443,9 +449,13 @@ class SwitchingController:
         (n,) array or None
             Limited torque command [Nm], or ``None`` in FAULT.
         """
-        terms = self.model.compute(q, dq, out=self.terms)
         if self.state is ControllerState.FAULT:
+            if check:
+                self.model.check_vector(q, "q")
+                self.model.check_vector(dq, "dq")
             return None
+        mass, velocity_terms = self._terms_needed()
+        terms = self.model.compute(q, dq, mass=mass, velocity_terms=velocity_terms, out=self.terms, check=check)
         if not self._started:
             self._start(terms, time)
         if self._pending is not None:
@@ -458,6 +468,20 @@ class SwitchingController:
         out = self.limiter.apply(tau, dt)
         self.last_torque = out
         return out
+
+    def _terms_needed(self) -> tuple[bool, bool]:
+        """Which optional dynamics terms this cycle's law needs: (M, velocity terms)."""
+        if not self._started or self._pending is not None:
+            return True, True  # a start or a switch builds gains and scales from the full set
+        state = self.state
+        if state is ControllerState.IMPEDANCE:
+            return True, False
+        if state is ControllerState.REACTION and self.session.strategy == "projected_exact":
+            return True, True
+        return False, False
+
+    def _mass(self, terms: DynamicsTerms) -> np.ndarray:
+        return terms.M if terms.has_mass_matrix else self.model.mass_matrix(terms.q)
 
     def _start(self, terms: DynamicsTerms, time: float) -> None:
         self._started = True
@@ -502,7 +526,7 @@ class SwitchingController:
         return unit_direction(force)
 
     def _enter_post_reaction(self, terms: DynamicsTerms, time: float) -> None:
-        self._post_hold.start(terms.q, terms.M)
+        self._post_hold.start(terms.q, self._mass(terms))
         self._set_state(ControllerState.POST_REACTION, time)
 
     def _law(self, terms: DynamicsTerms, residual: np.ndarray | None, time: float) -> np.ndarray:

@@ -94,6 +94,10 @@ class TorqueLimiter:
         self.saturated_count = 0
         self.rate_limited_count = 0
 
+    @property
+    def _rate_limited(self) -> bool:
+        return bool(np.isfinite(self.rate_limit).any())
+
     def reset(self, previous: np.ndarray | None = None) -> None:
         """Forget the previous command (the next one is only saturated), or start from ``previous``."""
         self._previous = None if previous is None else saturate(np.asarray(previous, float), self.limit)
@@ -119,22 +123,25 @@ class TorqueLimiter:
             If ``tau`` is not finite (the caller decides the safe reaction).
         """
         check_finite(tau, "torque command")
-        out = saturate(tau, self.limit, self.preserve_direction)
-        if not np.array_equal(out, tau):
+        limit = self.limit
+        ratio = float(np.max(np.abs(tau) / limit))
+        if ratio > 1.0:
             self.saturated_count += 1
+            out = tau / ratio if self.preserve_direction else np.clip(tau, -limit, limit)
+        else:
+            out = tau.copy()
         previous = self._previous
-        if previous is not None and np.isfinite(self.rate_limit).any():
+        if previous is not None and self._rate_limited:
             max_step = self.rate_limit * max(float(dt), 0.0)
             step = out - previous
             if self.preserve_direction:
-                ratio = np.max(np.abs(step) / max_step, initial=0.0) if np.all(max_step > 0) else np.inf
-                if ratio > 1.0:
-                    out = previous + step / ratio if np.isfinite(ratio) else previous.copy()
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    excess = float(np.max(np.abs(step) / max_step)) if step.any() else 0.0
+                if excess > 1.0:
+                    out = previous + step / excess if np.isfinite(excess) else previous.copy()
                     self.rate_limited_count += 1
-            else:
-                clipped = np.clip(step, -max_step, max_step)
-                if not np.array_equal(clipped, step):
-                    self.rate_limited_count += 1
-                out = previous + clipped
+            elif np.any(np.abs(step) > max_step):
+                out = previous + np.clip(step, -max_step, max_step)
+                self.rate_limited_count += 1
         self._previous = out
         return out

@@ -28,6 +28,7 @@ pass into preallocated buffers of a :class:`DynamicsTerms`.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 
@@ -55,11 +56,11 @@ class DynamicsTerms:
     q, dq : (n,) arrays
         The state the terms were computed at [rad], [rad/s].
     M : (n, n) array
-        Joint-space inertia matrix M(q) [kg·m²].
+        Joint-space inertia matrix M(q) [kg·m²]; current when ``has_mass_matrix``.
     M_inv : (n, n) array
         Its inverse M(q)⁻¹.
     g : (n,) array
-        Gravity torque g(q) [Nm].
+        Gravity torque g(q) [Nm]; current (like ``c`` and ``Jdot_qdot``) when ``has_velocity_terms``.
     C : (n, n) array
         Coriolis/centrifugal matrix with Ṁ = C + Cᵀ [Nm·s]; filled only when
         ``coriolis=True`` was asked.
@@ -88,6 +89,8 @@ class DynamicsTerms:
     position: np.ndarray = field(init=False)
     rotation: np.ndarray = field(init=False)
     has_coriolis_matrix: bool = field(init=False, default=False)
+    has_mass_matrix: bool = field(init=False, default=False)
+    has_velocity_terms: bool = field(init=False, default=False)
 
     def __post_init__(self) -> None:
         n = self.n
@@ -203,7 +206,8 @@ class RobotModel:
             raise ModelError(f"{name} is not a numeric vector: {exc}") from exc
         if arr.shape != (self.n,):
             raise ModelError(f"{name} must have shape ({self.n},), got {arr.shape}")
-        if not np.isfinite(arr).all():
+        # One dot product is non-finite iff an entry is (or an entry is beyond 1e154, no joint value).
+        if not math.isfinite(float(arr @ arr)):
             raise ModelError(f"{name} has non-finite entries: {arr.tolist()}")
         return arr
 
@@ -312,22 +316,27 @@ class RobotModel:
         q: np.ndarray,
         dq: np.ndarray,
         *,
+        mass: bool = True,
+        velocity_terms: bool = True,
         coriolis: bool = False,
         out: DynamicsTerms | None = None,
         check: bool = True,
     ) -> DynamicsTerms:
         """Evaluate every term a controller needs at (q, q̇) in one pass.
 
-        One forward kinematics pass with velocities serves the pose, the
-        Jacobian and J̇q̇; M is built by CRBA and M⁻¹ directly by Pinocchio's
-        O(n²) algorithm, so nothing is factorised here.
+        One forward kinematics pass serves the pose, the Jacobian and J̇q̇; M⁻¹
+        comes directly from Pinocchio's O(n²) algorithm, so nothing is factorised here.
 
         Parameters
         ----------
         q, dq : (n,) arrays
             Joint positions [rad] and velocities [rad/s].
+        mass : bool
+            Fill M (CRBA). M⁻¹, J and the pose are always filled.
+        velocity_terms : bool
+            Fill g, C q̇ and J̇q̇.
         coriolis : bool
-            Also fill the matrix C (costs one more Pinocchio pass).
+            Also fill the matrix C (one more Pinocchio pass).
         out : DynamicsTerms, optional
             Buffers to fill; by default the model's own (overwritten by the next call).
         check : bool
@@ -336,7 +345,8 @@ class RobotModel:
         Returns
         -------
         DynamicsTerms
-            The filled buffers (``out`` or the model's own).
+            The filled buffers (``out`` or the model's own); its ``has_*`` flags say which
+            optional terms are current.
         """
         if check:
             q = self.check_vector(q, "q")
@@ -345,21 +355,26 @@ class RobotModel:
         model, data = self._model, self._data
         t.q[:] = q
         t.dq[:] = dq
-        t.M[:] = pin.crba(model, data, q)
+        if mass:
+            t.M[:] = pin.crba(model, data, q)
         t.M_inv[:] = pin.computeMinverse(model, data, q)
-        t.g[:] = pin.computeGeneralizedGravity(model, data, q)
-        # nonLinearEffects gives C q̇ + g; the velocity part follows by difference.
-        t.c[:] = pin.nonLinearEffects(model, data, q, dq)
-        t.c -= t.g
+        fid = self.ee_frame_id
+        if velocity_terms:
+            t.g[:] = pin.computeGeneralizedGravity(model, data, q)
+            # nonLinearEffects gives C q̇ + g; the velocity part follows by difference.
+            np.subtract(pin.nonLinearEffects(model, data, q, dq), t.g, out=t.c)
+            pin.forwardKinematics(model, data, q, dq, self._zeros)
+            pin.computeJointJacobians(model, data)
+            t.Jdot_qdot[:] = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD_ALIGNED).vector
+        else:
+            pin.computeJointJacobians(model, data, q)
         if coriolis:
             t.C[:] = pin.computeCoriolisMatrix(model, data, q, dq)
+        t.has_mass_matrix = mass
+        t.has_velocity_terms = velocity_terms
         t.has_coriolis_matrix = coriolis
-        pin.forwardKinematics(model, data, q, dq, self._zeros)
-        pin.computeJointJacobians(model, data)
-        fid = self.ee_frame_id
         placement = pin.updateFramePlacement(model, data, fid)
         t.position[:] = placement.translation
         t.rotation[:] = placement.rotation
         t.J[:] = pin.getFrameJacobian(model, data, fid, _WORLD_ALIGNED)
-        t.Jdot_qdot[:] = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD_ALIGNED).vector
         return t

@@ -34,6 +34,8 @@ the sampling can support.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -76,8 +78,8 @@ class MomentumObserver:
                 f"observer gains too high for dt = {dt} s: K_o·dt must be < 1, got max {np.max(gains * dt):.3g}"
             )
         self.model = model
-        self.gains = gains
         self.dt = float(dt)
+        self._gains = gains
         self._pin_model = model.pinocchio_model
         self._data = self._pin_model.createData()
         self._r = np.zeros(n)
@@ -85,6 +87,21 @@ class MomentumObserver:
         self._n_prev = np.zeros(n)
         self._seeded = False
         self.updates = 0
+        self._decay_dt = self.dt
+        self._nominal_decay = np.exp(-self.gains * self.dt)
+
+    def _decay(self, h: float) -> np.ndarray:
+        return np.exp(-self.gains * h)
+
+    @property
+    def gains(self) -> np.ndarray:
+        """Observer gains K_o per joint [1/s]."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, value: np.ndarray) -> None:
+        self._gains = np.array(value, dtype=float)
+        self._nominal_decay = np.exp(-self._gains * self.dt)
 
     @property
     def residual(self) -> np.ndarray:
@@ -110,7 +127,15 @@ class MomentumObserver:
         n_term = g - C.T @ dq  # eq. (2): n(q, q̇) = g(q) − C(q, q̇)ᵀ q̇
         return p, n_term
 
-    def update(self, q: np.ndarray, dq: np.ndarray, tau_applied: np.ndarray, dt: float | None = None) -> np.ndarray:
+    def update(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        tau_applied: np.ndarray,
+        dt: float | None = None,
+        *,
+        check: bool = True,
+    ) -> np.ndarray:
         """Advance the observer by one sample.
 
         Parameters
@@ -122,6 +147,8 @@ class MomentumObserver:
             this sample, gravity compensation included [Nm].
         dt : float, optional
             Time since the previous sample [s]; default the nominal ``dt``.
+        check : bool
+            Validate the vectors (a caller that already did passes False).
 
         Returns
         -------
@@ -134,17 +161,20 @@ class MomentumObserver:
             On a wrong shape, a non-finite value or a non-positive ``dt``
             (the observer state is left unchanged).
         """
-        q = self.model.check_vector(q, "q")
-        dq = self.model.check_vector(dq, "dq")
-        tau = self.model.check_vector(tau_applied, "tau_applied")
+        if check:
+            q = self.model.check_vector(q, "q")
+            dq = self.model.check_vector(dq, "dq")
+            tau = self.model.check_vector(tau_applied, "tau_applied")
+        else:
+            tau = tau_applied
         h = self.dt if dt is None else float(dt)
-        if not (np.isfinite(h) and h > 0):
+        if not (math.isfinite(h) and h > 0):
             raise ValueError(f"observer dt must be positive, got {dt}")
         p, n_term = self._momentum_and_n(q, dq)
         if self._seeded:
             # Mean external torque over the step: Δp − ∫τ + ∫n, with n by the trapezoidal rule.
             tau_ext_mean = (p - self._p_prev) / h - tau + 0.5 * (self._n_prev + n_term)
-            decay = np.exp(-self.gains * h)
+            decay = self._nominal_decay if abs(h - self._decay_dt) < 1e-12 else self._decay(h)
             self._r = decay * self._r + (1.0 - decay) * tau_ext_mean
         else:
             self._r[:] = 0.0  # p(0) is seeded from this sample

@@ -55,8 +55,9 @@ singularities the smallest eigenvalue is about 0.1, so the laws are exact there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import eigenpy  # Pinocchio's own Eigen bindings: small decompositions ~5× faster than numpy.linalg
 import numpy as np
 
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
@@ -93,7 +94,7 @@ def unit_direction(direction: np.ndarray) -> np.ndarray:
         raise ValueError(f"direction must have shape (3,), got {d.shape}")
     if not np.isfinite(d).all():
         raise ValueError(f"direction is not finite: {d.tolist()}")
-    norm = float(np.linalg.norm(d))
+    norm = float(np.sqrt(d @ d))
     if norm < 1e-9:
         raise ValueError(f"direction is zero: {d.tolist()}")
     return d / norm
@@ -122,8 +123,12 @@ def direction_basis(direction: np.ndarray) -> np.ndarray:
     axis = np.zeros(3)
     axis[(k + 1) % 3] = 1.0
     u = axis - (axis @ d) * d
-    u /= np.linalg.norm(u)
-    return np.vstack([d, u, np.cross(d, u)])
+    u /= np.sqrt(u @ u)
+    basis = np.empty((3, 3))
+    basis[0] = d
+    basis[1] = u
+    basis[2] = (d[1] * u[2] - d[2] * u[1], d[2] * u[0] - d[0] * u[2], d[0] * u[1] - d[1] * u[0])  # d̂ × u
+    return basis
 
 
 def basis_axis_names(direction: np.ndarray) -> tuple[str, str, str]:
@@ -155,7 +160,8 @@ def damped_inverse_spd(A: np.ndarray, epsilon: float = SINGULARITY_EPSILON) -> t
     min_eigenvalue : float
         Smallest eigenvalue of A (conditioning report; < ε means damped).
     """
-    eigenvalues, vectors = np.linalg.eigh(A)
+    solver = eigenpy.SelfAdjointEigenSolver(A)
+    eigenvalues, vectors = solver.eigenvalues(), solver.eigenvectors()
     if eigenvalues[0] >= epsilon:
         inv_values = 1.0 / eigenvalues
     else:
@@ -188,10 +194,10 @@ class TaskSplit:
         Collision inertia Ω_c (4) [kg].
     Omega_R : (5, 5) array
         Ω_R (8).
-    N_dyn : (n, n) array
-        Dynamically-consistent null-space projector of J_R (7).
     min_eigenvalue_R : float
         Smallest eigenvalue of J_R M⁻¹ J_Rᵀ (conditioning; below ε it was damped).
+    epsilon : float
+        Damping threshold used.
     """
 
     basis: np.ndarray
@@ -201,8 +207,10 @@ class TaskSplit:
     A: np.ndarray
     Omega_c: float
     Omega_R: np.ndarray
-    N_dyn: np.ndarray
     min_eigenvalue_R: float
+    epsilon: float = SINGULARITY_EPSILON
+    _n_dyn: np.ndarray | None = field(default=None, repr=False)
+    _lambda: tuple[np.ndarray, float] | None = field(default=None, repr=False)
 
     @property
     def J_c(self) -> np.ndarray:
@@ -211,6 +219,27 @@ class TaskSplit:
     @property
     def J_R(self) -> np.ndarray:
         return self.J[1:]
+
+    @property
+    def N_dyn(self) -> np.ndarray:
+        """Dynamically-consistent null-space projector of J_R (7), (n, n), computed on first use."""
+        if self._n_dyn is None:
+            n = self.J.shape[1]
+            self._n_dyn = np.eye(n) - self.J[1:].T @ self.Omega_R @ self.JMinv[1:]  # (7): I − J_Rᵀ Ω_R J_R M⁻¹
+        return self._n_dyn
+
+    @property
+    def Lambda(self) -> np.ndarray:
+        """Λ = (J M⁻¹ Jᵀ)⁻¹ of the whole six-row task, damped near singularity; computed on first use."""
+        if self._lambda is None:
+            self._lambda = damped_inverse_spd(self.A, self.epsilon)
+        return self._lambda[0]
+
+    @property
+    def min_eigenvalue(self) -> float:
+        """Smallest eigenvalue of J M⁻¹ Jᵀ (the whole task)."""
+        self.Lambda  # noqa: B018 - computes and caches it
+        return self._lambda[1]
 
 
 def split_task(
@@ -243,16 +272,19 @@ def split_task(
     jdqd[3:] = terms.Jdot_qdot[3:]
     JMinv = J @ terms.M_inv
     A = JMinv @ J.T
-    J_R = J[1:]
     Omega_c = _damped_reciprocal(float(A[0, 0]), epsilon)  # (4)
     Omega_R, min_eig = damped_inverse_spd(A[1:, 1:], epsilon)  # (8)
-    N_dyn = np.eye(terms.n) - J_R.T @ Omega_R @ JMinv[1:]  # (7): I − J_Rᵀ Ω_R J_R M⁻¹
-    return TaskSplit(basis, J, jdqd, JMinv, A, Omega_c, Omega_R, N_dyn, min_eig)
+    return TaskSplit(basis, J, jdqd, JMinv, A, Omega_c, Omega_R, min_eig, epsilon)
 
 
 def projected_torque(split: TaskSplit, a_des: float) -> np.ndarray:
-    """Eq. (6): τ = N_dyn J_cᵀ Ω_c a_des."""
-    return split.N_dyn @ split.J_c * (split.Omega_c * a_des)
+    """Eq. (6): τ = N_dyn J_cᵀ Ω_c a_des.
+
+    With (7), N_dyn J_cᵀ = J_cᵀ − J_Rᵀ Ω_R (J_R M⁻¹ J_cᵀ), and J_R M⁻¹ J_cᵀ is a column of A
+    already at hand: the same product without forming the n×n projector.
+    """
+    n_dyn_jc = split.J[0] - split.J[1:].T @ (split.Omega_R @ split.A[1:, 0])  # N_dyn J_cᵀ, (6)–(7)
+    return n_dyn_jc * (split.Omega_c * a_des)
 
 
 def unprojected_torque(split: TaskSplit, a_des: float) -> np.ndarray:
@@ -265,7 +297,6 @@ def projected_exact_torque(
     velocity_torque: np.ndarray,
     a_des: float,
     constrained_accel: np.ndarray | None = None,
-    epsilon: float = SINGULARITY_EPSILON,
 ) -> np.ndarray:
     """Our extension: τ = C q̇ + J_taskᵀ Λ (ẍ_des − J̇_task q̇), ẍ_des = [a_des; a_R].
 
@@ -285,8 +316,7 @@ def projected_exact_torque(
     x_des[0] = a_des
     if constrained_accel is not None:
         x_des[1:] = constrained_accel
-    Lambda, _ = damped_inverse_spd(split.A, epsilon)
-    return velocity_torque + split.J.T @ (Lambda @ (x_des - split.Jdot_qdot))
+    return velocity_torque + split.J.T @ (split.Lambda @ (x_des - split.Jdot_qdot))
 
 
 def stop_torque(
@@ -321,6 +351,10 @@ def reaction_torque_from_terms(
     and must have been computed at the current state.
     """
     if strategy in TASK_STRATEGIES:
+        try:
+            a_des = float(a_des)
+        except (TypeError, ValueError):
+            raise ValueError(f"a_des must be a finite number, got {a_des!r}") from None
         if not np.isfinite(a_des):
             raise ValueError(f"a_des must be finite, got {a_des}")
         split = split_task(terms, unit_direction(direction), basis, epsilon)
@@ -328,7 +362,7 @@ def reaction_torque_from_terms(
             return projected_torque(split, a_des)
         if strategy == "unprojected":
             return unprojected_torque(split, a_des)
-        return projected_exact_torque(split, terms.c, a_des, constrained_accel, epsilon)
+        return projected_exact_torque(split, terms.c, a_des, constrained_accel)
     if strategy == "reflex":
         if residual is None:
             raise ValueError("strategy 'reflex' needs the observer residual r")

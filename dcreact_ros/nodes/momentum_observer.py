@@ -163,7 +163,7 @@ class MomentumObserverNode(Node):
             )
             dt = None
         q, dq, tau = arrays["position"], arrays["velocity"], arrays["effort"]
-        r = self.observer.update(q, dq, tau, dt)
+        r = self.observer.update(q, dq, tau, dt, check=False)  # the reader validated them
         self._last_stamp_ns = stamp_ns
         self._publish(msg, q, r)
 

@@ -432,7 +432,7 @@ class ReactionControllerNode(Node):
         if self._pending_cause is not None:
             self._start_reaction(q, self._pending_cause)
             self._pending_cause = None
-        tau = self.controller.update(t, q, dq, self._residual)
+        tau = self.controller.update(t, q, dq, self._residual, check=False)  # the reader validated them
         self._after_update(t)
         if tau is None:
             self._last_command = None
