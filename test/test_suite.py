@@ -121,9 +121,9 @@ def test_push_is_detected_and_the_reaction_moves_away(ros: RosHarness, model: Ro
         if s.stamp_ns * 1e-9 > 0.2 and np.abs(s.effort - probe.states[0].effort).max() > 0
     )
     ros.spin_until(lambda: probe.controller_states[-1] == "REACTION", 10.0, "REACTION")
-    end = probe.sim_time + 0.05
-    ros.spin_until(lambda: probe.sim_time >= end, 30.0, "50 ms of reaction")
-    probe.push("lwr_flange", (0.0, 0.0, 0.0))  # the hand lets go
+    # The hand lets go as the arm reacts: a brief collision. (Held on for long, 40 N at the flange
+    # would spin the light link-side wrist past its speed limit by itself, and lwr_sim would stop it.)
+    probe.push("lwr_flange", (0.0, 0.0, 0.0))
     ros.spin_until(lambda: "POST_REACTION" in probe.controller_states, 60.0, "POST_REACTION")
     detection_ns, joints, _ = probe.events[0]
     delay = (detection_ns - push_start) * 1e-9
