@@ -34,6 +34,7 @@ lwr_sim:
     fault_corrupt_std: 0.1
     fault_corrupt_burst_steps: 1
     fault_reorder_probability: 0.0
+    realtime_priority: 0        # SCHED_FIFO priority of its threads (needs root); 0 = default scheduling
     diagnostics_rate_hz: 1.0    # [Hz, wall time]
 
 # Momentum observer (paper eq. 2): r ≈ τ_ext, and the flange wrench.
@@ -92,6 +93,7 @@ reaction_controller:
     observer_timeout_s: 0.5     # FAULT without residuals, once seen [s, wall]
     require_observer: true
     require_monitor: true
+    realtime_priority: 0        # SCHED_FIFO priority of its threads (needs root); 0 = default scheduling
     diagnostics_rate_hz: 2.0
 
 # rosbag2 recorder (MCAP storage, raw serialized subscriptions).

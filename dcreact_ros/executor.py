@@ -48,9 +48,13 @@ class WaitSetExecutor(Executor):
         self._key: tuple[int, ...] | None = None
         self._wait_set: Any = None
         self._entities: dict[str, list[Any]] = {}
+        self._by_pointer: dict[str, dict[int, Any]] = {}
+        self._held: ExitStack | None = None
+        self._dirty = True
         self.wakeups = 0
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
+        self._release()
         done = super().shutdown(timeout_sec)
         if self._sigint_gc is not None:
             self._sigint_gc.destroy()
@@ -68,6 +72,7 @@ class WaitSetExecutor(Executor):
         return tuple(key)
 
     def _rebuild(self, nodes: list[Any]) -> None:
+        self._release()
         entities: dict[str, list[Any]] = {
             k: [] for k in ("subs", "timers", "services", "clients", "guards", "waitables")
         }
@@ -95,81 +100,100 @@ class WaitSetExecutor(Executor):
             counts[3] += extra.num_clients
             counts[4] += extra.num_services
             counts[5] += extra.num_events
+        # The handles stay entered (kept alive) while this set of entities is cached: entering
+        # some thirty context managers on every wake-up was most of a spin's cost.
+        stack = ExitStack()
+        for kind in ("subs", "timers", "services", "clients", "guards"):
+            for entity in entities[kind]:
+                stack.enter_context(entity.handle)
+        for waitable in entities["waitables"]:
+            stack.enter_context(waitable)
+        stack.enter_context(self._context.handle)
+        self._held = stack
         self._wait_set = _rclpy.WaitSet(*counts, self._context.handle)
         self._entities = entities
+        self._by_pointer = {
+            kind: {entity.handle.pointer: entity for entity in entities[kind]}
+            for kind in ("subs", "timers", "services", "clients", "guards")
+        }
+
+    def _release(self) -> None:
+        if self._held is not None:
+            self._held.close()
+            self._held = None
 
     # ------------------------------------------------------------------ spinning
     def spin_once(self, timeout_sec: float | None = None) -> None:
-        nodes = self.get_nodes()
-        key = self._current_key(nodes)
-        if key != self._key:
-            self._rebuild(nodes)
-            self._key = key
+        if self._dirty:
+            # Nodes wake the executor (its guard condition) whenever they create an entity, so the
+            # cached set is checked only then, not on every wake-up.
+            self._dirty = False
+            nodes = self.get_nodes()
+            key = self._current_key(nodes)
+            if key != self._key:
+                self._rebuild(nodes)
+                self._key = key
         e = self._entities
         wait_set = self._wait_set
-        with ExitStack() as stack:
-            for kind in ("subs", "timers", "services", "clients", "guards"):
-                for entity in e[kind]:
-                    stack.enter_context(entity.handle)
-            for waitable in e["waitables"]:
-                stack.enter_context(waitable)
-            stack.enter_context(self._context.handle)
-            wait_set.clear_entities()
-            for sub in e["subs"]:
-                wait_set.add_subscription(sub.handle)
-            for tmr in e["timers"]:
-                wait_set.add_timer(tmr.handle)
-            for srv in e["services"]:
-                wait_set.add_service(srv.handle)
-            for cli in e["clients"]:
-                wait_set.add_client(cli.handle)
-            for gc in e["guards"]:
-                wait_set.add_guard_condition(gc.handle)
-            for waitable in e["waitables"]:
-                waitable.add_to_wait_set(wait_set)
-            wait_set.wait(timeout_sec_to_nsec(timeout_sec))
-            if self._is_shutdown:
-                raise ShutdownException()
-            if not self._context.ok():
-                raise ExternalShutdownException()
-            self.wakeups += 1
-            ready_waitables = [w for w in e["waitables"] if w.is_ready(wait_set)]
-            timers_ready = set(wait_set.get_ready_entities("timer"))
-            subs_ready = set(wait_set.get_ready_entities("subscription"))
-            services_ready = set(wait_set.get_ready_entities("service"))
-            clients_ready = set(wait_set.get_ready_entities("client"))
-            guards_ready = set(wait_set.get_ready_entities("guard_condition"))
-            data = [(w, w.take_data()) for w in ready_waitables]
-            for tmr in e["timers"]:
-                if tmr.handle.pointer in timers_ready and tmr.handle.is_timer_ready():
-                    tmr.handle.call_timer()
-                    _run(tmr.callback())
-            for sub in e["subs"]:
-                if sub.handle.pointer in subs_ready:
-                    self._drain(sub)
-            for srv in e["services"]:
-                if srv.handle.pointer in services_ready:
-                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
-                    if header is not None:
-                        response = srv.callback(request, srv.srv_type.Response())
-                        srv.send_response(response, header)
-            for cli in e["clients"]:
-                if cli.handle.pointer in clients_ready:
-                    header, response = cli.handle.take_response(cli.srv_type.Response)
-                    if header is not None:
-                        try:
-                            future = cli.get_pending_request(header.request_id.sequence_number)
-                        except KeyError:
-                            continue  # the request was cancelled
-                        future._set_executor(self)
-                        future.set_result(response)
-            for gc in e["guards"]:
-                if gc.handle.pointer in guards_ready and gc.callback is not None:
-                    _run(gc.callback())
-            for waitable, taken in data:
-                for future in waitable._futures:
+        wait_set.clear_entities()
+        for sub in e["subs"]:
+            wait_set.add_subscription(sub.handle)
+        for tmr in e["timers"]:
+            wait_set.add_timer(tmr.handle)
+        for srv in e["services"]:
+            wait_set.add_service(srv.handle)
+        for cli in e["clients"]:
+            wait_set.add_client(cli.handle)
+        for gc in e["guards"]:
+            wait_set.add_guard_condition(gc.handle)
+        for waitable in e["waitables"]:
+            waitable.add_to_wait_set(wait_set)
+        wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        if self._is_shutdown:
+            raise ShutdownException()
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        self.wakeups += 1
+        by_pointer = self._by_pointer
+        data = [(w, w.take_data()) for w in e["waitables"] if w.is_ready(wait_set)]
+        guards_ready = wait_set.get_ready_entities("guard_condition")
+        if self._guard.handle.pointer in guards_ready:
+            self._dirty = True
+        for pointer in wait_set.get_ready_entities("timer") if e["timers"] else ():
+            tmr = by_pointer["timers"].get(pointer)
+            if tmr is not None and tmr.handle.is_timer_ready():
+                tmr.handle.call_timer()
+                _run(tmr.callback())
+        for pointer in wait_set.get_ready_entities("subscription"):
+            sub = by_pointer["subs"].get(pointer)
+            if sub is not None:
+                self._drain(sub)
+        for pointer in wait_set.get_ready_entities("service") if e["services"] else ():
+            srv = by_pointer["services"].get(pointer)
+            if srv is not None:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                if header is not None:
+                    response = srv.callback(request, srv.srv_type.Response())
+                    srv.send_response(response, header)
+        for pointer in wait_set.get_ready_entities("client") if e["clients"] else ():
+            cli = by_pointer["clients"].get(pointer)
+            if cli is not None:
+                header, response = cli.handle.take_response(cli.srv_type.Response)
+                if header is not None:
+                    try:
+                        future = cli.get_pending_request(header.request_id.sequence_number)
+                    except KeyError:
+                        continue  # the request was cancelled
                     future._set_executor(self)
-                _run(waitable.execute(taken))
+                    future.set_result(response)
+        for pointer in guards_ready:
+            gc = by_pointer["guards"].get(pointer)
+            if gc is not None and gc.callback is not None:
+                _run(gc.callback())
+        for waitable, taken in data:
+            for future in waitable._futures:
+                future._set_executor(self)
+            _run(waitable.execute(taken))
 
     @staticmethod
     def _drain(sub: Subscription) -> None:
@@ -185,3 +209,14 @@ class WaitSetExecutor(Executor):
 
     def spin_once_until_future_complete(self, future: Any, timeout_sec: float | None = None) -> None:
         self.spin_once(timeout_sec)
+
+    def add_node(self, node: Any) -> bool:
+        self._dirty = True
+        return super().add_node(node)
+
+    def remove_node(self, node: Any) -> None:
+        # Let go of the node's handles before rclpy destroys them.
+        self._release()
+        self._key = None
+        self._dirty = True
+        super().remove_node(node)

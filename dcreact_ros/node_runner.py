@@ -15,7 +15,7 @@ from rclpy.node import Node
 
 from dcreact_ros.params import ParameterError
 
-__all__ = ["EXIT_BAD_PARAMETER", "run_node"]
+__all__ = ["EXIT_BAD_PARAMETER", "apply_realtime_priority", "run_node"]
 
 EXIT_BAD_PARAMETER = 2
 
@@ -44,6 +44,35 @@ def make_executor(kind: str | None = None) -> Executor:
     if kind == "single":
         return SingleThreadedExecutor()
     raise ValueError(f"DCREACT_EXECUTOR must be one of {EXECUTORS}, got {kind!r}")
+
+
+def apply_realtime_priority(priority: int) -> str:
+    """Put every thread of this process (DDS's included) under SCHED_FIFO at ``priority``.
+
+    This is what a 1 kHz robot link wants on a shared machine: the loop's threads pre-empt the
+    rest, so a busy recorder or analysis cannot make the controller miss its step. It needs
+    CAP_SYS_NICE (root, or an rtprio limit); without it nothing changes and the reason is
+    returned. ``priority`` 0 leaves the scheduling alone.
+
+    Returns
+    -------
+    str
+        What was done, for the log.
+    """
+    import os
+
+    if priority <= 0:
+        return "default scheduling"
+    try:
+        threads = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        threads = [0]
+    try:
+        for tid in threads:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {priority} refused ({exc}); default scheduling"
+    return f"SCHED_FIFO priority {priority} on {len(threads)} threads"
 
 
 def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
@@ -75,6 +104,9 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
         except ParameterError as exc:
             print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
+        priority = node.get_parameter("realtime_priority").value if node.has_parameter("realtime_priority") else 0
+        if priority:
+            node.get_logger().info(apply_realtime_priority(int(priority)))
         executor = make_executor()
         executor.add_node(node)
         try:

@@ -8,6 +8,7 @@ can report it (log, diagnostics) instead of crashing.
 from __future__ import annotations
 
 import array
+import math
 from collections import Counter
 from collections.abc import Sequence
 
@@ -16,6 +17,8 @@ from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+
+from dcreact_ros.cdr import CdrError, JointStateCodec, decode_joint_state
 
 __all__ = [
     "CONTROL_QOS",
@@ -132,6 +135,7 @@ class JointStateReader:
         self.rejects = RejectCounter()
         self.last_reason = ""
         self._cached_names: tuple[str, ...] | None = None
+        self._known_names: tuple[bytes, tuple[str, ...]] | None = None
         self._cached_order: np.ndarray | object | None = _INVALID
 
     def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
@@ -165,6 +169,41 @@ class JointStateReader:
             out[field] = values
         return out
 
+    def read_raw(self, data: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
+        """Like :meth:`read`, for a serialized JointState (a raw subscription's bytes).
+
+        Returns
+        -------
+        (stamp_ns, fields) or None
+            The header stamp [ns] and the required fields in model order; ``None`` (counted)
+            when the bytes are malformed or the message invalid.
+        """
+        try:
+            msg = decode_joint_state(data, self._known_names)
+        except CdrError:
+            return self._reject("malformed")
+        names = msg.names
+        if self._known_names is None or msg.name_block != self._known_names[0]:
+            self._known_names = (msg.name_block, names)
+        if len(names) < self.n:
+            return self._reject("missing_joints")
+        if not self.allow_extra and len(names) > self.n:
+            return self._reject("extra_joints")
+        order = self._order(names)
+        if order is _INVALID:
+            return self._reject("unknown_or_duplicate_names")
+        out: dict[str, np.ndarray] = {}
+        for field in self.required:
+            values = getattr(msg, field)
+            if len(values) != len(names):
+                return self._reject(f"{field}_length")
+            if order is not None:
+                values = values[order]
+            if not math.isfinite(float(values @ values)):
+                return self._reject(f"{field}_not_finite")
+            out[field] = values
+        return msg.stamp_ns, out
+
     def _reject(self, reason: str) -> None:
         self.rejects[reason] += 1
         self.last_reason = reason
@@ -187,12 +226,27 @@ def _message_order(names: tuple[str, ...], joint_names: tuple[str, ...]) -> np.n
 
 
 class JointStateWriter:
-    """Fills one reusable ``JointState`` with the robot's joint names and arrays."""
+    """Fills one reusable ``JointState`` with the robot's joint names and arrays, or serializes one.
+
+    :meth:`serialize` gives the CDR bytes directly (for ``publisher.publish(bytes)``), which
+    skips building a Python message on the 1 kHz paths.
+    """
 
     def __init__(self, joint_names: Sequence[str], frame_id: str = "") -> None:
         self.msg = JointState()
         self.msg.name = list(joint_names)
         self.msg.header.frame_id = frame_id
+        self.codec = JointStateCodec(joint_names, frame_id)
+
+    def serialize(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> bytes:
+        """The serialized JointState [CDR], for a raw publish."""
+        return self.codec.encode(stamp_ns, position, velocity, effort)
 
     def fill(
         self,

@@ -69,6 +69,8 @@ NODE_NAME = "lwr_sim"
 WRENCH_FRAME = "lwr_link_0"
 #: Wall-clock period of the start-up re-publication of state 0 [s].
 STARTUP_REPUBLISH_S = 0.1
+#: Loop-latency samples kept for the statistics on /diagnostics.
+LATENCY_SAMPLES = 1 << 17
 
 PARAMETERS: list[Param] = [
     Param(
@@ -192,6 +194,15 @@ PARAMETERS: list[Param] = [
         max=1.0,
     ),
     Param(
+        "realtime_priority",
+        0,
+        "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
+        "loop pre-empts everything else on the machine; 0 = default scheduling",
+        min=0,
+        max=99,
+        read_only=True,
+    ),
+    Param(
         "diagnostics_rate_hz",
         1.0,
         "rate of the /diagnostics status [Hz, wall time]",
@@ -263,6 +274,11 @@ class LwrSimNode(Node):
         self.missed = 0
         self.watchdog_trips = 0
         self.safety_stops = 0
+        # Loop latency samples (publish of a state → arrival of its command) [ns], the newest LATENCY_SAMPLES.
+        self._latencies_ns = np.zeros(LATENCY_SAMPLES, dtype=np.int64)
+        self._latency_count = 0
+        self._latency_stamp_ns: int | None = None
+        self._latency_sent_ns = 0
         self._safety_stop_ns: int | None = None
         self.numerical_resets = 0
 
@@ -405,6 +421,13 @@ class LwrSimNode(Node):
         if tau is None:
             return
         stamp = stamp_to_ns(msg.header.stamp)
+        if stamp == self._latency_stamp_ns:
+            # State published → its command received: the loop latency a 1 kHz link must stay under.
+            self._latencies_ns[self._latency_count % self._latencies_ns.size] = time.perf_counter_ns() - (
+                self._latency_sent_ns
+            )
+            self._latency_count += 1
+            self._latency_stamp_ns = None
         if self._lockstep:
             if self._expected_ns is None or stamp != self._expected_ns:
                 self._reject("stale", f"stamp {stamp * 1e-9:.6f} s, waiting for {self._expected_label()}")
@@ -575,6 +598,8 @@ class LwrSimNode(Node):
         if published is not None:
             self._last_published_ns = max(self._last_published_ns, published)
             self._expected_ns = published
+            self._latency_stamp_ns = published
+            self._latency_sent_ns = time.perf_counter_ns()
         if self._timeout_timer is not None:
             self._timeout_timer.reset()
             self._timeout_armed = False
@@ -631,6 +656,7 @@ class LwrSimNode(Node):
             "wrench_rejected": str(self.wrench_rejects.total),
             "realtime_factor": f"{sim / wall:.3f}" if self._started and wall > 0 else "0",
             "numerical_resets": str(self.numerical_resets),
+            **self._latency_values(),
         }
         for reason, count in sorted(self.rejects.items()):
             values[f"rejected_{reason}"] = str(count)
@@ -639,6 +665,17 @@ class LwrSimNode(Node):
         for kind, count in sorted(self._faults.counts.items()):
             values[f"fault_{kind}"] = str(count)
         return values
+
+    def _latency_values(self) -> dict[str, str]:
+        count = min(self._latency_count, self._latencies_ns.size)
+        if count == 0:
+            return {"latency_samples": "0"}
+        samples = self._latencies_ns[:count] * 1e-3
+        return {
+            "latency_samples": str(self._latency_count),
+            "latency_us_median": f"{np.median(samples):.1f}",
+            "latency_us_p99": f"{np.percentile(samples, 99):.1f}",
+        }
 
     def publish_diagnostics(self) -> None:
         values = self.diagnostics_values()

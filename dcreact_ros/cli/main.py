@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: Sub-command modules, in the order ``dcreact --help`` lists them.
-COMMAND_MODULES = ("run", "analyze", "bag", "info")
+COMMAND_MODULES = ("run", "analyze", "bench", "bag", "info")
 
 
 class CliError(Exception):

@@ -37,6 +37,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--a-des0", type=float, default=None, help="a_des0 of every run [m/s²]")
     parser.add_argument("--duration", type=float, default=None, help="simulated time of every run [s]")
     parser.add_argument("--realtime", action="store_true", help="run lwr_sim in realtime mode instead of lockstep")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of lwr_sim and the controller (1-99, needs root); 0 = default scheduling",
+    )
     parser.set_defaults(func=run)
 
 
@@ -52,7 +58,10 @@ def run(args: argparse.Namespace) -> int:
         a_des0=args.a_des0,
         duration_s=args.duration,
         realtime=args.realtime,
+        realtime_priority=args.rt_priority,
     )
+    if not 0 <= args.rt_priority <= 99:
+        raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")
     out = args.out or Path("out") / args.scenario
     try:
         planned = plan_runs(args.scenario, out, options)

@@ -244,6 +244,15 @@ PARAMETERS = [
     ),
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
     Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
+    Param(
+        "realtime_priority",
+        0,
+        "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
+        "loop pre-empts everything else on the machine; 0 = default scheduling",
+        min=0,
+        max=99,
+        read_only=True,
+    ),
     Param("diagnostics_rate_hz", 2.0, "rate of the /diagnostics status [Hz, wall time]", min=0.1, max=100.0),
 ]
 
@@ -317,6 +326,8 @@ class ReactionControllerNode(Node):
         self.params.on_change(self._on_params)
         self.reader = JointStateReader(self.model.joint_names, required=("position", "velocity"))
         self.rejects: RejectCounter = self.reader.rejects
+        # Residuals are read by joint name too (in any order), like the monitor reads them.
+        self._residual_reader = JointStateReader(self.model.joint_names, required=("effort",))
         self.commands = 0
         self.ignored_triggers = 0
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -429,10 +440,17 @@ class ReactionControllerNode(Node):
         if not self._scheduled_done and 0.0 <= trigger_at <= t + 1e-12:
             self._scheduled_done = True
             self._request("scheduled")
-        if self._pending_cause is not None:
-            self._start_reaction(q, self._pending_cause)
-            self._pending_cause = None
-        tau = self.controller.update(t, q, dq, self._residual, check=False)  # the reader validated them
+        try:
+            if self._pending_cause is not None:
+                cause, self._pending_cause = self._pending_cause, None
+                self._start_reaction(q, cause)
+            tau = self.controller.update(t, q, dq, self._residual, check=False)  # the reader validated them
+        except ValueError as exc:
+            # A state the reader accepts (finite) may still be one the law cannot handle (e.g. |q̇| ~ 1e308
+            # overflows it): no torque can be trusted, so go to the safe state instead of letting it escape.
+            self.rejects["state_not_usable"] += 1
+            self._fault(f"control law failed at the state stamped {stamp_ns} ns: {exc}")
+            tau = None
         self._after_update(t)
         if tau is None:
             self._last_command = None
@@ -463,7 +481,7 @@ class ReactionControllerNode(Node):
             return self._direction_topic
         vector = np.asarray(self.params["direction"])
         if np.any(vector):
-            return vector, self.params["direction_frame"]
+            return vector / np.max(np.abs(vector)), self.params["direction_frame"]  # (see _on_direction)
         return None
 
     def _after_update(self, t: float) -> None:
@@ -496,13 +514,17 @@ class ReactionControllerNode(Node):
             self.get_logger().info(f"REACTION: {json.dumps(info)}")
 
     def _on_residual(self, msg: JointState) -> None:
-        if len(msg.effort) != self.model.n or not np.isfinite(msg.effort).all():
+        arrays = self._residual_reader.read(msg)
+        if arrays is None:
             self.rejects["residual_invalid"] += 1
+            self.get_logger().warning(
+                f"rejected a residual ({self._residual_reader.last_reason})", throttle_duration_sec=1.0
+            )
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
         if self._residual_stamp_ns is not None and stamp_ns <= self._residual_stamp_ns:
             return
-        self._residual = np.array(msg.effort, dtype=float)
+        self._residual = np.array(arrays["effort"], dtype=float)
         self._residual_stamp_ns = stamp_ns
         # Progress: caught up with the states, or still behind but moving (restart the clock).
         caught_up = self._last_stamp_ns is None or stamp_ns >= self._last_stamp_ns
@@ -546,7 +568,9 @@ class ReactionControllerNode(Node):
                 f"refused /reaction/direction: unknown frame {frame!r}", throttle_duration_sec=1.0
             )
             return
-        self._direction_topic = (vector / np.linalg.norm(vector), frame)
+        # Scaled by its largest entry before normalising: |v|² of a finite v near 1e308 overflows to inf,
+        # and v / inf would be the zero vector, which the reaction then cannot use.
+        self._direction_topic = (unit_direction(vector / np.max(np.abs(vector))), frame)
 
     def _on_target(self, msg: PoseStamped) -> None:
         frame = msg.header.frame_id or BASE_FRAME
@@ -568,6 +592,9 @@ class ReactionControllerNode(Node):
         self.controller.reset(0.0 if self._last_stamp_ns is None else self._last_stamp_ns * 1e-9)
         self._pending_cause = None
         self._reported_session = None
+        # A state repeated after the reset must not get the command computed before it (re-sent, it would
+        # undo the reset, and the next command would jump from it past the restarted rate limiter).
+        self._last_command = None
         self._publish_state()
         response.success = True
         response.message = f"{previous.value} -> {self.controller.state.value}"

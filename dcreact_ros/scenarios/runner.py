@@ -57,6 +57,7 @@ class RunOptions:
     a_des0: float | None = None
     duration_s: float | None = None
     realtime: bool = False
+    realtime_priority: int = 0
 
 
 @dataclass
@@ -190,6 +191,10 @@ def _node_parameters(
     sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS})
     if options.realtime:
         sim["mode"] = "realtime"
+    if options.realtime_priority:
+        # The 1 kHz loop itself: the simulator and the controller pre-empt the observer, monitor, recorder.
+        sim["realtime_priority"] = options.realtime_priority
+        params["reaction_controller"]["realtime_priority"] = options.realtime_priority
     for key, value in {**scenario.sim, **spec.sim}.items():
         sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
     controller = params["reaction_controller"]
@@ -253,6 +258,7 @@ class _Follower:
 
     def __init__(self, domain: int) -> None:
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
@@ -275,6 +281,12 @@ class _Follower:
         )
         self.node.create_subscription(String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -301,8 +313,24 @@ class _Follower:
         self._rclpy.try_shutdown(context=self.context)
 
 
-def execute_run(run: PlannedRun, progress: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run one planned run to its end; returns facts about it (exit codes, wall time, domain).
+def rss_mb(pid: int) -> float | None:
+    """Resident set size of a process [MB] (from /proc), or None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_period_s: float = 0.0) -> dict[str, Any]:
+    """Run one planned run to its end; returns facts about it.
+
+    Keys: ``exit_codes``, ``wall_time_s`` (all of it), ``rtf`` (simulated seconds per wall second
+    while running), ``domain_id``, ``controller_states``, ``diagnostics`` (the last /diagnostics
+    status of every node, key/values), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of
+    (wall seconds since the simulator started, resident memory [MB]) samples.
 
     Raises
     ------
@@ -329,12 +357,19 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print) -> dic
             processes["lwr_sim"] = _Process("lwr_sim", params_file, log_dir)
             _wait(follower, processes, lambda: follower.sim_time >= 0.0, 60.0, "lwr_sim to start")
             triggered = False
-            last_report = last_progress = time.monotonic()
-            last_time = follower.sim_time
+            last_report = last_progress = running_since = last_rss = time.monotonic()
+            last_time = first_time = follower.sim_time
+            rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
             while follower.sim_time < duration:
                 follower.spin(0.05)
                 _check_alive(processes)
                 now = time.monotonic()
+                if rss_period_s > 0 and now - last_rss >= rss_period_s:
+                    last_rss = now
+                    for name, process in processes.items():
+                        value = rss_mb(process.proc.pid)
+                        if value is not None:
+                            rss[name].append((now - running_since, value))
                 if scenario.trigger == "topic" and not triggered and follower.sim_time >= scenario.trigger_time_s:
                     follower.trigger()
                     triggered = True
@@ -346,6 +381,9 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print) -> dic
                     last_report = now
                     rate = follower.sim_time / max(now - started, 1e-9)
                     progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
+            rtf = (follower.sim_time - first_time) / max(time.monotonic() - running_since, 1e-9)
+            follower.spin(1.2)  # one more /diagnostics round from every node
+            diagnostics = {name: dict(values) for name, values in follower.diagnostics.items()}
         finally:
             codes = {}
             if "lwr_sim" in processes:
@@ -359,7 +397,17 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print) -> dic
     wall = time.monotonic() - started
     if codes.get("bag_recorder", 0) != 0:
         raise RunError(f"bag_recorder exited with {codes['bag_recorder']}: see {log_dir / 'bag_recorder.log'}")
-    return {"exit_codes": codes, "wall_time_s": wall, "domain_id": domain, "controller_states": controller_states}
+    facts: dict[str, Any] = {
+        "exit_codes": codes,
+        "wall_time_s": wall,
+        "rtf": rtf,
+        "domain_id": domain,
+        "controller_states": controller_states,
+        "diagnostics": diagnostics,
+    }
+    if rss_period_s > 0:
+        facts["rss_mb"] = rss
+    return facts
 
 
 def _wait(

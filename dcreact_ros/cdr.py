@@ -1,0 +1,211 @@
+"""A fast CDR codec for ``sensor_msgs/JointState``, the message of every 1 kHz stream of the suite.
+
+rclpy turns each received message into Python objects (a list of strings, three arrays, a
+header) and back, which costs more than the control law. The suite's nodes instead take and
+publish the serialized bytes (raw subscriptions, ``publish(bytes)``) and convert them here
+with ``struct`` and ``numpy`` directly: ROS 2's XCDR1 little-endian layout, alignment
+relative to the payload after the 4-byte encapsulation header.
+
+Layout of a JointState::
+
+    encapsulation  00 01 00 00          (CDR, little endian)
+    header.stamp   int32 sec, uint32 nanosec
+    header.frame_id  uint32 length (with NUL), bytes, NUL
+    name           uint32 count, then per string: uint32 length (with NUL), bytes, NUL (4-aligned)
+    position, velocity, effort   uint32 count, then doubles (8-aligned)
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["CdrError", "DecodedJointState", "JointStateCodec", "decode_joint_state"]
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+#: Longest string or sequence accepted (a corrupted length must not make us allocate gigabytes).
+_MAX_COUNT = 1 << 16
+
+
+class CdrError(ValueError):
+    """The bytes are not a well-formed serialized JointState."""
+
+
+@dataclass
+class DecodedJointState:
+    """A JointState as arrays (views into the received bytes where possible).
+
+    Attributes
+    ----------
+    stamp_ns : int
+        header.stamp in nanoseconds.
+    names : tuple of str
+        The joint names.
+    position, velocity, effort : (k,) float64 arrays
+        The three sequences (possibly empty).
+    name_block : bytes
+        The serialized ``name`` field, to recognise a repeated name list without decoding it.
+    """
+
+    stamp_ns: int
+    names: tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    name_block: bytes
+
+
+def _align(offset: int, size: int) -> int:
+    return (offset + size - 1) & ~(size - 1)
+
+
+def _read_u32(buf: memoryview, pos: int) -> int:
+    if pos + 4 > len(buf):
+        raise CdrError("truncated")
+    return _U32.unpack_from(buf, pos)[0]
+
+
+def _read_string(buf: memoryview, pos: int, base: int) -> tuple[str, int]:
+    pos = base + _align(pos - base, 4)
+    length = _read_u32(buf, pos)
+    pos += 4
+    if length == 0 or length > _MAX_COUNT or pos + length > len(buf):
+        raise CdrError("bad string length")
+    raw = bytes(buf[pos : pos + length - 1])
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CdrError("string is not UTF-8") from exc
+    return text, pos + length
+
+
+def _read_doubles(buf: memoryview, pos: int, base: int) -> tuple[np.ndarray, int]:
+    pos = base + _align(pos - base, 4)
+    count = _read_u32(buf, pos)
+    pos += 4
+    if count > _MAX_COUNT:
+        raise CdrError("bad sequence length")
+    if count == 0:
+        return np.empty(0), pos
+    pos = base + _align(pos - base, 8)
+    end = pos + 8 * count
+    if end > len(buf):
+        raise CdrError("truncated")
+    return np.frombuffer(buf, dtype="<f8", count=count, offset=pos), end
+
+
+def decode_joint_state(
+    data: bytes | memoryview, known_names: tuple[bytes, tuple[str, ...]] | None = None
+) -> DecodedJointState:
+    """Decode a serialized JointState.
+
+    Parameters
+    ----------
+    data : bytes
+        The serialized message (with its encapsulation header).
+    known_names : (bytes, tuple of str), optional
+        A name block and its decoded names from an earlier message: when the new message
+        carries the same block, its names are not decoded again.
+
+    Raises
+    ------
+    CdrError
+        On anything but a well-formed little-endian CDR JointState.
+    """
+    buf = memoryview(data)
+    if len(buf) < 24 or bytes(buf[:4]) != _ENCAPSULATION:
+        raise CdrError("not a little-endian CDR message")
+    base = 4
+    sec, nanosec = _STAMP.unpack_from(buf, base)
+    if nanosec >= 1_000_000_000:
+        raise CdrError("nanosec out of range")
+    _, pos = _read_string(buf, base + 8, base)  # frame_id
+    pos = base + _align(pos - base, 4)
+    count = _read_u32(buf, pos)
+    if count > _MAX_COUNT:
+        raise CdrError("bad name count")
+    start = pos
+    pos += 4
+    names: tuple[str, ...] | None = None
+    if known_names is not None:
+        block, decoded = known_names
+        if bytes(buf[start : start + len(block)]) == block:
+            names, pos = decoded, start + len(block)
+    if names is None:
+        out = []
+        for _ in range(count):
+            text, pos = _read_string(buf, pos, base)
+            out.append(text)
+        names = tuple(out)
+    name_block = bytes(buf[start:pos])
+    position, pos = _read_doubles(buf, pos, base)
+    velocity, pos = _read_doubles(buf, pos, base)
+    effort, pos = _read_doubles(buf, pos, base)
+    return DecodedJointState(sec * 1_000_000_000 + nanosec, names, position, velocity, effort, name_block)
+
+
+class JointStateCodec:
+    """Encodes JointStates with a fixed frame_id and name list (the prefix is serialized once).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names of every message.
+    frame_id : str
+        header.frame_id.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = "") -> None:
+        self.names = tuple(names)
+        body = bytearray()
+
+        def put_string(text: str) -> None:
+            raw = text.encode("utf-8") + b"\x00"
+            body.extend(b"\x00" * (_align(len(body), 4) - len(body)))
+            body.extend(_U32.pack(len(raw)))
+            body.extend(raw)
+
+        # Payload offsets start after the encapsulation; the stamp occupies payload bytes 0-7.
+        body.extend(b"\x00" * 8)
+        put_string(frame_id)
+        body.extend(b"\x00" * (_align(len(body), 4) - len(body)))
+        name_start = len(body)
+        body.extend(_U32.pack(len(self.names)))
+        for name in self.names:
+            put_string(name)
+        self.name_block = bytes(body[name_start:])
+        self._prefix = bytes(body[8:])  # frame_id and names, after the stamp
+        self._prefix_end = len(body)
+
+    def encode(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> bytes:
+        """Serialized JointState with these arrays (``None`` = empty sequence)."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        parts = [_ENCAPSULATION, _STAMP.pack(sec, nanosec), self._prefix]
+        offset = self._prefix_end
+        for values in (position, velocity, effort):
+            pad = _align(offset, 4) - offset
+            if pad:
+                parts.append(b"\x00" * pad)
+                offset += pad
+            count = 0 if values is None else len(values)
+            parts.append(_U32.pack(count))
+            offset += 4
+            if count:
+                pad = _align(offset, 8) - offset
+                if pad:
+                    parts.append(b"\x00" * pad)
+                    offset += pad
+                parts.append(np.ascontiguousarray(values, dtype="<f8").tobytes())
+                offset += 8 * count
+        return b"".join(parts)

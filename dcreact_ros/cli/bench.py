@@ -1,0 +1,46 @@
+"""``dcreact bench``: performance of the core and of the whole suite, as JSON (see BENCHMARKS.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "bench",
+        help="time the control laws and the observer, and run the full suite in lockstep and at 1 kHz real time",
+    )
+    parser.add_argument("--out", type=Path, default=None, help="write the JSON here (default: print it)")
+    parser.add_argument("--quick", action="store_true", help="a short smoke run (seconds, not minutes)")
+    parser.add_argument("--lockstep-s", type=float, default=None, help="simulated seconds of the lockstep run")
+    parser.add_argument("--realtime-s", type=float, default=None, help="seconds of the 1 kHz realtime run")
+    parser.add_argument("--memory-s", type=float, default=None, help="seconds of the memory-growth run")
+    parser.add_argument("--work-dir", type=Path, default=None, help="where the runs' bags and logs go")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dcreact_ros.bench import BenchConfig, run_bench
+
+    config = BenchConfig.quick() if args.quick else BenchConfig()
+    for name in ("lockstep_s", "realtime_s", "memory_s"):
+        value = getattr(args, name)
+        if value is not None:
+            from dcreact_ros.cli.main import CliError
+
+            if not value > 0:
+                raise CliError(f"--{name.replace('_', '-')} must be positive, got {value}")
+            setattr(config, name, value)
+    if args.work_dir is not None:
+        config.work_dir = args.work_dir
+    result = run_bench(config, progress=print)
+    text = json.dumps(result, indent=2)
+    if args.out is None:
+        print(text)
+    else:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+        print(f"wrote {args.out}")
+    return 0
