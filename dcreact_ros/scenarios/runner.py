@@ -4,7 +4,7 @@ For every run the runner claims a ROS domain of its own, writes the run's parame
 file, starts the recorder, the observer, the monitor and the controller from their
 installed executables, waits until they see each other, starts ``lwr_sim`` last (it
 does not step before its readers are matched, so the bag misses nothing), follows
-the simulated time on ``/clock`` (publishing ``/reaction/trigger`` for the paper's
+the simulated time (publishing ``/reaction/trigger`` for the paper's
 manual trigger), and stops everything with SIGINT once the run's duration is over.
 """
 
@@ -188,7 +188,8 @@ def _node_parameters(
         defaults = yaml.safe_load(handle)
     params = {name: dict(block["ros__parameters"]) for name, block in defaults.items()}
     sim = params["lwr_sim"]
-    sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS})
+    # The runner follows the simulated time on lwr_sim's status: 10 Hz of it.
+    sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS, "diagnostics_rate_hz": 10.0})
     if options.realtime:
         sim["mode"] = "realtime"
     if options.realtime_priority:
@@ -254,9 +255,13 @@ class _Process:
 
 
 class _Follower:
-    """An rclpy node on the run's domain: follows /clock and /controller/state, sends the manual trigger."""
+    """An rclpy node on the run's domain: follows the simulated time, /controller/state and /diagnostics.
 
-    def __init__(self, domain: int) -> None:
+    The time comes from /clock when ``follow_clock`` (the manual trigger must be sent at a precise
+    time), else from lwr_sim's status on /diagnostics: one stream less for the 1 kHz loop to serve.
+    """
+
+    def __init__(self, domain: int, follow_clock: bool) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -276,9 +281,11 @@ class _Follower:
         self.sim_time = -1.0
         self.states: list[str] = []
         self._empty = Empty
-        self.node.create_subscription(
-            Clock, "/clock", lambda m: setattr(self, "sim_time", stamp_to_ns(m.clock) * 1e-9), CONTROL_QOS
-        )
+        if follow_clock:
+            self.node.create_subscription(
+                Clock, "/clock", lambda m: setattr(self, "sim_time", stamp_to_ns(m.clock) * 1e-9), CONTROL_QOS
+            )
+        self._follow_clock = follow_clock
         self.node.create_subscription(String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
@@ -286,7 +293,10 @@ class _Follower:
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
-            self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+            values = {kv.key: kv.value for kv in status.values}
+            self.diagnostics[status.name] = values
+            if status.name == "lwr_sim" and not self._follow_clock and values.get("started") == "true":
+                self.sim_time = max(self.sim_time, float(values.get("sim_time_s", "-1")))
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -346,7 +356,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
     scenario = run.scenario
     duration = scenario.duration_s
     with claim_domain() as domain:
-        follower = _Follower(domain)
+        follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
         processes: dict[str, _Process] = {}
         started = time.monotonic()
         try:
