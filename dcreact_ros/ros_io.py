@@ -10,7 +10,7 @@ from __future__ import annotations
 import array
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
@@ -148,26 +148,12 @@ class JointStateReader:
 
     def read(self, msg: JointState) -> dict[str, np.ndarray] | None:
         """The required fields as float arrays in model order, or ``None`` (counted) if invalid."""
-        names = msg.name
-        if len(names) < self.n:
-            return self._reject("missing_joints")
-        if not self.allow_extra and len(names) > self.n:
-            return self._reject("extra_joints")
-        order = self._order(names)
-        if order is _INVALID:
-            return self._reject("unknown_or_duplicate_names")
-        out: dict[str, np.ndarray] = {}
-        for field in self.required:
-            raw = getattr(msg, field)
-            if len(raw) != len(names):
-                return self._reject(f"{field}_length")
-            values = np.frombuffer(raw, dtype=float) if isinstance(raw, array.array) else np.asarray(raw, float)
-            if order is not None:
-                values = values[order]
-            if not np.isfinite(values).all():
-                return self._reject(f"{field}_not_finite")
-            out[field] = values
-        return out
+
+        def field(name: str) -> np.ndarray:
+            raw = getattr(msg, name)
+            return np.frombuffer(raw, dtype=float) if isinstance(raw, array.array) else np.asarray(raw, float)
+
+        return self._validate(msg.name, field)
 
     def read_raw(self, data: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
         """Like :meth:`read`, for a serialized JointState (a raw subscription's bytes).
@@ -182,9 +168,13 @@ class JointStateReader:
             msg = decode_joint_state(data, self._known_names)
         except CdrError:
             return self._reject("malformed")
-        names = msg.names
         if self._known_names is None or msg.name_block != self._known_names[0]:
-            self._known_names = (msg.name_block, names)
+            self._known_names = (msg.name_block, msg.names)
+        fields = self._validate(msg.names, lambda name: getattr(msg, name))
+        return None if fields is None else (msg.stamp_ns, fields)
+
+    def _validate(self, names: Sequence[str], field: Callable[[str], np.ndarray]) -> dict[str, np.ndarray] | None:
+        """The checks both readers share: names, lengths, finiteness; the fields in model order."""
         if len(names) < self.n:
             return self._reject("missing_joints")
         if not self.allow_extra and len(names) > self.n:
@@ -193,16 +183,17 @@ class JointStateReader:
         if order is _INVALID:
             return self._reject("unknown_or_duplicate_names")
         out: dict[str, np.ndarray] = {}
-        for field in self.required:
-            values = getattr(msg, field)
+        for name in self.required:
+            values = field(name)
             if len(values) != len(names):
-                return self._reject(f"{field}_length")
+                return self._reject(f"{name}_length")
             if order is not None:
                 values = values[order]
+            # One dot product is non-finite iff an entry is (or beyond 1e154, which no joint value is).
             if not math.isfinite(float(values @ values)):
-                return self._reject(f"{field}_not_finite")
-            out[field] = values
-        return msg.stamp_ns, out
+                return self._reject(f"{name}_not_finite")
+            out[name] = values
+        return out
 
     def _reject(self, reason: str) -> None:
         self.rejects[reason] += 1

@@ -30,33 +30,30 @@ HARDWARE_LIKE: dict[str, Any] = {
     "seed": 7,
 }
 
-#: The paper's light "paper box" of Exp. 2: 0.3 kg of cardboard (a compliant contact, 3 kN/m) on a table,
-#: its top 2.5 cm below the flange at q0_exp.
-PAPER_BOX = [
-    {"type": "table", "size": [0.8, 0.8], "height": 0.2, "position": [-0.6375, 0.2020]},
-    {
-        "type": "box",
-        "size": [0.2, 0.2, 0.1],
-        "position": [-0.6375, 0.2020, 0.25],
-        "mass": 0.3,
-        "friction": 0.6,
-        "stiffness": 3000.0,
-        "damping": 60.0,
-    },
-]
-#: Exp. 3: a cardboard box in the path of a motion in x and z.
-EXP3_BOX = [
-    {"type": "table", "size": [0.8, 0.8], "height": 0.2, "position": [-0.55, 0.2020]},
-    {
-        "type": "box",
-        "size": [0.3, 0.3, 0.1],
-        "position": [-0.50, 0.2020, 0.25],
-        "mass": 0.3,
-        "friction": 0.6,
-        "stiffness": 3000.0,
-        "damping": 60.0,
-    },
-]
+
+def _cardboard_box_on_a_table(
+    box_xy: tuple[float, float], box_size: tuple[float, float, float], table_xy: tuple[float, float]
+) -> list[dict[str, Any]]:
+    """A 0.3 kg cardboard box (a compliant contact: 3 kN/m, 60 N·s/m) on a 0.2 m table, in world axes."""
+    table_height = 0.2
+    return [
+        {"type": "table", "size": [0.8, 0.8], "height": table_height, "position": list(table_xy)},
+        {
+            "type": "box",
+            "size": list(box_size),
+            "position": [box_xy[0], box_xy[1], table_height + box_size[2] / 2],
+            "mass": 0.3,
+            "friction": 0.6,
+            "stiffness": 3000.0,
+            "damping": 60.0,
+        },
+    ]
+
+
+#: The paper's light "paper box" of Exp. 2, its top 2.5 cm below the flange at q0_exp.
+PAPER_BOX = _cardboard_box_on_a_table((-0.6375, 0.2020), (0.2, 0.2, 0.1), (-0.6375, 0.2020))
+#: Exp. 3: a box in the path of a motion in x and z.
+EXP3_BOX = _cardboard_box_on_a_table((-0.50, 0.2020), (0.3, 0.3, 0.1), (-0.55, 0.2020))
 
 
 @dataclass(frozen=True)
