@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
 
-.PHONY: venv test lint format demo clean
+.PHONY: venv test soak lint format demo clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,10 @@ format: venv
 
 test: venv lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The long versions of the reliability tests (10 minutes of noisy free motion, every fault at length).
+soak: venv
+	$(BIN)/python -m pytest -m soak --timeout=3600 $(PYTEST_ARGS)
 
 # The paper's Sec. IV study end to end: three runs of the whole suite, bags, figures, metrics, report.
 demo: venv

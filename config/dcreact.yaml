@@ -11,6 +11,7 @@ lwr_sim:
     velocity_stop_factor: 1.2   # safety stop above 1.2 × the joint speed limits (0 = off)
     min_subscribers: 0          # wait for this many /joint_states readers before starting (e.g. a recorder)
     watchdog_timeout_s: 0.005   # simulated time without a valid command before the brakes-like hold [s]
+    pause_at_s: -1.0            # stop stepping at this simulated time and hold the last state [s]; negative = never
     urdf_path: ''               # '' = the package's urdf/lwr4plus.urdf
     gui: false
     obstacles: ''               # YAML list, e.g. "[{type: box, size: [0.2, 0.3, 0.3], position: [-0.9, 0.07, 0.46], mass: 0.3}]"
@@ -42,7 +43,7 @@ momentum_observer:
   ros__parameters:
     gains: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0]   # K_o [1/s]: r follows τ_ext with time constant 20 ms
     nominal_dt_s: 0.001         # [s]; K_o·dt must be < 1
-    reseed_gap_s: 0.05          # a longer gap between states re-seeds the observer [s]
+    reseed_gap_s: 0.005         # a longer gap between states re-seeds the observer [s] (≤ lwr_sim's watchdog)
     wrench_damping: 0.01        # λ of the damped pseudo-inverse of Jᵀ
     urdf_path: ''
     diagnostics_rate_hz: 2.0
@@ -89,6 +90,9 @@ reaction_controller:
     trajectory_duration_s: 0.0  # [s]; 0 = none
     rate_limit: 50000.0         # [Nm/s]
     limit_fraction: 1.0         # of the URDF effort limits
+    speed_guard_fraction: 1.1   # a reaction ends (hold) above this fraction of the joint speed limits; 0 = off
+    plausible_position_margin: 0.2  # states further outside the joint limits are rejected [rad]
+    plausible_speed_factor: 3.0 # states faster than this × the speed limits are rejected
     state_timeout_s: 0.5        # FAULT without valid states [s, wall]
     observer_timeout_s: 0.5     # FAULT without residuals, once seen [s, wall]
     require_observer: true

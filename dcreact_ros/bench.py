@@ -10,7 +10,11 @@ Figures (all measured on the machine the command runs on; see BENCHMARKS.md for 
   monitor, controller, recorder as processes) in lockstep at 1 kHz;
 * ``realtime``: the full suite with lwr_sim stepping on a 1 kHz wall clock: the fraction of
   cycles whose command missed its step, and the loop latency from publishing a state to
-  receiving its command (measured inside lwr_sim);
+  receiving its command (measured inside lwr_sim). lwr_sim and the controller run under
+  SCHED_FIFO (``realtime_priority``, as a 1 kHz robot PC would); ``realtime_default_scheduling``
+  and ``lockstep_rtf_default_scheduling`` are the same without it;
+* ``lockstep_rtf_by_executor``: ``lockstep_rtf`` (default scheduling) with each executor:
+  rclpy's SingleThreadedExecutor, its experimental EventsExecutor and our WaitSetExecutor;
 * ``bag_dropped``: states and commands published in that run but missing from its bag;
 * ``rss_growth_mb``: resident-memory growth of every process over the memory run.
 """
@@ -20,6 +24,8 @@ from __future__ import annotations
 import os
 import platform
 import shutil
+import signal
+import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -48,12 +54,30 @@ class BenchConfig:
     realtime_s: float = 30.0
     memory_s: float = 300.0
     memory_warmup_s: float = 20.0
+    realtime_priority: int = 40
     work_dir: Path | None = None
 
     @classmethod
     def quick(cls) -> BenchConfig:
         """A smoke run: every figure, measured for seconds instead of minutes (not for BENCHMARKS.md)."""
         return cls(law_calls=2_000, lockstep_s=0.5, realtime_s=2.0, memory_s=6.0, memory_warmup_s=2.0)
+
+
+def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
+    sim = facts["diagnostics"].get("lwr_sim", {})
+    steps = max(_int(sim, "steps"), 1)
+    return {
+        "rate_hz": 1000,
+        "duration_s": duration,
+        "steps": steps,
+        "late_fraction": _int(sim, "late") / steps,
+        "missed_fraction": _int(sim, "missed") / steps,
+        "latency_us": {
+            "median": float(sim.get("latency_us_median", "nan")),
+            "p99": float(sim.get("latency_us_p99", "nan")),
+            "samples": _int(sim, "latency_samples"),
+        },
+    }
 
 
 def machine_description() -> str:
@@ -85,8 +109,115 @@ def _suite_run(
     return run, facts
 
 
-def _unique_stamps(bag_dir: Path, topic: str) -> int:
-    return len({m.publish_time_ns for m in iter_messages(bag_dir, topics=[topic])})
+def trivial_controller_step_rate(duration_s: float, priority: int = 0) -> float:
+    """Lockstep steps per wall second of lwr_sim (a process) answering a trivial controller.
+
+    The controller is a bare rclpy node in this process that answers every state with zero torque
+    (raw bytes, the WaitSetExecutor): the cost of the simulator and of one DDS round trip, no more.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from dcreact_ros.domains import claim_domain
+    from dcreact_ros.executor import WaitSetExecutor
+    from dcreact_ros.ros_io import CONTROL_QOS, JointStateWriter
+    from dcreact_ros.scenarios.runner import find_executable
+
+    names = [f"lwr_joint_{i}" for i in range(1, 8)]
+    writer = JointStateWriter(names)
+    zeros = np.zeros(len(names))
+    with claim_domain() as domain:
+        sim = subprocess.Popen(
+            [str(find_executable("lwr_sim")), "--ros-args", "-p", f"realtime_priority:={priority}"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node = Node("trivial_controller", context=context)
+            publisher = node.create_publisher(JointState, "torque_command", CONTROL_QOS)
+            seen: list[int] = []
+
+            def on_state(data: bytes) -> None:
+                stamp = int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(
+                    data[8:12], "little"
+                )
+                seen.append(stamp)
+                publisher.publish(writer.serialize(stamp, effort=zeros))
+
+            node.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
+            executor = WaitSetExecutor(context=context)
+            executor.add_node(node)
+            end = time.monotonic() + 60.0
+            while len(seen) < 100 and time.monotonic() < end:
+                executor.spin_once(0.1)
+            start_count, start = len(seen), time.monotonic()
+            while time.monotonic() - start < duration_s:
+                executor.spin_once(0.1)
+            rate = (len(seen) - start_count) / (time.monotonic() - start)
+            executor.shutdown()
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+            sim.send_signal(signal.SIGINT)
+            sim.wait(timeout=20)
+    return rate
+
+
+def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
+    """``lockstep_rtf`` of the full suite (default scheduling) with each executor the nodes can spin in.
+
+    Every node process takes its executor from ``DCREACT_EXECUTOR`` (see
+    :func:`dcreact_ros.node_runner.make_executor`); a run that fails or stalls is reported with its reason.
+    """
+    from dcreact_ros.node_runner import EXECUTORS
+    from dcreact_ros.scenarios.runner import RunError
+
+    figures: dict[str, Any] = {}
+    previous = os.environ.get("DCREACT_EXECUTOR")
+    try:
+        for kind in EXECUTORS:
+            os.environ["DCREACT_EXECUTOR"] = kind
+            try:
+                _, facts = _suite_run(f"executor_{kind}", work, duration_s, realtime=False)
+                figures[kind] = {"rtf": facts["rtf"]}
+            except RunError as exc:
+                figures[kind] = {"rtf": None, "error": str(exc).splitlines()[0]}
+    finally:
+        if previous is None:
+            os.environ.pop("DCREACT_EXECUTOR", None)
+        else:
+            os.environ["DCREACT_EXECUTOR"] = previous
+    return figures
+
+
+def _bag_losses(bag_dir: Path) -> tuple[int, dict[str, int]]:
+    """Messages the suite published that the bag lacks.
+
+    lwr_sim publishes a state every 1 ms step, and the controller a command for every state, stamped
+    like it: a gap in the states' 1 ms sequence, or a state without its command before the last
+    command, is a message missing from the bag.
+    """
+    stamps: dict[str, set[int]] = {"/joint_states": set(), "/torque_command": set()}
+    for message in iter_messages(bag_dir, topics=list(stamps)):
+        stamps[message.topic].add(message.publish_time_ns)
+    states = np.array(sorted(stamps["/joint_states"]), dtype=np.int64)
+    gaps = np.diff(states) if states.size > 1 else np.zeros(0, dtype=np.int64)
+    missing_states = int(np.sum(np.maximum(np.round(gaps / 1_000_000).astype(np.int64) - 1, 0)))
+    last_command = max(stamps["/torque_command"], default=-1)
+    missing_commands = int(np.sum(states <= last_command)) - len(
+        {c for c in stamps["/torque_command"] if c <= last_command and c in stamps["/joint_states"]}
+    )
+    counts = {
+        "states": int(states.size),
+        "commands": len(stamps["/torque_command"]),
+        "missing_states": missing_states,
+        "states_without_command": missing_commands,
+    }
+    return missing_states + missing_commands, counts
 
 
 def _int(values: dict[str, str], key: str) -> int:
@@ -109,37 +240,35 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     result["control_law_us"] = control_law_costs(model, config.law_calls)
     result["observer_us"] = observer_cost(model, config.law_calls)
 
+    priority = config.realtime_priority
+    progress("lwr_sim in lockstep with a trivial controller ...")
+    result["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(
+        min(config.lockstep_s, 5.0) + 1.0, priority
+    )
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
-    _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False)
+    _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
     result["lockstep_rtf"] = facts["rtf"]
+    _, facts = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
+    result["lockstep_rtf_default_scheduling"] = facts["rtf"]
+
+    executor_s = min(config.lockstep_s, 3.0)
+    progress(f"full suite in lockstep per executor, {executor_s:g} s each ...")
+    result["lockstep_rtf_by_executor"] = executor_comparison(work, executor_s)
 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
-    run, facts = _suite_run("realtime", work, config.realtime_s, realtime=True)
-    sim = facts["diagnostics"].get("lwr_sim", {})
-    steps = max(_int(sim, "steps"), 1)
-    result["realtime"] = {
-        "rate_hz": 1000,
-        "duration_s": config.realtime_s,
-        "steps": steps,
-        "late_fraction": _int(sim, "late") / steps,
-        "missed_fraction": _int(sim, "missed") / steps,
-        "latency_us": {
-            "median": float(sim.get("latency_us_median", "nan")),
-            "p99": float(sim.get("latency_us_p99", "nan")),
-            "samples": _int(sim, "latency_samples"),
-        },
-    }
-    # Published vs recorded, by unique stamp: every state lwr_sim stepped to (plus the initial one),
-    # and every command the controller computed.
-    controller = facts["diagnostics"].get("reaction_controller", {})
-    published = {"/joint_states": steps + 1, "/torque_command": _int(controller, "commands")}
-    recorded = {topic: _unique_stamps(run.bag_dir, topic) for topic in published}
-    result["bag_dropped"] = int(sum(max(published[t] - recorded[t], 0) for t in published))
-    result["bag_counts"] = {"published": published, "recorded": recorded}
+    run, facts = _suite_run("realtime", work, config.realtime_s, realtime=True, priority=priority)
+    result["realtime"] = _realtime_figures(facts, config.realtime_s)
+    result["realtime"]["realtime_priority"] = priority
+    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir)
+
+    short = min(config.realtime_s, 10.0)
+    progress(f"the same with default scheduling, {short:g} s ...")
+    _, facts_default = _suite_run("realtime_default", work, short, realtime=True)
+    result["realtime_default_scheduling"] = _realtime_figures(facts_default, short)
 
     progress(f"memory over {config.memory_s:g} s of the full suite at 1 kHz ...")
     period = max(config.memory_s / 60.0, 1.0)
-    _, facts = _suite_run("memory", work, config.memory_s, realtime=True, rss_period_s=period)
+    _, facts = _suite_run("memory", work, config.memory_s, realtime=True, priority=priority, rss_period_s=period)
     growth: dict[str, float] = {}
     for name, samples in facts["rss_mb"].items():
         warm = [mb for t, mb in samples if t >= config.memory_warmup_s]

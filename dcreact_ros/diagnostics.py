@@ -41,6 +41,9 @@ class DiagnosticsPublisher:
 
     def publish(self) -> None:
         level, message, values = self._values()
+        params = getattr(self._node, "params", None)
+        if params is not None and hasattr(params, "refused"):
+            values = {**values, "refused_parameter_changes": params.refused}
         status = DiagnosticStatus(level=level, name=self._node.get_name(), message=message, hardware_id=HARDWARE_ID)
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])

@@ -5,8 +5,13 @@ walks every node's entities, enters each handle, allocates a new ``WaitSet``) an
 routes each callback through a task and a generator. For a 1 kHz loop that overhead
 dominates the cost of a message. :class:`WaitSetExecutor` keeps the entity lists and
 the wait set until the nodes' entities change, and after each wait runs every ready
-timer, subscription (draining what is queued), service, client, guard condition and
-waitable (QoS events) directly. Callbacks run in the spinning thread, in that order.
+timer, subscription (draining what is queued), service, client and guard condition
+directly; QoS event handlers are polled every EVENT_POLL_S from a wait set of their own (in
+the main one they cost about ten spurious wake-ups per message on Fast DDS). Callbacks run
+in the spinning thread.
+
+A subscription with the attribute ``dcreact_polled = True`` is left out of the wait set:
+its node takes from it itself (see :func:`take_polled`).
 
 It supports what the suite's nodes use: plain (non-async) callbacks of timers,
 subscriptions (including raw ones), services, clients, guard conditions, and QoS
@@ -16,6 +21,7 @@ event handlers; a coroutine callback is driven to completion synchronously.
 from __future__ import annotations
 
 import inspect
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from typing import Any
@@ -26,7 +32,10 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
 
-__all__ = ["WaitSetExecutor"]
+__all__ = ["EVENT_POLL_S", "WaitSetExecutor", "take_polled"]
+
+#: How often the QoS event handlers (incompatible QoS, liveliness, ...) are polled [s].
+EVENT_POLL_S = 0.05
 
 
 def _run(result: Any) -> None:
@@ -37,6 +46,26 @@ def _run(result: Any) -> None:
                 result.send(None)
         except StopIteration:
             pass
+
+
+def take_polled(subscription: Subscription, limit: int = 1000) -> int:
+    """Run ``subscription``'s callback on every message already queued on it; returns how many.
+
+    For a subscription marked ``dcreact_polled`` (not waited on): its node calls this when it
+    wants the stream's news, e.g. once per control cycle. The executor drains the subscriptions it
+    waits on the same way (everything queued since the last wake-up, not just one message).
+    """
+    take: Callable[..., Any] = subscription.handle.take_message
+    message_only = subscription._callback_type is Subscription.CallbackType.MessageOnly
+    callback = subscription.callback
+    count = 0
+    for _ in range(limit):
+        taken = take(subscription.msg_type, subscription.raw)
+        if taken is None:
+            break
+        _run(callback(taken[0]) if message_only else callback(*taken))
+        count += 1
+    return count
 
 
 class WaitSetExecutor(Executor):
@@ -51,6 +80,8 @@ class WaitSetExecutor(Executor):
         self._by_pointer: dict[str, dict[int, Any]] = {}
         self._held: ExitStack | None = None
         self._dirty = True
+        self._event_wait_set: Any = None
+        self._events_polled = 0.0
         self.wakeups = 0
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
@@ -77,29 +108,25 @@ class WaitSetExecutor(Executor):
             k: [] for k in ("subs", "timers", "services", "clients", "guards", "waitables")
         }
         for node in nodes:
-            entities["subs"] += list(node.subscriptions)
+            # A subscription marked ``dcreact_polled`` is taken by its node itself (e.g. a stream read
+            # once per control cycle): waiting on it too would only add a wake-up per message.
+            entities["subs"] += [sub for sub in node.subscriptions if not getattr(sub, "dcreact_polled", False)]
             entities["timers"] += list(node.timers)
             entities["services"] += list(node.services)
             entities["clients"] += list(node.clients)
             entities["guards"] += list(node.guards)
             entities["waitables"] += list(node.waitables)
         entities["guards"] += [self._guard, self._sigint_gc]
-        counts = [
-            len(entities["subs"]),
-            len(entities["guards"]),
-            len(entities["timers"]),
-            len(entities["clients"]),
-            len(entities["services"]),
-            0,
-        ]
+        base_counts = [len(entities["subs"]), len(entities["guards"]), len(entities["timers"]), 0, 0, 0]
+        event_counts = [0, 0, 0, len(entities["clients"]), len(entities["services"]), 0]
         for waitable in entities["waitables"]:
             extra = waitable.get_num_entities()
-            counts[0] += extra.num_subscriptions
-            counts[1] += extra.num_guard_conditions
-            counts[2] += extra.num_timers
-            counts[3] += extra.num_clients
-            counts[4] += extra.num_services
-            counts[5] += extra.num_events
+            event_counts[0] += extra.num_subscriptions
+            event_counts[1] += extra.num_guard_conditions
+            event_counts[2] += extra.num_timers
+            event_counts[3] += extra.num_clients
+            event_counts[4] += extra.num_services
+            event_counts[5] += extra.num_events
         # The handles stay entered (kept alive) while this set of entities is cached: entering
         # some thirty context managers on every wake-up was most of a spin's cost.
         stack = ExitStack()
@@ -110,7 +137,8 @@ class WaitSetExecutor(Executor):
             stack.enter_context(waitable)
         stack.enter_context(self._context.handle)
         self._held = stack
-        self._wait_set = _rclpy.WaitSet(*counts, self._context.handle)
+        self._wait_set = _rclpy.WaitSet(*base_counts, self._context.handle)
+        self._event_wait_set = _rclpy.WaitSet(*event_counts, self._context.handle)
         self._entities = entities
         self._by_pointer = {
             kind: {entity.handle.pointer: entity for entity in entities[kind]}
@@ -140,22 +168,24 @@ class WaitSetExecutor(Executor):
             wait_set.add_subscription(sub.handle)
         for tmr in e["timers"]:
             wait_set.add_timer(tmr.handle)
-        for srv in e["services"]:
-            wait_set.add_service(srv.handle)
-        for cli in e["clients"]:
-            wait_set.add_client(cli.handle)
         for gc in e["guards"]:
             wait_set.add_guard_condition(gc.handle)
-        for waitable in e["waitables"]:
-            waitable.add_to_wait_set(wait_set)
-        wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        # Services, clients and QoS event handlers live in a second wait set, polled every
+        # EVENT_POLL_S: the cost of an rmw wait grows with its entities, and in the main one Fast DDS
+        # wakes it on every status change of the event handlers' readers and writers (about ten
+        # spurious wake-ups per message), none of which they then report as ready.
+        timeout_ns = timeout_sec_to_nsec(timeout_sec)
+        if e["waitables"] or e["services"] or e["clients"]:
+            poll_ns = int(EVENT_POLL_S * 1e9)
+            timeout_ns = poll_ns if timeout_ns < 0 else min(timeout_ns, poll_ns)
+        wait_set.wait(timeout_ns)
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
             raise ExternalShutdownException()
         self.wakeups += 1
         by_pointer = self._by_pointer
-        data = [(w, w.take_data()) for w in e["waitables"] if w.is_ready(wait_set)]
+        data, services_ready, clients_ready = self._poll_slow()
         guards_ready = wait_set.get_ready_entities("guard_condition")
         if self._guard.handle.pointer in guards_ready:
             self._dirty = True
@@ -167,15 +197,15 @@ class WaitSetExecutor(Executor):
         for pointer in wait_set.get_ready_entities("subscription"):
             sub = by_pointer["subs"].get(pointer)
             if sub is not None:
-                self._drain(sub)
-        for pointer in wait_set.get_ready_entities("service") if e["services"] else ():
+                take_polled(sub)
+        for pointer in services_ready:
             srv = by_pointer["services"].get(pointer)
             if srv is not None:
                 request, header = srv.handle.service_take_request(srv.srv_type.Request)
                 if header is not None:
                     response = srv.callback(request, srv.srv_type.Response())
                     srv.send_response(response, header)
-        for pointer in wait_set.get_ready_entities("client") if e["clients"] else ():
+        for pointer in clients_ready:
             cli = by_pointer["clients"].get(pointer)
             if cli is not None:
                 header, response = cli.handle.take_response(cli.srv_type.Response)
@@ -195,17 +225,27 @@ class WaitSetExecutor(Executor):
                 future._set_executor(self)
             _run(waitable.execute(taken))
 
-    @staticmethod
-    def _drain(sub: Subscription) -> None:
-        take: Callable[..., Any] = sub.handle.take_message
-        message_only = sub._callback_type is Subscription.CallbackType.MessageOnly
-        callback = sub.callback
-        # Everything queued since the last wake-up, not just one message.
-        for _ in range(1000):
-            taken = take(sub.msg_type, sub.raw)
-            if taken is None:
-                return
-            _run(callback(taken[0]) if message_only else callback(*taken))
+    def _poll_slow(self) -> tuple[list[tuple[Any, Any]], list[int], list[int]]:
+        """Services, clients and QoS events that are ready, at most every EVENT_POLL_S (else nothing)."""
+        e = self._entities
+        now = time.monotonic()
+        if not (e["waitables"] or e["services"] or e["clients"]) or now - self._events_polled < EVENT_POLL_S:
+            return [], [], []
+        self._events_polled = now
+        slow = self._event_wait_set
+        slow.clear_entities()
+        for srv in e["services"]:
+            slow.add_service(srv.handle)
+        for cli in e["clients"]:
+            slow.add_client(cli.handle)
+        waitables = e["waitables"]
+        for waitable in waitables:
+            waitable.add_to_wait_set(slow)
+        slow.wait(0)
+        data = [(w, w.take_data()) for w in waitables if w.is_ready(slow)]
+        services = slow.get_ready_entities("service") if e["services"] else []
+        clients = slow.get_ready_entities("client") if e["clients"] else []
+        return data, services, clients
 
     def spin_once_until_future_complete(self, future: Any, timeout_sec: float | None = None) -> None:
         self.spin_once(timeout_sec)

@@ -6,6 +6,7 @@ that names the parameter, instead of a traceback.
 
 from __future__ import annotations
 
+import faulthandler
 import sys
 from collections.abc import Callable, Sequence
 
@@ -92,6 +93,8 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
     int
         Process exit code: 0, or 2 for an invalid parameter.
     """
+    # A crash in native code (rmw, PyBullet, compression) then leaves a Python traceback in the log.
+    faulthandler.enable()
     try:
         rclpy.init(args=list(sys.argv if args is None else args))
     except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args

@@ -244,6 +244,11 @@ class ParameterSet:
         self._specs = {s.name: s for s in specs}
         self._cross_check = cross_check
         self._listeners: list[Callable[[dict[str, Any]], None]] = []
+        # Run-time changes of these parameters asked for and accepted: rclpy itself refuses some
+        # (read-only, scalar ranges, types) before our callback runs, so refusals are counted as the
+        # difference, from its pre- and post-set hooks.
+        self._changes_asked = 0
+        self._changes_accepted = 0
         values: dict[str, Any] = {}
         for spec in specs:
             # Numbers are declared with dynamic typing so that `1000` in YAML is accepted for a
@@ -259,7 +264,23 @@ class ParameterSet:
         if cross_check is not None:
             cross_check(values)
         self._values = values
+        node.add_pre_set_parameters_callback(self._count_asked)
         node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._count_accepted)
+
+    @property
+    def refused(self) -> int:
+        """Run-time changes refused, by rclpy or by our checks (the reason is in the SetParametersResult)."""
+        return self._changes_asked - self._changes_accepted
+
+    def _count_asked(self, params: list[Parameter]) -> list[Parameter]:
+        if any(p.name in self._specs for p in params):
+            self._changes_asked += 1
+        return params
+
+    def _count_accepted(self, params: list[Parameter]) -> None:
+        if any(p.name in self._specs for p in params):
+            self._changes_accepted += 1
 
     def __getitem__(self, name: str) -> Any:
         return self._values[name]

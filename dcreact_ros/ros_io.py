@@ -155,6 +155,11 @@ class JointStateReader:
 
         return self._validate(msg.name, field)
 
+    @property
+    def last_names(self) -> tuple[str, ...]:
+        """Joint names of the last serialized message decoded by :meth:`read_raw` (for logs)."""
+        return self._known_names[1] if self._known_names else ()
+
     def read_raw(self, data: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
         """Like :meth:`read`, for a serialized JointState (a raw subscription's bytes).
 

@@ -57,7 +57,7 @@ from std_srvs.srv import Trigger
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.node_runner import run_node
 from dcreact_ros.params import Param, ParameterError, ParameterSet
-from dcreact_ros.ros_io import CONTROL_QOS, JointStateReader, JointStateWriter, RejectCounter, ns_to_stamp, stamp_to_ns
+from dcreact_ros.ros_io import CONTROL_QOS, JointStateReader, JointStateWriter, RejectCounter, ns_to_stamp
 from sim_bridge.faults import CORRUPT_KINDS, FaultConfig, FaultInjector, Sample
 from sim_bridge.scenario import ScenarioError, load_scenario, parse_obstacles, parse_push_schedule
 from sim_bridge.world import DEFAULT_Q0, TYPICAL_FRICTION_SCALE, LwrWorld, SimConfig, SimConfigError, SimState
@@ -194,6 +194,13 @@ PARAMETERS: list[Param] = [
         max=1.0,
     ),
     Param(
+        "pause_at_s",
+        -1.0,
+        "simulated time at which the simulator stops stepping and holds its last published state, e.g. the end "
+        "of a study, so that stopping the nodes afterwards changes nothing [s]; negative = never",
+        max=1.0e6,
+    ),
+    Param(
         "realtime_priority",
         0,
         "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
@@ -281,6 +288,7 @@ class LwrSimNode(Node):
         self._latency_sent_ns = 0
         self._safety_stop_ns: int | None = None
         self.numerical_resets = 0
+        self.paused = False
 
         self._started = False
         self._expected_ns: int | None = None  # lockstep: stamp of the state whose command we wait for
@@ -299,7 +307,7 @@ class LwrSimNode(Node):
         self._pub_ext = self.create_publisher(JointState, "sim/external_torque", CONTROL_QOS)
         self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", CONTROL_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
-        self.create_subscription(JointState, "torque_command", self._on_command, CONTROL_QOS)
+        self.create_subscription(JointState, "torque_command", self._on_command, CONTROL_QOS, raw=True)
         self.create_subscription(WrenchStamped, "sim/apply_wrench", self._on_wrench, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
 
@@ -401,12 +409,16 @@ class LwrSimNode(Node):
             )
 
     # ------------------------------------------------------------------ inputs
-    def _read_command(self, msg: JointState) -> np.ndarray | None:
-        """The effort vector in model order, or None (counted by reason, logged) if the command is invalid."""
-        fields = self._reader.read(msg)
-        if fields is not None:
-            return np.array(fields["effort"], dtype=float)
-        self._reject(self._reader.last_reason, f"names={list(msg.name)[:10]}")
+    def _read_command(self, data: bytes) -> tuple[int, np.ndarray] | None:
+        """(stamp [ns], effort in model order), or None (counted by reason, logged) if the command is invalid.
+
+        The subscription is raw: the bytes are decoded by dcreact_ros.cdr, not into a Python message.
+        """
+        decoded = self._reader.read_raw(data)
+        if decoded is not None:
+            stamp, fields = decoded
+            return stamp, np.array(fields["effort"], dtype=float)
+        self._reject(self._reader.last_reason, f"names={list(self._reader.last_names)[:10]}")
         return None
 
     def _reject(self, reason: str, detail: str = "") -> None:
@@ -416,11 +428,11 @@ class LwrSimNode(Node):
             throttle_duration_sec=1.0,
         )
 
-    def _on_command(self, msg: JointState) -> None:
-        tau = self._read_command(msg)
-        if tau is None:
+    def _on_command(self, data: bytes) -> None:
+        command = self._read_command(data)
+        if command is None:
             return
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp, tau = command
         if stamp == self._latency_stamp_ns:
             # State published → its command received: the loop latency a 1 kHz link must stay under.
             self._latencies_ns[self._latency_count % self._latencies_ns.size] = time.perf_counter_ns() - (
@@ -542,6 +554,14 @@ class LwrSimNode(Node):
     def _advance(self, tau: np.ndarray | None, stamp: int | None, count_late: bool = True) -> None:
         """One step with a valid command ``tau`` (stamped ``stamp``), or without one (``None``)."""
         world = self.world
+        pause_at_s = self.params["pause_at_s"]
+        if pause_at_s >= 0.0 and world.t_ns >= round(pause_at_s * 1e9):
+            if not self.paused:
+                self.paused = True
+                self.get_logger().info(f"paused at t = {world.t:.4f} s (pause_at_s)")
+                self.publish_diagnostics()
+            return
+        self.paused = False
         self._expected_ns = None
         if tau is not None:
             self._last_cmd = tau
@@ -593,7 +613,7 @@ class LwrSimNode(Node):
             samples = (Sample(t_ns, state.q, state.dq, state.tau_measured),)
         published = None
         for s in samples:
-            self._pub_state.publish(self._state_writer.fill(s.t_ns, s.position, s.velocity, s.effort))
+            self._pub_state.publish(self._state_writer.serialize(s.t_ns, s.position, s.velocity, s.effort))
             published = s.t_ns if published is None else max(published, s.t_ns)
         if published is not None:
             self._last_published_ns = max(self._last_published_ns, published)
@@ -608,7 +628,7 @@ class LwrSimNode(Node):
             ns_to_stamp(t_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
         if self._pub_ext.get_subscription_count():
-            self._pub_ext.publish(self._ext_writer.fill(t_ns, effort=state.tau_ext_true))
+            self._pub_ext.publish(self._ext_writer.serialize(t_ns, effort=state.tau_ext_true))
         if self._pub_wrench.get_subscription_count():
             msg = self._wrench_msg
             ns_to_stamp(t_ns, msg.header.stamp)
@@ -639,6 +659,7 @@ class LwrSimNode(Node):
             if self._safety_stop_ns is not None
             else ("WATCHDOG_HOLD" if world.braked else "RUNNING"),
             "safety_stops": str(self.safety_stops),
+            "paused": str(self.paused).lower(),
             "safety_stop_s": "" if self._safety_stop_ns is None else f"{self._safety_stop_ns * 1e-9:.6f}",
             "mode": self.params["mode"],
             "started": str(self._started).lower(),

@@ -42,3 +42,18 @@ def ros(ros_domain: int) -> Iterator[RosHarness]:
         yield harness
     finally:
         harness.shutdown()
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """Two network namespaces joined by veth, like two hosts (skipped, with the reason, where they cannot be made)."""
+    from reliability_support import NetnsLab, netns_unavailable_reason
+
+    reason = netns_unavailable_reason()
+    if reason is not None:
+        pytest.skip(f"network namespaces cannot be created here: {reason}")
+    netns_lab = NetnsLab(tmp_path).up()
+    try:
+        yield netns_lab
+    finally:
+        netns_lab.down()

@@ -13,7 +13,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -76,7 +76,48 @@ class RosHarness:
         rclpy.try_shutdown(context=self.context)
 
 
-class NodeProcess:
+class LoggedProcess:
+    """A subprocess whose output goes to a log file; stopped by a signal, then SIGKILL."""
+
+    def __init__(
+        self, cmd: Sequence[str], log_path: Path, env: Mapping[str, str] | None = None, cwd: Path | None = None
+    ) -> None:
+        self.log_path = log_path
+        self._log: IO[str] = open(log_path, "w")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            list(cmd), stdout=self._log, stderr=subprocess.STDOUT, env=dict(env or os.environ), text=True, cwd=cwd
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def log(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def send_signal(self, sig: int) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
+        """Stop with ``sig`` (then SIGKILL after ``timeout_s``); returns the exit code."""
+        if self.alive():
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        if not self._log.closed:
+            self._log.close()
+        return self.proc.returncode
+
+    def wait(self, timeout_s: float) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+
+class NodeProcess(LoggedProcess):
     """A node started from its installed executable, the way ``ros2 run`` starts it."""
 
     def __init__(
@@ -92,38 +133,7 @@ class NodeProcess:
         self.executable = executable
         log_dir = log_dir or Path(tempfile.mkdtemp(prefix="dcreact_logs_"))
         log_dir.mkdir(parents=True, exist_ok=True)
-        self.log_path = log_dir / f"{executable}.log"
-        self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
         cmd = [str(executable_dir / executable), *args]
         if ros_args:
             cmd += ["--ros-args", *ros_args]
-        self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env or dict(os.environ), text=True, cwd=cwd
-        )
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def log(self) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text()
-
-    def send_signal(self, sig: int) -> None:
-        if self.alive():
-            self.proc.send_signal(sig)
-
-    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
-        """Stop with ``sig`` (then SIGKILL after ``timeout_s``); returns the exit code."""
-        if self.alive():
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-        self._log.close()
-        return self.proc.returncode
-
-    def wait(self, timeout_s: float) -> int:
-        return self.proc.wait(timeout=timeout_s)
+        super().__init__(cmd, log_dir / f"{executable}.log", env, cwd)

@@ -101,6 +101,23 @@ class Probe:
         return np.array([s.stamp_ns for s in self.states]) * 1e-9, np.array([s.position for s in self.states])
 
 
+def sec4_projected_exact(min_subscribers: int) -> dict[str, dict[str, Any]]:
+    """Parameters of the Sec. IV reaction (projected_exact along x of the flange, triggered at 0.1 s).
+
+    ``min_subscribers``: the readers of /joint_states lwr_sim waits for before its first step.
+    """
+    return {
+        "lwr_sim": {"min_subscribers": min_subscribers},
+        "reaction_controller": {
+            "strategy": "projected_exact",
+            "a_des0": 30.0,
+            "direction": [1.0, 0.0, 0.0],
+            "direction_frame": "lwr_flange",
+            "trigger_at_s": 0.1,
+        },
+    }
+
+
 def overrides(values: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in values.items()]
 

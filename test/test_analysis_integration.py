@@ -25,7 +25,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from suite_support import start_inprocess
+from suite_support import sec4_projected_exact, start_inprocess
 from test_analysis_metrics import assert_metrics_equal
 
 from dcreact_ros.analysis.data import ANALYSIS_TOPICS, CollisionEvent, RunData, stamps_to_seconds
@@ -38,17 +38,8 @@ from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
 
 SIM_TIME_S = 10.0
 SUITE = ("momentum_observer", "collision_monitor", "reaction_controller", "lwr_sim")  # the simulator last
-PARAMS = {
-    # Its readers of /joint_states: observer, controller, probe and recorder.
-    "lwr_sim": {"min_subscribers": 4},
-    "reaction_controller": {
-        "strategy": "projected_exact",
-        "a_des0": 30.0,
-        "direction": [1.0, 0.0, 0.0],
-        "direction_frame": "lwr_flange",
-        "trigger_at_s": 0.1,
-    },
-}
+# Its readers of /joint_states: observer, controller, probe and recorder.
+PARAMS = sec4_projected_exact(4)
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 

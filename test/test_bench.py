@@ -38,6 +38,16 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert realtime["steps"] > 100
     assert realtime["latency_us"]["samples"] > 0 and _number(realtime["latency_us"]["median"])
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
+    assert doc["bag_counts"]["states"] > 100 and doc["bag_counts"]["commands"] > 100
+    assert doc["realtime_default_scheduling"]["steps"] > 100
+    assert _number(doc["lockstep_rtf_default_scheduling"])
+    by_executor = doc["lockstep_rtf_by_executor"]
+    assert set(by_executor) == {"waitset", "single", "events"}
+    assert _number(by_executor["waitset"]["rtf"]) and _number(by_executor["single"]["rtf"])
+    assert all(_number(e["rtf"]) or e["error"] for e in by_executor.values())
+    assert (
+        _number(doc["lockstep_trivial_controller_steps_per_s"]) and doc["lockstep_trivial_controller_steps_per_s"] > 10
+    )
     assert set(doc["rss_growth_mb"]) == {
         "lwr_sim",
         "momentum_observer",

@@ -190,3 +190,44 @@ def test_resolve_direction_in_the_flange_frame(model: RobotModel) -> None:
 def test_bad_reaction_config(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         ReactionConfig(**kwargs)
+
+
+def test_speed_guard_ends_a_reaction_that_overspeeds_a_joint(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="reflex", k_reflex=4.0)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    ctl.update(0.001, Q0_SIM, ZERO, np.ones(7))
+    assert ctl.state is ControllerState.REACTION
+    fast = np.zeros(7)
+    fast[6] = 1.2 * model.velocity_limit[6]  # the light wrist spun past its limit (and the 1.1 guard)
+    tau = ctl.update(0.002, Q0_SIM, fast, np.ones(7))
+    assert ctl.state is ControllerState.POST_REACTION
+    assert ctl.session.end_reason == "speed_guard" and ctl.speed_guard_stops == 1
+    assert tau[6] * fast[6] < 0  # the post-reaction hold brakes it
+    calm = _controller(model, strategy="reflex", k_reflex=4.0)
+    calm.update(0.0, Q0_SIM, ZERO)
+    calm.request_reaction()
+    calm.update(0.001, Q0_SIM, ZERO, np.ones(7))
+    calm.update(0.002, Q0_SIM, 0.9 * model.velocity_limit, np.ones(7))
+    assert calm.state is ControllerState.REACTION  # within the limits: no guard
+
+
+def test_reset_keeps_the_command_continuous(model: RobotModel) -> None:
+    config = ControllerConfig(reaction=ReactionConfig(strategy="reflex", k_reflex=10.0), rate_limit=1000.0)
+    ctl = SwitchingController(model, config)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    r = np.full(7, 3.0)
+    for k in range(1, 40):
+        last = ctl.update(k * 1e-3, Q0_SIM, ZERO, r)
+    assert np.abs(last).max() > 25.0  # the reflex ramped up to 30 Nm (1 Nm per ms)
+    ctl.reset(0.040)
+    first = ctl.update(0.041, Q0_SIM, ZERO, r)
+    # The new hold wants ~0 Nm, but the command leaves the last one (at t = 39 ms) at most
+    # 1000 Nm/s × 2 ms = 2 Nm away.
+    assert np.abs(first - last).max() <= 2.0 + 1e-9
+    assert np.abs(first).max() > 25.0
+    # From FAULT nothing was being commanded: the limiter starts from zero torque.
+    ctl.fault("test", 0.05)
+    ctl.reset(0.06)
+    assert np.abs(ctl.update(0.061, Q0_SIM, ZERO, r)).max() <= 1e-9

@@ -160,6 +160,28 @@ def test_zero_command_holds_q0_for_one_second(ros: RosHarness, model: RobotModel
     assert diag["late"] == "0" and diag["missed"] == "0"
 
 
+def test_pause_at_holds_the_last_state_without_late_cycles(ros: RosHarness) -> None:
+    """Pass: stepping stops at pause_at_s exactly (the last state is stamped then), the controller going
+    quiet afterwards costs no late or missed cycle, and raising pause_at_s resumes the stepping."""
+    sim = _sim(ros, pause_at_s=0.05, command_timeout_s=0.01)
+    driver = Driver(ros)
+    _run_until(ros, driver, 0.05)
+    ros.spin_for(0.3)  # 30 command timeouts of wall time
+    assert driver.latest_t == 50 * DT_NS
+    driver.paused = True
+    ros.spin_for(0.3)
+    diag = _fresh_diagnostics(ros, driver, sim)
+    assert diag["paused"] == "true" and diag["late"] == "0" and diag["missed"] == "0", diag
+    assert diag["sim_time_s"].startswith("0.050")
+    driver.paused = False
+    assert sim.set_parameters([Parameter("pause_at_s", value=0.08)])[0].successful
+    _run_until(ros, driver, 0.08)
+    ros.spin_for(0.1)
+    assert driver.latest_t == 80 * DT_NS
+    # The first step after the pause comes from the timeout (no command was due): one late cycle.
+    assert int(_fresh_diagnostics(ros, driver, sim)["late"]) <= 1
+
+
 def test_apply_wrench_gives_jt_f(ros: RosHarness, model: RobotModel) -> None:
     sim = _sim(ros)
     force = np.array([0.0, 15.0, -10.0])

@@ -76,11 +76,15 @@ def test_exp2_shortened(tmp_path: Path) -> None:
     assert projected["travel_m"] > 0.1  # away from the box, upwards
     assert projected["max_contact_force_N"] < 140.0  # ISO/TS 15066 quasi-static limit for hand/chest
     assert runs["reflex_k4"]["strategy"] == "reflex"
-    # On our light-wristed link-side model the reflex (eq. 10, K = 4) is unstable: lwr_sim's joint-speed
-    # monitoring stops the arm (the paper's operator pressed the emergency stop); projected never trips it.
-    assert runs["reflex_k4"]["extra"]["safety_stop_s"] is not None
-    assert float(runs["reflex_k4"]["extra"]["safety_stop_s"]) > runs["reflex_k4"]["trigger_time_s"]
+    # On our light-wristed link-side model the reflex (eq. 10, K = 4) is unstable: the controller's speed
+    # guard ends it, or lwr_sim's joint-speed monitoring stops the arm (the paper's operator pressed the
+    # emergency stop); projected trips neither.
+    reflex = runs["reflex_k4"]["extra"]
+    stops = [float(t) for t in (reflex["speed_guard_stop_s"], reflex["safety_stop_s"]) if t is not None]
+    assert stops, reflex
+    assert min(stops) > runs["reflex_k4"]["trigger_time_s"]
     assert runs["projected"]["extra"]["safety_stop_s"] is None
+    assert runs["projected"]["extra"]["speed_guard_stop_s"] is None
 
 
 def test_exp3_shortened(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from rcl_interfaces.srv import SetParameters
 from ros_support import BIN, CONFIG, RosHarness
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from suite_support import Probe, ros_args_for, start_inprocess, start_processes
+from suite_support import Probe, ros_args_for, sec4_projected_exact, start_inprocess, start_processes
 from support import Q0_SIM
 
 from dcreact_ros.core.model import RobotModel
@@ -22,16 +22,7 @@ from dcreact_ros.ros_io import ns_to_stamp
 
 SUITE = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
 # The simulator waits for its three readers of /joint_states: the observer, the controller, the probe.
-PAPER = {
-    "lwr_sim": {"min_subscribers": 3},
-    "reaction_controller": {
-        "strategy": "projected_exact",
-        "a_des0": 30.0,
-        "direction": [1.0, 0.0, 0.0],
-        "direction_frame": "lwr_flange",
-        "trigger_at_s": 0.1,
-    },
-}
+PAPER = sec4_projected_exact(3)
 
 
 def _call(ros: RosHarness, node_name: str, service: str, srv_type=Trigger, request=None, timeout_s: float = 10.0):

@@ -69,6 +69,8 @@ ANALYSIS_TOPICS: dict[str, str] = {
 
 #: Name of the simulator's status on /diagnostics.
 SIM_STATUS = "lwr_sim"
+#: Name of the reaction controller's status on /diagnostics.
+CONTROLLER_STATUS = "reaction_controller"
 #: Name of the collision monitor's status on /diagnostics (read for a 'thresholds' key, if it has one).
 MONITOR_STATUS = "collision_monitor"
 #: Below this many messages to read, no progress is reported.

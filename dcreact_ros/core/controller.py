@@ -233,6 +233,7 @@ class ReactionSession:
         self.min_eigenvalue_R = math.inf
         self.cause = "trigger"
         self.direction_source = "given"
+        self.end_reason = ""
         self._hold = JointHold(config.stop_frequency_hz, 1.0)
         self._hold.start(self.q_switch, terms.M)
 
@@ -290,9 +291,13 @@ class ReactionSession:
             tau -= damping * (terms.M @ terms.dq - split.J.T @ (split.Lambda @ (split.J @ terms.dq)))
         return tau
 
+    def timed_out(self, time: float) -> bool:
+        """Whether ``reaction_timeout_s`` has passed at ``time`` [s]."""
+        return time - self.start_time >= self.config.reaction_timeout_s
+
     def finished(self, time: float) -> bool:
         """Whether the reaction is over at ``time`` [s]."""
-        if time - self.start_time >= self.config.reaction_timeout_s:
+        if self.timed_out(time):
             return True
         return self.profile is not None and self.profile.finished(self.travel, self.speed)
 
@@ -318,6 +323,9 @@ class ControllerConfig:
         Largest torque change [Nm/s].
     limit_fraction : float
         Commands stay within this fraction of the effort limits.
+    speed_guard : float
+        A reaction ends (and the arm is held) when a joint speed exceeds this fraction of its URDF
+        limit; 0 disables the guard.
     """
 
     initial_mode: str = "hold"
@@ -328,6 +336,7 @@ class ControllerConfig:
     reaction: ReactionConfig = field(default_factory=ReactionConfig)
     rate_limit: float = 5.0e4
     limit_fraction: float = 1.0
+    speed_guard: float = 1.1
 
     def __post_init__(self) -> None:
         if self.initial_mode not in ("hold", "impedance"):
@@ -364,6 +373,9 @@ class SwitchingController:
         self._started = False
         self._pending: tuple[np.ndarray | None, np.ndarray | None, str] | None = None
         self._last_time: float | None = None
+        self.speed_guard_stops = 0
+        #: Time [s] at which the speed guard last ended a reaction (None: never).
+        self.speed_guard_stop_time: float | None = None
         self._explicit_target = False
         self._anchor_position = np.zeros(3)
         self._anchor_rotation = np.eye(3)
@@ -406,8 +418,13 @@ class SwitchingController:
         self._pending = None
         self.fault_reason = ""
         self._started = False
-        self.limiter.reset()
-        self._last_time = None
+        if self.state is ControllerState.FAULT:
+            # Nothing was commanded in FAULT (the hardware held the arm): start from no torque.
+            self.limiter.reset(np.zeros(self.model.n))
+            self._last_time = None
+        else:
+            # The commands go on: the new law's first torque joins the last one within the rate limit.
+            self.limiter.reset(self.last_torque)
         self._set_state(ControllerState.HOLD, time)
 
     def set_reaction_config(self, reaction: ReactionConfig) -> None:
@@ -460,8 +477,18 @@ class SwitchingController:
             self._start(terms, time)
         if self._pending is not None:
             self._switch_to_reaction(terms, residual, time)
-        if self.state is ControllerState.REACTION and self.session.finished(time):
-            self._enter_post_reaction(terms, time)
+        if self.state is ControllerState.REACTION:
+            guard = self.config.speed_guard
+            if guard > 0.0 and np.any(np.abs(terms.dq) > guard * self.model.velocity_limit):
+                # The reaction drives a joint past its speed limit (near a singularity, or an unstable
+                # reflex): end it here and hold, before the hardware's own speed monitoring stops the arm.
+                self.speed_guard_stops += 1
+                self.speed_guard_stop_time = float(time)
+                self.session.end_reason = "speed_guard"
+                self._enter_post_reaction(terms, time)
+            elif self.session.finished(time):
+                self.session.end_reason = "timeout" if self.session.timed_out(time) else "at_rest"
+                self._enter_post_reaction(terms, time)
         tau = self._law(terms, residual, time)
         dt = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
         self._last_time = time

@@ -7,6 +7,8 @@ the rate limit, whatever the law upstream computed.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["NonFiniteError", "TorqueLimiter", "check_finite", "saturate"]
@@ -132,11 +134,15 @@ class TorqueLimiter:
             out = tau.copy()
         previous = self._previous
         if previous is not None and self._rate_limited:
-            max_step = self.rate_limit * max(float(dt), 0.0)
+            # A non-finite or negative interval allows no change at all (rather than an unlimited one).
+            dt = float(dt)
+            max_step = self.rate_limit * (dt if math.isfinite(dt) and dt > 0.0 else 0.0)
             step = out - previous
             if self.preserve_direction:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    excess = float(np.max(np.abs(step) / max_step)) if step.any() else 0.0
+                # |Δτ_j| / max step_j, with 0/0 = 0 (no change where none is allowed) and x/0 = ∞.
+                excess_j = np.divide(np.abs(step), max_step, out=np.zeros_like(step), where=max_step > 0)
+                excess_j[(max_step <= 0) & (step != 0)] = np.inf
+                excess = float(excess_j.max())
                 if excess > 1.0:
                     out = previous + step / excess if np.isfinite(excess) else previous.copy()
                     self.rate_limited_count += 1

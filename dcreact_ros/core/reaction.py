@@ -94,10 +94,11 @@ def unit_direction(direction: np.ndarray) -> np.ndarray:
         raise ValueError(f"direction must have shape (3,), got {d.shape}")
     if not np.isfinite(d).all():
         raise ValueError(f"direction is not finite: {d.tolist()}")
-    norm = float(np.sqrt(d @ d))
-    if norm < 1e-9:
+    scale = float(np.abs(d).max())
+    if scale < 1e-9:
         raise ValueError(f"direction is zero: {d.tolist()}")
-    return d / norm
+    d = d / scale  # first to the unit box, so that even a vector near 1e308 has a finite norm
+    return d / float(np.sqrt(d @ d))
 
 
 def direction_basis(direction: np.ndarray) -> np.ndarray:

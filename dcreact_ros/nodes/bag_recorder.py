@@ -491,10 +491,13 @@ class BagRecorder(Node):
     def _register(self, record: _Recorded) -> None:
         """Create the topic's channel with the QoS its publishers offer (needed by ``ros2 bag play``)."""
         offers: list[TopicEndpointInfo] = []
-        try:
-            offers = [i for i in self.get_publishers_info_by_topic(record.name) if i.topic_type == record.msgtype]
-        except RuntimeError as exc:  # RCLError: graph queries fail once the context is shut down (close())
-            self.get_logger().debug(f"no publisher info for {record.name}: {exc}")
+        # After a signal (close() of a silent topic) the context is shut down: no graph query then,
+        # rmw's graph may be half torn down already.
+        if self.context.ok():
+            try:
+                offers = [i for i in self.get_publishers_info_by_topic(record.name) if i.topic_type == record.msgtype]
+            except RuntimeError as exc:  # RCLError: the context went down between the check and the query
+                self._say("debug", f"no publisher info for {record.name}: {exc}")
         profiles: list[dict[str, Any]] = []
         for offer in offers:
             try:

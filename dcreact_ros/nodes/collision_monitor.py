@@ -2,7 +2,8 @@
 
 * subscribes ``/observer/external_torque`` (the residual r);
 * publishes ``/collision/detected`` (std_msgs/Bool, latched: TRANSIENT_LOCAL, published on
-  every change, with a DDS liveliness lease so that readers notice a dead monitor) and
+  every change, with a DDS liveliness lease that the node asserts from its executor every
+  ``LIVELINESS_ASSERT_S``, so that readers notice a dead or hung monitor) and
   ``/collision/event`` (JointState: stamp = detection time, ``name`` = the joints over their
   limit, ``effort`` = their residuals);
 * ``~/reset`` (std_srvs/Trigger) clears the latch;
@@ -19,7 +20,9 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import LivelinessPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -41,6 +44,8 @@ from dcreact_ros.ros_io import (
 __all__ = ["JOINT_NAMES", "PARAMETERS", "CollisionMonitorNode", "main"]
 
 NODE_NAME = "collision_monitor"
+#: Period of the liveliness assertions on /collision/detected [s, wall time]; the lease is HEARTBEAT_LEASE_S.
+LIVELINESS_ASSERT_S = 0.05
 JOINT_NAMES = tuple(f"lwr_joint_{i}" for i in range(1, 8))
 
 PARAMETERS = [
@@ -79,7 +84,15 @@ class CollisionMonitorNode(Node):
         self._quiet_max = np.zeros(len(JOINT_NAMES))
         self._quiet_samples = 0
         self._event_writer = JointStateWriter(())
-        self._pub_detected = self.create_publisher(Bool, "collision/detected", heartbeat_qos(LATCHED_QOS))
+        # MANUAL_BY_TOPIC, asserted by a timer of this node: with AUTOMATIC liveliness Fast DDS lets the lease of
+        # a reader in the same process (one participant: composed nodes, in-process tests) expire although the
+        # writer lives, and the controller faults for nothing; a manual assertion also tells a hung executor.
+        detected_qos = heartbeat_qos(LATCHED_QOS)
+        detected_qos.liveliness = LivelinessPolicy.MANUAL_BY_TOPIC
+        self._pub_detected = self.create_publisher(Bool, "collision/detected", detected_qos)
+        self.create_timer(
+            LIVELINESS_ASSERT_S, self._pub_detected.assert_liveliness, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._pub_event = self.create_publisher(JointState, "collision/event", CONTROL_QOS)
         self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)

@@ -7,7 +7,8 @@
 * ``~/reset`` (std_srvs/Trigger) re-seeds the observer.
 
 A state that is invalid (names, lengths, NaN/Inf), older than the last one or with a
-non-increasing stamp is dropped and counted. A gap longer than ``reseed_gap_s`` between
+non-increasing stamp is dropped and counted; so is one whose values make the residual
+non-finite (the observer then re-seeds). A gap longer than ``reseed_gap_s`` between
 two states re-seeds the observer: the torque applied during the gap is unknown.
 """
 
@@ -63,8 +64,10 @@ PARAMETERS = [
     ),
     Param(
         "reseed_gap_s",
-        0.05,
-        "a gap between states longer than this re-seeds the observer (the torque in the gap is unknown) [s]",
+        0.005,
+        "a gap between states longer than this re-seeds the observer [s]: keep it at most the hardware's command "
+        "watchdog (lwr_sim watchdog_timeout_s, 5 ms), since in a longer gap the arm may have been braked and the "
+        "torque applied in the gap is unknown (integrating it as the last sample's torque gives a false residual)",
         min=0.0,
         exclusive_min=True,
     ),
@@ -163,16 +166,28 @@ class MomentumObserverNode(Node):
             )
             dt = None
         q, dq, tau = arrays["position"], arrays["velocity"], arrays["effort"]
-        r = self.observer.update(q, dq, tau, dt, check=False)  # the reader validated them
         self._last_stamp_ns = stamp_ns
-        self._publish(msg, q, r)
+        try:
+            r = self.observer.update(q, dq, tau, dt, check=False)  # the reader validated them
+            wrench = estimate_wrench(self.model.jacobian(q), r, self.params["wrench_damping"])
+            if not (np.isfinite(r).all() and np.isfinite(wrench).all()):
+                raise ValueError("the residual is not finite")
+        except ValueError as exc:
+            # Finite but absurd values (e.g. |q̇| ~ 1e200 overflows Cᵀq̇, |q| > 1e154 fails the model's check)
+            # would poison r for good or escape: drop the state, count it, re-seed from the next one.
+            self.rejects["state_not_usable"] += 1
+            self.observer.reset()
+            self.reseeds += 1
+            self.get_logger().warning(
+                f"dropped an unusable state ({exc}); observer re-seeded", throttle_duration_sec=1.0
+            )
+            return
+        self._publish(msg, r, wrench)
 
-    def _publish(self, state: JointState, q: np.ndarray, r: np.ndarray) -> None:
+    def _publish(self, state: JointState, r: np.ndarray, wrench: np.ndarray) -> None:
         torque = self._torque_writer.fill(0, effort=r)
         torque.header.stamp = state.header.stamp
         self._pub_torque.publish(torque)
-        J = self.model.jacobian(q)
-        wrench = estimate_wrench(J, r, self.params["wrench_damping"])
         w = self._wrench
         w.header.stamp = state.header.stamp
         w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (float(v) for v in wrench[:3])

@@ -53,6 +53,7 @@ from dcreact_ros.core.impedance import CartesianImpedance, TargetRamp
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import STRATEGIES, TASK_STRATEGIES, basis_axis_names, unit_direction
 from dcreact_ros.diagnostics import DiagnosticsPublisher
+from dcreact_ros.executor import take_polled
 from dcreact_ros.node_runner import run_node
 from dcreact_ros.params import Param, ParameterError, ParameterSet
 from dcreact_ros.resources import urdf_path
@@ -64,7 +65,6 @@ from dcreact_ros.ros_io import (
     JointStateWriter,
     RejectCounter,
     heartbeat_qos,
-    stamp_to_ns,
 )
 
 __all__ = ["PARAMETERS", "ReactionControllerNode", "main"]
@@ -234,6 +234,28 @@ PARAMETERS = [
         exclusive_min=True,
         max=1.0,
     ),
+    Param(
+        "speed_guard_fraction",
+        1.1,
+        "a reaction ends, and the arm is held, when a joint speed exceeds this fraction of its URDF limit (before "
+        "the hardware's own speed monitoring stops it); 0 = off",
+        min=0.0,
+        max=10.0,
+    ),
+    Param(
+        "plausible_position_margin",
+        0.2,
+        "a joint state more than this far outside the URDF position limits is implausible: rejected, counted [rad]",
+        min=0.0,
+        max=10.0,
+    ),
+    Param(
+        "plausible_speed_factor",
+        3.0,
+        "a joint state faster than this factor × the URDF speed limits is implausible: rejected, counted [1]",
+        min=1.0,
+        max=100.0,
+    ),
     Param("state_timeout_s", 0.5, "FAULT after this long without a valid joint state [s, wall time]", min=0.001),
     Param(
         "observer_timeout_s",
@@ -295,6 +317,7 @@ def _controller_config(P: Mapping[str, Any]) -> ControllerConfig:
         reaction=_reaction_config(P),
         rate_limit=P["rate_limit"],
         limit_fraction=P["limit_fraction"],
+        speed_guard=P["speed_guard_fraction"],
     )
 
 
@@ -345,7 +368,7 @@ class ReactionControllerNode(Node):
         self._published_state: ControllerState | None = None
         self._reported_session: object | None = None
         self._writer = JointStateWriter(self.model.joint_names)
-        self._last_command: JointState | None = None
+        self._last_command: bytes | None = None
         self._reaction_frame = BASE_FRAME
         self._reaction_axes: tuple[str, str, str] = ("x", "y", "z")
         self.repeated_states = 0
@@ -353,13 +376,16 @@ class ReactionControllerNode(Node):
         self._pub_command = self.create_publisher(JointState, "torque_command", CONTROL_QOS)
         self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS)
-        self.create_subscription(
+        self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
+        self._residual_sub = self.create_subscription(
             JointState,
             "observer/external_torque",
             self._on_residual,
             heartbeat_qos(CONTROL_QOS, 2 * HEARTBEAT_LEASE_S),
+            raw=True,
         )
+        # The residual is read once per control cycle, at the state (not a wake-up per message).
+        self._residual_sub.dcreact_polled = True
         self.create_subscription(
             Bool,
             "collision/detected",
@@ -391,6 +417,7 @@ class ReactionControllerNode(Node):
         config.initial_mode = P["initial_mode"]
         config.hold_frequency_hz = P["hold_frequency_hz"]
         config.hold_damping_ratio = P["hold_damping_ratio"]
+        config.speed_guard = P["speed_guard_fraction"]
         limiter = self.controller.limiter
         limiter.rate_limit = np.full(self.model.n, P["rate_limit"])
         limiter.limit = self.model.effort_limit * P["limit_fraction"]
@@ -406,15 +433,24 @@ class ReactionControllerNode(Node):
         return new
 
     # ------------------------------------------------------------------ inputs
-    def _on_state(self, msg: JointState) -> None:
-        arrays = self.reader.read(msg)
-        if arrays is None:
+    def _on_state(self, data: bytes) -> None:
+        # A raw subscription: the bytes are decoded by dcreact_ros.cdr, not into a Python message.
+        decoded = self.reader.read_raw(data)
+        if decoded is None:
             self.get_logger().warning(
                 f"rejected /joint_states ({self.reader.last_reason}); rejected so far: {self.rejects.summary()}",
                 throttle_duration_sec=1.0,
             )
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
+        stamp_ns, arrays = decoded
+        if not self._plausible(arrays["position"], arrays["velocity"]):
+            self.rejects["implausible_state"] += 1
+            self.get_logger().warning(
+                "rejected an implausible /joint_states (far outside the joint limits or the speed limits)",
+                throttle_duration_sec=1.0,
+            )
+            return
+        take_polled(self._residual_sub)
         if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
             if stamp_ns == self._last_stamp_ns:
                 # The same state again (the simulator re-publishes it while it waits to start): the
@@ -455,11 +491,20 @@ class ReactionControllerNode(Node):
         if tau is None:
             self._last_command = None
             return
-        command = self._writer.fill(0, effort=tau)
-        command.header.stamp = msg.header.stamp
+        command = self._writer.serialize(stamp_ns, effort=tau)  # echoes the state's stamp
         self._pub_command.publish(command)
         self._last_command = command
         self.commands += 1
+
+    def _plausible(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Finite is not enough: a sensor glitch far outside the limits must not become a hold target."""
+        margin = self.params["plausible_position_margin"]
+        model = self.model
+        return bool(
+            np.all(q >= model.position_lower - margin)
+            and np.all(q <= model.position_upper + margin)
+            and np.all(np.abs(dq) <= self.params["plausible_speed_factor"] * model.velocity_limit)
+        )
 
     def _start_reaction(self, q: np.ndarray, cause: str) -> None:
         strategy = self.controller.config.reaction.strategy
@@ -513,15 +558,15 @@ class ReactionControllerNode(Node):
             self._pub_active.publish(String(data=json.dumps(info)))
             self.get_logger().info(f"REACTION: {json.dumps(info)}")
 
-    def _on_residual(self, msg: JointState) -> None:
-        arrays = self._residual_reader.read(msg)
-        if arrays is None:
+    def _on_residual(self, data: bytes) -> None:
+        decoded = self._residual_reader.read_raw(data)
+        if decoded is None:
             self.rejects["residual_invalid"] += 1
             self.get_logger().warning(
                 f"rejected a residual ({self._residual_reader.last_reason})", throttle_duration_sec=1.0
             )
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
+        stamp_ns, arrays = decoded
         if self._residual_stamp_ns is not None and stamp_ns <= self._residual_stamp_ns:
             return
         self._residual = np.array(arrays["effort"], dtype=float)
@@ -634,6 +679,7 @@ class ReactionControllerNode(Node):
 
     def _status(self) -> tuple[bytes, str, dict[str, object]]:
         state = self.controller.state
+        guard_time = self.controller.speed_guard_stop_time
         level = DiagnosticStatus.ERROR if state is ControllerState.FAULT else DiagnosticStatus.OK
         return (
             level,
@@ -645,6 +691,8 @@ class ReactionControllerNode(Node):
                 "ignored_triggers": self.ignored_triggers,
                 "self_stalls": self.self_stalls,
                 "saturated": self.controller.limiter.saturated_count,
+                "speed_guard_stops": self.controller.speed_guard_stops,
+                "speed_guard_stop_s": "" if guard_time is None else f"{guard_time:.6f}",
                 "rate_limited": self.controller.limiter.rate_limited_count,
             },
         )

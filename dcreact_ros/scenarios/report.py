@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from dcreact_ros.analysis.data import load_run
+from dcreact_ros.analysis.data import CONTROLLER_STATUS, load_run
 from dcreact_ros.analysis.figures import save_figures
 from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
 from dcreact_ros.core.detection import propose_thresholds
@@ -97,6 +97,17 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
             lines.append(
                 f"- `{row['label']}`: the simulated hardware's joint-speed monitoring stopped the arm at "
                 f"t = {float(extra['safety_stop_s']):.3f} s (a joint above 1.2 × its speed limit): unstable."
+            )
+        if extra.get("recovered_bag"):
+            lines.append(
+                f"- `{row['label']}`: bag_recorder did not exit cleanly; the bag was recovered "
+                "(`dcreact bag recover`), which keeps every complete chunk."
+            )
+        if extra.get("speed_guard_stop_s"):
+            lines.append(
+                f"- `{row['label']}`: the controller's speed guard ended the reaction at "
+                f"t = {float(extra['speed_guard_stop_s']):.3f} s (a joint above `speed_guard_fraction` of its "
+                "speed limit) and held the arm."
             )
         if row["metrics"].get("detection_time_s") is not None:
             lines.append(
@@ -203,6 +214,7 @@ def run_and_report(
         analyses.append(analysis)
         extra = {"label": run.label, **analysis.extras, **fact}
         extra["safety_stop_s"] = (data.sim_diagnostics or {}).get("safety_stop_s") or None
+        extra["speed_guard_stop_s"] = data.diagnostics.get(CONTROLLER_STATUS, {}).get("speed_guard_stop_s") or None
         if analysis.residual.shape[0] >= 2:
             extra["residual_max_nm"] = np.abs(analysis.residual).max(axis=0).round(4).tolist()
             extra["proposed_thresholds_nm"] = propose_thresholds(analysis.residual, 3.0, 0.1).round(3).tolist()

@@ -25,6 +25,7 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
+from dcreact_ros.bag.recover import recover_bag
 from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import STRATEGIES, split_task
@@ -190,6 +191,9 @@ def _node_parameters(
     sim = params["lwr_sim"]
     # The runner follows the simulated time on lwr_sim's status: 10 Hz of it.
     sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS, "diagnostics_rate_hz": 10.0})
+    # The simulator stops at the run's end by itself: stopping the nodes afterwards cannot leave late
+    # cycles or a watchdog hold in the record.
+    sim["pause_at_s"] = float(scenario.duration_s)
     if options.realtime:
         sim["mode"] = "realtime"
     if options.realtime_priority:
@@ -395,19 +399,37 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             follower.spin(1.2)  # one more /diagnostics round from every node
             diagnostics = {name: dict(values) for name, values in follower.diagnostics.items()}
         finally:
+            # The controller first (the simulator's watchdog then holds the arm; the controller never
+            # sees its states stop, so the bag does not end on a FAULT), then the simulator, the rest,
+            # and the recorder last, once the last messages reached it.
             codes = {}
-            if "lwr_sim" in processes:
-                codes["lwr_sim"] = processes.pop("lwr_sim").stop()
-            follower.spin(0.3)  # the last messages reach the recorder
-            for name in ("reaction_controller", "collision_monitor", "momentum_observer", "bag_recorder"):
+            for name in ("reaction_controller", "lwr_sim"):
+                if name in processes:
+                    codes[name] = processes.pop(name).stop()
+            follower.spin(0.3)
+            for name in ("collision_monitor", "momentum_observer", "bag_recorder"):
                 if name in processes:
                     codes[name] = processes.pop(name).stop()
             controller_states = list(follower.states)
             follower.close()
     wall = time.monotonic() - started
+    recovered_bag = False
     if codes.get("bag_recorder", 0) != 0:
-        raise RunError(f"bag_recorder exited with {codes['bag_recorder']}: see {log_dir / 'bag_recorder.log'}")
+        # A recorder that died on its way out leaves every chunk but the open one: recover them, say so.
+        progress(
+            f"  WARNING: bag_recorder exited with {codes['bag_recorder']} (see {log_dir / 'bag_recorder.log'}); "
+            "recovering the bag"
+        )
+        try:
+            report = recover_bag(run.bag_dir)
+        except Exception as exc:  # any failure to read the bag back ends the run with the reason
+            raise RunError(
+                f"bag_recorder exited with {codes['bag_recorder']} and {run.bag_dir} is unrecoverable: {exc}"
+            ) from exc
+        progress(f"  recovered {report.message_count} messages from {run.bag_dir}")
+        recovered_bag = True
     facts: dict[str, Any] = {
+        "recovered_bag": recovered_bag,
         "exit_codes": codes,
         "wall_time_s": wall,
         "rtf": rtf,
