@@ -194,28 +194,34 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     return figures
 
 
-def _bag_losses(bag_dir: Path) -> tuple[int, dict[str, int]]:
+def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[int, dict[str, int]]:
     """Messages the suite published that the bag lacks.
 
-    lwr_sim publishes a state every 1 ms step, and the controller a command for every state, stamped
-    like it: a gap in the states' 1 ms sequence, or a state without its command before the last
-    command, is a message missing from the bag.
+    lwr_sim publishes one state per 1 ms step (``steps`` + the initial one, consecutive stamps), the
+    controller counts the commands it published (``commands``); both counters are read from their
+    last ``/diagnostics`` status, taken after lwr_sim paused at the run's end. A state missing from
+    the 1 ms sequence, or fewer commands in the bag than the controller published, is a loss.
+    (In real time the controller may skip a state when it falls behind: ``states_not_answered``
+    counts those, which are not losses.)
     """
     stamps: dict[str, set[int]] = {"/joint_states": set(), "/torque_command": set()}
+    recorded_commands = 0
     for message in iter_messages(bag_dir, topics=list(stamps)):
         stamps[message.topic].add(message.publish_time_ns)
+        recorded_commands += message.topic == "/torque_command"
     states = np.array(sorted(stamps["/joint_states"]), dtype=np.int64)
-    gaps = np.diff(states) if states.size > 1 else np.zeros(0, dtype=np.int64)
-    missing_states = int(np.sum(np.maximum(np.round(gaps / 1_000_000).astype(np.int64) - 1, 0)))
-    last_command = max(stamps["/torque_command"], default=-1)
-    missing_commands = int(np.sum(states <= last_command)) - len(
-        {c for c in stamps["/torque_command"] if c <= last_command and c in stamps["/joint_states"]}
-    )
+    published_states = _int(diagnostics.get("lwr_sim", {}), "steps") + 1
+    published_commands = _int(diagnostics.get("reaction_controller", {}), "commands")
+    missing_states = max(published_states - int(states.size), 0)
+    missing_commands = max(published_commands - recorded_commands, 0)
     counts = {
+        "states_published": published_states,
         "states": int(states.size),
-        "commands": len(stamps["/torque_command"]),
+        "commands_published": published_commands,
+        "commands": recorded_commands,
         "missing_states": missing_states,
-        "states_without_command": missing_commands,
+        "missing_commands": missing_commands,
+        "states_not_answered": int(states.size) - len(stamps["/torque_command"] & set(stamps["/joint_states"])),
     }
     return missing_states + missing_commands, counts
 
@@ -259,7 +265,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     run, facts = _suite_run("realtime", work, config.realtime_s, realtime=True, priority=priority)
     result["realtime"] = _realtime_figures(facts, config.realtime_s)
     result["realtime"]["realtime_priority"] = priority
-    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir)
+    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"])
 
     short = min(config.realtime_s, 10.0)
     progress(f"the same with default scheduling, {short:g} s ...")

@@ -38,7 +38,10 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert realtime["steps"] > 100
     assert realtime["latency_us"]["samples"] > 0 and _number(realtime["latency_us"]["median"])
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
-    assert doc["bag_counts"]["states"] > 100 and doc["bag_counts"]["commands"] > 100
+    counts = doc["bag_counts"]
+    assert counts["states"] > 100 and counts["commands"] > 100
+    assert counts["states_published"] >= counts["states"] - 1 and counts["commands_published"] > 100
+    assert doc["bag_dropped"] == counts["missing_states"] + counts["missing_commands"]
     assert doc["realtime_default_scheduling"]["steps"] > 100
     assert _number(doc["lockstep_rtf_default_scheduling"])
     by_executor = doc["lockstep_rtf_by_executor"]
