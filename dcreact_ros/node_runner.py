@@ -7,18 +7,23 @@ that names the parameter, instead of a traceback.
 from __future__ import annotations
 
 import faulthandler
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from dcreact_ros.params import ParameterError
 
 __all__ = ["EXIT_BAD_PARAMETER", "apply_realtime_priority", "run_node"]
 
 EXIT_BAD_PARAMETER = 2
+
+#: Longest wait of a node's executor before it looks for a stop request [s].
+STOP_POLL_S = 0.1
 
 
 #: Executors a node can spin in (``DCREACT_EXECUTOR``); see BENCHMARKS.md for their cost.
@@ -96,10 +101,14 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
     # A crash in native code (rmw, PyBullet, compression) then leaves a Python traceback in the log.
     faulthandler.enable()
     try:
-        rclpy.init(args=list(sys.argv if args is None else args))
+        # rclpy's own signal handling shuts the context down from a thread of its own while the node
+        # is still running; the stop is ours instead: finish the node's work (close the bag), then
+        # take ROS down, in that order.
+        rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args
         print(f"[{name}] invalid command line arguments: {exc}", file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
+    stop = _StopRequest()
     node: Node | None = None
     try:
         try:
@@ -113,21 +122,37 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
         executor = make_executor()
         executor.add_node(node)
         try:
-            executor.spin()
+            # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
+            while not stop.requested and rclpy.ok():
+                executor.spin_once(timeout_sec=STOP_POLL_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        except Exception:
-            # A signal can shut the context down while the executor is taking a message; rclpy
-            # then raises from inside spin(). That is a normal stop, anything else is not.
-            if rclpy.ok():
-                raise
         finally:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if callable(close):
+                    close()
             executor.shutdown(timeout_sec=1.0)
         return 0
     finally:
+        stop.restore()
         if node is not None:
-            close = getattr(node, "close", None)
-            if callable(close):
-                close()
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM ask for a stop (a second one interrupts at once); ``restore()`` undoes it."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)

@@ -130,13 +130,8 @@ def _fresh_diagnostics(ros: RosHarness, driver: Driver, sim: LwrSimNode) -> dict
 
 
 def _quiesce(ros: RosHarness, driver: Driver) -> None:
-    """Stop commanding and let the node go idle before it is sent SIGINT.
-
-    rclpy's SIGINT handler shuts the context down under a running executor; if that lands
-    while the executor is taking a message, rclpy raises RuntimeError out of spin() and the
-    process exits with 1 instead of 0 (reported for dcreact_ros/node_runner.py). A node
-    that waits for commands is not taking messages.
-    """
+    """Stop commanding and let the node go idle before it is sent SIGINT (so that the test's last
+    state is the node's last one: nothing is in flight when it stops)."""
     driver.paused = True
     ros.spin_for(0.3)
 
