@@ -42,16 +42,6 @@ CONTROL_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
-#: Publishers of the 1 kHz streams: CONTROL_QOS with 100 ms of history, so that a reliable reader
-#: pre-empted for a while (the recorder on a busy 2-core machine) still gets every sample; with
-#: depth 10 a 5-minute 1 kHz run lost some 60 samples of 1.7 million. Readers keep depth 10.
-STREAM_PUBLISHER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
 #: Latched states (collision state, controller state): a late joiner gets the current value.
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

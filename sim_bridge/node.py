@@ -59,7 +59,6 @@ from dcreact_ros.node_runner import run_node
 from dcreact_ros.params import Param, ParameterError, ParameterSet
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
-    STREAM_PUBLISHER_QOS,
     JointStateReader,
     JointStateWriter,
     RejectCounter,
@@ -309,10 +308,10 @@ class LwrSimNode(Node):
         self._wall_start = time.monotonic()
         self._sim_start_ns = 0
 
-        self._pub_state = self.create_publisher(JointState, "joint_states", STREAM_PUBLISHER_QOS)
-        self._pub_clock = self.create_publisher(ClockMsg, "/clock", STREAM_PUBLISHER_QOS)
-        self._pub_ext = self.create_publisher(JointState, "sim/external_torque", STREAM_PUBLISHER_QOS)
-        self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", STREAM_PUBLISHER_QOS)
+        self._pub_state = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
+        self._pub_clock = self.create_publisher(ClockMsg, "/clock", CONTROL_QOS)
+        self._pub_ext = self.create_publisher(JointState, "sim/external_torque", CONTROL_QOS)
+        self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", CONTROL_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
         self.create_subscription(JointState, "torque_command", self._on_command, CONTROL_QOS, raw=True)
         self.create_subscription(WrenchStamped, "sim/apply_wrench", self._on_wrench, CONTROL_QOS)

@@ -33,7 +33,6 @@ from dcreact_ros.params import Param, ParameterError, ParameterSet
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
-    STREAM_PUBLISHER_QOS,
     JointStateReader,
     JointStateWriter,
     RejectCounter,
@@ -116,10 +115,8 @@ class MomentumObserverNode(Node):
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = WRENCH_FRAME
         self._terms = self.model.compute(np.zeros(self.model.n), np.zeros(self.model.n))
-        self._pub_torque = self.create_publisher(
-            JointState, "observer/external_torque", heartbeat_qos(STREAM_PUBLISHER_QOS)
-        )
-        self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", STREAM_PUBLISHER_QOS)
+        self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
+        self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])

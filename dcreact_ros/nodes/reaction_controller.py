@@ -61,7 +61,6 @@ from dcreact_ros.ros_io import (
     CONTROL_QOS,
     HEARTBEAT_LEASE_S,
     LATCHED_QOS,
-    STREAM_PUBLISHER_QOS,
     JointStateReader,
     JointStateWriter,
     RejectCounter,
@@ -374,7 +373,7 @@ class ReactionControllerNode(Node):
         self._reaction_axes: tuple[str, str, str] = ("x", "y", "z")
         self.repeated_states = 0
 
-        self._pub_command = self.create_publisher(JointState, "torque_command", STREAM_PUBLISHER_QOS)
+        self._pub_command = self.create_publisher(JointState, "torque_command", CONTROL_QOS)
         self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
