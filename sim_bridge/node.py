@@ -70,6 +70,9 @@ from sim_bridge.world import DEFAULT_Q0, TYPICAL_FRICTION_SCALE, LwrWorld, SimCo
 
 __all__ = ["NODE_NAME", "PARAMETERS", "LwrSimNode", "main"]
 
+#: While paused, the last state is published again this often [s, wall time].
+PAUSED_REPUBLISH_S = 0.05
+
 NODE_NAME = "lwr_sim"
 #: Frame of /sim/contact_force: the base, which sits at the world origin with world axes.
 WRENCH_FRAME = "lwr_link_0"
@@ -295,6 +298,7 @@ class LwrSimNode(Node):
         self._safety_stop_ns: int | None = None
         self.numerical_resets = 0
         self.paused = False
+        self._paused_published = 0.0
 
         self._started = False
         self._expected_ns: int | None = None  # lockstep: stamp of the state whose command we wait for
@@ -538,7 +542,7 @@ class LwrSimNode(Node):
         # The timer runs at half the timeout and steps on its second expiry: when this process was
         # starved, the executor serves the expired timer before the command already waiting for it,
         # and the first expiry only arms the timeout so that the waiting command is taken first.
-        if not self._started:
+        if not self._started or self._hold_paused():
             return
         if not self._timeout_armed:
             self._timeout_armed = True
@@ -546,7 +550,7 @@ class LwrSimNode(Node):
         self._advance(None, None)
 
     def _on_tick(self) -> None:
-        if not self._started:
+        if not self._started or self._hold_paused():
             return
         if self._pending is not None:
             tau, stamp = self._pending, self._pending_ns
@@ -556,6 +560,21 @@ class LwrSimNode(Node):
             self._advance(tau, stamp, count_late=False)
         else:
             self._advance(None, None)
+
+    def _hold_paused(self) -> bool:
+        """While paused, re-publish the last state every PAUSED_REPUBLISH_S, as before the start.
+
+        The same stamp again tells the readers that the source is alive (the controller does not
+        fault on stale states) without giving them anything new to integrate.
+        """
+        if not self.paused:
+            return False
+        now = time.monotonic()
+        state = self.world.state
+        if now - self._paused_published >= PAUSED_REPUBLISH_S and state.t_ns == self._last_published_ns:
+            self._paused_published = now
+            self._pub_state.publish(self._state_writer.fill(state.t_ns, state.q, state.dq, state.tau_measured))
+        return True
 
     def _advance(self, tau: np.ndarray | None, stamp: int | None, count_late: bool = True) -> None:
         """One step with a valid command ``tau`` (stamped ``stamp``), or without one (``None``)."""

@@ -370,7 +370,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             follower.spin(0.5)  # let the nodes' own discovery of each other settle too
             processes["lwr_sim"] = _Process("lwr_sim", params_file, log_dir)
             _wait(follower, processes, lambda: follower.sim_time >= 0.0, 60.0, "lwr_sim to start")
-            triggered = False
+            triggers_sent, last_trigger = 0, -math.inf
             last_report = last_progress = running_since = last_rss = time.monotonic()
             last_time = first_time = follower.sim_time
             rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
@@ -384,9 +384,17 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                         value = rss_mb(process.proc.pid)
                         if value is not None:
                             rss[name].append((now - running_since, value))
-                if scenario.trigger == "topic" and not triggered and follower.sim_time >= scenario.trigger_time_s:
+                if (
+                    scenario.trigger == "topic"
+                    and follower.sim_time >= scenario.trigger_time_s
+                    and "REACTION" not in follower.states
+                    and now - last_trigger >= TRIGGER_RETRY_S
+                ):
+                    # Like an operator pressing the button again: on a loaded machine a first sample can
+                    # miss a reader still matching the publisher, and DDS repairs it only seconds later.
                     follower.trigger()
-                    triggered = True
+                    last_trigger = now
+                    triggers_sent += 1
                 if follower.sim_time > last_time:
                     last_time, last_progress = follower.sim_time, now
                 elif now - last_progress > STALL_TIMEOUT_S:
@@ -430,6 +438,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
         recovered_bag = True
     facts: dict[str, Any] = {
         "recovered_bag": recovered_bag,
+        "triggers_sent": triggers_sent,
         "exit_codes": codes,
         "wall_time_s": wall,
         "rtf": rtf,
@@ -440,6 +449,10 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
     if rss_period_s > 0:
         facts["rss_mb"] = rss
     return facts
+
+
+#: Wall time between manual triggers while the controller has not switched to REACTION [s].
+TRIGGER_RETRY_S = 0.05
 
 
 def _wait(
