@@ -42,12 +42,18 @@ LOOPBACK_ONLY_PROFILE = CONFIG.parent / "fastdds_loopback_only.xml"
 SUITE_NODE_NAMES = {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"}
 
 
+#: Stale commands a suite's own controller can cause at start-up (see the test below).
+STARTUP_STALE_MAX = 10
+
+
 def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> None:
     """Suite A in-process on this test's domain, suite B from the executables on another domain, at once.
 
     Pass: each domain's graph holds exactly one of each suite node; each side's states arrive at most once
     per stamp, in order (a second simulator, which counts from 0 at 1 ms too, would repeat them) and its
-    lwr_sim rejected no command (none came from the other controller); a trigger published on domain B
+    lwr_sim rejected no command from the other controller (at most STARTUP_STALE_MAX stale answers of its
+    own controller to the start-up re-publication, against hundreds from a foreign 1 kHz stream); a
+    trigger published on domain B
     starts a reaction in suite B and not in suite A.
     """
     nodes_a = start_inprocess(ros, {"lwr_sim": {"min_subscribers": 3}}, SUITE)
@@ -92,11 +98,13 @@ def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> No
         assert len(stamps) > 100
         assert stamps == sorted(set(stamps)), "a stamp arrived twice or out of order"
     print(f"lwr_sim rejects: a {dict(nodes_a['lwr_sim'].rejects)}, b {diag_b.get('rejected')}")
-    # A foreign controller answering at 1 kHz would be rejected hundreds of times (stale stamps); one or two
-    # stale answers to the start-up re-publication of state 0 are the suite's own.
+    # A foreign controller answering at 1 kHz would be rejected hundreds of times (stale stamps). The suite's
+    # own controller answers each start-up re-publication of state 0 (one every 100 ms until the readers
+    # match); the answers that arrive after the first step are stale: a few, more on a loaded machine
+    # (up to 3 seen). STARTUP_STALE_MAX leaves room for that and none for a foreign stream.
     rejects_a = nodes_a["lwr_sim"].rejects
-    assert rejects_a.total == rejects_a["stale"] <= 2, dict(rejects_a)
-    assert int(diag_b.get("rejected", "-1")) in (0, 1, 2), diag_b
+    assert rejects_a.total == rejects_a["stale"] <= STARTUP_STALE_MAX, dict(rejects_a)
+    assert 0 <= int(diag_b.get("rejected", "-1")) <= STARTUP_STALE_MAX, diag_b
     assert "REACTION" in probe_b.controller_states
     assert "REACTION" not in probe_a.controller_states and not probe_a.active
 
