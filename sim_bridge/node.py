@@ -299,6 +299,7 @@ class LwrSimNode(Node):
         self.numerical_resets = 0
         self.paused = False
         self._paused_published = 0.0
+        self._paused_at_wall: float | None = None  # the wall clock stops for the real-time factor
 
         self._started = False
         self._expected_ns: int | None = None  # lockstep: stamp of the state whose command we wait for
@@ -583,10 +584,12 @@ class LwrSimNode(Node):
         if pause_at_s >= 0.0 and world.t_ns >= round(pause_at_s * 1e9):
             if not self.paused:
                 self.paused = True
+                self._paused_at_wall = time.monotonic()
                 self.get_logger().info(f"paused at t = {world.t:.4f} s (pause_at_s)")
                 self.publish_diagnostics()
             return
         self.paused = False
+        self._paused_at_wall = None
         self._expected_ns = None
         if tau is not None:
             self._last_cmd = tau
@@ -677,7 +680,7 @@ class LwrSimNode(Node):
     def diagnostics_values(self) -> dict[str, str]:
         """The key/values of the status (also published on /diagnostics)."""
         world = self.world
-        wall = time.monotonic() - self._wall_start
+        wall = (self._paused_at_wall or time.monotonic()) - self._wall_start
         sim = (world.t_ns - self._sim_start_ns) * 1e-9
         values = {
             "state": "SAFETY_STOP"

@@ -406,6 +406,11 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             rtf = (follower.sim_time - first_time) / max(time.monotonic() - running_since, 1e-9)
             follower.spin(1.2)  # one more /diagnostics round from every node
             diagnostics = {name: dict(values) for name, values in follower.diagnostics.items()}
+            # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
+            # follower's view of the simulated time can lag or jump when a status sample is late.
+            sim_rtf = float(diagnostics.get("lwr_sim", {}).get("realtime_factor", "0") or 0)
+            if sim_rtf > 0:
+                rtf = sim_rtf
         finally:
             # The controller first (the simulator's watchdog then holds the arm; the controller never
             # sees its states stop, so the bag does not end on a FAULT), then the simulator, the rest,
