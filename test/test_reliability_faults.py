@@ -209,7 +209,10 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
                 lambda: any(s > restart_stamp for s in probe.residuals), 60.0, "residuals from the restarted observer"
             )
             first = min(s for s in probe.residuals if s > restart_stamp)
-            np.testing.assert_array_equal(probe.residuals[first], np.zeros(7))  # re-seeded
+            # Re-seeded: r starts from 0 (the seeding sample itself can precede the probe's match with the
+            # new publisher and never reach it), so the first residuals seen are a small fraction of the
+            # thresholds, not the momentum of a stale seed.
+            assert np.all(np.abs(probe.residuals[first]) <= 0.15 * PAPER_THRESHOLDS), probe.residuals[first]
         else:
             ros.spin_until(
                 lambda: probe.detected[-1:] == [False] and len(probe.detected) >= 2,
