@@ -190,7 +190,10 @@ def _node_parameters(
     params = {name: dict(block["ros__parameters"]) for name, block in defaults.items()}
     sim = params["lwr_sim"]
     # The runner follows the simulated time on lwr_sim's status: 10 Hz of it.
-    sim.update({"q0": list(scenario.q0), "min_subscribers": JOINT_STATE_READERS, "diagnostics_rate_hz": 10.0})
+    # With a manual trigger the runner reads the states too (its clock), and lwr_sim waits for it as well:
+    # a late-matching /clock reader once saw the simulated time only from 0.94 s on, too late to trigger.
+    readers = JOINT_STATE_READERS + (1 if scenario.trigger == "topic" else 0)
+    sim.update({"q0": list(scenario.q0), "min_subscribers": readers, "diagnostics_rate_hz": 10.0})
     # The simulator stops at the run's end by itself: stopping the nodes afterwards cannot leave late
     # cycles or a watchdog hold in the record.
     sim["pause_at_s"] = float(scenario.duration_s)
@@ -261,7 +264,7 @@ class _Process:
 class _Follower:
     """An rclpy node on the run's domain: follows the simulated time, /controller/state and /diagnostics.
 
-    The time comes from /clock when ``follow_clock`` (the manual trigger must be sent at a precise
+    The time comes from the stamps of /joint_states when ``follow_clock`` (the manual trigger must be sent at a precise
     time), else from lwr_sim's status on /diagnostics: one stream less for the 1 kHz loop to serve.
     """
 
@@ -271,10 +274,10 @@ class _Follower:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
         from std_msgs.msg import Empty, String
 
-        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
+        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS
 
         self._rclpy = rclpy
         self.context = Context()
@@ -286,14 +289,20 @@ class _Follower:
         self.states: list[str] = []
         self._empty = Empty
         if follow_clock:
-            self.node.create_subscription(
-                Clock, "/clock", lambda m: setattr(self, "sim_time", stamp_to_ns(m.clock) * 1e-9), CONTROL_QOS
-            )
+            # The stamps of /joint_states (raw CDR: sec at bytes 4-8, nanosec at 8-12), a stream lwr_sim
+            # does not start before all its readers, this one included, are matched.
+            self.node.create_subscription(JointState, "/joint_states", self._on_state_bytes, CONTROL_QOS, raw=True)
         self._follow_clock = follow_clock
         self.node.create_subscription(String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
+
+    def _on_state_bytes(self, data: bytes) -> None:
+        stamp_ns = int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(
+            data[8:12], "little"
+        )
+        self.sim_time = max(self.sim_time, stamp_ns * 1e-9)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
