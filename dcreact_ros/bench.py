@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from dcreact_ros.bag.reader import iter_messages
+from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
@@ -142,9 +143,9 @@ def trivial_controller_step_rate(duration_s: float, priority: int = 0) -> float:
             seen: list[int] = []
 
             def on_state(data: bytes) -> None:
-                stamp = int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(
-                    data[8:12], "little"
-                )
+                stamp = header_stamp_ns(data)
+                if stamp is None:
+                    return
                 seen.append(stamp)
                 publisher.publish(writer.serialize(stamp, effort=zeros))
 

@@ -28,6 +28,25 @@ __all__ = ["CdrError", "DecodedJointState", "JointStateCodec", "decode_joint_sta
 _ENCAPSULATION = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_STAMP_LE = struct.Struct("<iI").unpack_from
+_STAMP_BE = struct.Struct(">iI").unpack_from
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The stamp at the start of a CDR message whose first field is a Header or a Time [ns].
+
+    Both begin with ``int32 sec, uint32 nanosec`` right after the 4-byte encapsulation
+    header; its second byte's low bit gives the byte order. ``None`` for a negative or
+    malformed stamp.
+    """
+    if len(data) < 12:
+        return None
+    sec, nanosec = (_STAMP_LE if data[1] & 1 else _STAMP_BE)(data, 4)
+    if sec < 0 or nanosec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nanosec
+
+
 #: Longest string or sequence accepted (a corrupted length must not make us allocate gigabytes).
 _MAX_COUNT = 1 << 16
 

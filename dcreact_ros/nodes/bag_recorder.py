@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import struct
 import sys
 import time
 from array import array
@@ -48,6 +47,7 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from dcreact_ros.bag.metadata import MetadataError, qos_profile
 from dcreact_ros.bag.schemas import normalize_type_name
 from dcreact_ros.bag.writer import MIN_SPLIT_SIZE, BackgroundWriter, BagError, BagSummary, BagWriter
+from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.node_runner import run_node
 from dcreact_ros.params import Param, ParameterError, ParameterSet
 from dcreact_ros.ros_io import RejectCounter
@@ -193,25 +193,6 @@ def import_message_type(msgtype: str) -> type:
     except (ImportError, AttributeError) as exc:
         raise LookupError(f"message type {msgtype} is not installed ({exc})") from exc
     return cls
-
-
-_STAMP_LE = struct.Struct("<iI").unpack_from
-_STAMP_BE = struct.Struct(">iI").unpack_from
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """The stamp at the start of a CDR message whose first field is a Header or a Time [ns].
-
-    Both begin with ``int32 sec, uint32 nanosec`` right after the 4-byte encapsulation
-    header; its second byte's low bit gives the byte order. ``None`` for a negative or
-    malformed stamp.
-    """
-    if len(data) < 12:
-        return None
-    sec, nanosec = (_STAMP_LE if data[1] & 1 else _STAMP_BE)(data, 4)
-    if sec < 0 or nanosec >= 1_000_000_000:
-        return None
-    return sec * 1_000_000_000 + nanosec
 
 
 def _starts_with_stamp(msg_class: type) -> bool:

@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from dcreact_ros.bag.recover import recover_bag
+from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import STRATEGIES, split_task
@@ -299,10 +300,9 @@ class _Follower:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
 
     def _on_state_bytes(self, data: bytes) -> None:
-        stamp_ns = int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(
-            data[8:12], "little"
-        )
-        self.sim_time = max(self.sim_time, stamp_ns * 1e-9)
+        stamp_ns = header_stamp_ns(data)
+        if stamp_ns is not None:
+            self.sim_time = max(self.sim_time, stamp_ns * 1e-9)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
