@@ -94,6 +94,7 @@ reaction_controller:
     plausible_position_margin: 0.2  # states further outside the joint limits are rejected [rad]
     plausible_speed_factor: 3.0 # states faster than this × the speed limits are rejected
     state_timeout_s: 0.5        # FAULT without valid states [s, wall]
+    startup_state_timeout_s: 3.0  # ... while every state so far has one stamp (source not started) [s, wall]
     observer_timeout_s: 0.5     # FAULT without residuals, once seen [s, wall]
     require_observer: true
     require_monitor: true

@@ -25,8 +25,18 @@ TRIGGER_S = 0.1
 RETREAT_M = 0.2
 
 
-def _reaction_run(model: RobotModel, strategy: str, a_des0: float, q0=Q0_SIM, vector=(1.0, 0, 0), frame="lwr_flange"):
-    config = ControllerConfig(reaction=ReactionConfig(strategy=strategy, a_des0=a_des0, retreat_distance=RETREAT_M))
+def _reaction_run(
+    model: RobotModel,
+    strategy: str,
+    a_des0: float,
+    q0=Q0_SIM,
+    vector=(1.0, 0, 0),
+    frame="lwr_flange",
+    max_speed: float = 0.4,
+    duration: float = 1.3,
+):
+    reaction = ReactionConfig(strategy=strategy, a_des0=a_des0, retreat_distance=RETREAT_M, max_speed=max_speed)
+    config = ControllerConfig(reaction=reaction)
     controller = SwitchingController(model, config)
     direction, basis = resolve_direction(model, q0, np.array(vector), frame)
 
@@ -35,7 +45,7 @@ def _reaction_run(model: RobotModel, strategy: str, a_des0: float, q0=Q0_SIM, ve
             assert controller.request_reaction(direction, basis)
         return controller.update(t, q, dq)
 
-    run = rollout(model, q0, command, duration=1.3, substeps=2)
+    run = rollout(model, q0, command, duration=duration, substeps=2)
     positions = np.array([model.frame_pose(q)[1] for q in run["q"]])
     displacement = (positions - model.frame_pose(q0)[1]) @ basis.T  # [along, u, w]
     return run, displacement, controller
@@ -105,6 +115,27 @@ def test_profile_starts_at_its_maximum() -> None:
     assert all(abs(profile.a_des(si, vi)) <= 30.0 for si in s for vi in v)
     assert profile.a_des(0.25, 0.0) == 0.0  # past the distance at rest: nothing left to do
     assert profile.a_des(0.21, 0.1) < 0.0  # past it and still moving: brake
+
+
+def test_projected_drift_is_geometric_not_numerical(model: RobotModel) -> None:
+    """Why eq. 6 drifts at q0_sim: the velocity terms, not numerics, and not a matter of speed.
+
+    The law zeroes the torque-driven acceleration of the five other directions (tested to 1e-9 in
+    test_reaction_laws), but not −J_R M⁻¹ C q̇ + J̇_R q̇. Those grow like q̇², and so does the task
+    acceleration of any motion over a given distance, so the drift over a given travel is the same at
+    0.1 m/s as at 0.4 m/s: a property of the path, not the "small numerical drift" the paper names.
+    """
+    drift_at = {}
+    for max_speed in (0.1, 0.4):
+        _, displacement, _ = _reaction_run(model, "projected", 30.0, max_speed=max_speed, duration=2.6)
+        half_way = np.argmax(displacement[:, 0] >= 0.5 * RETREAT_M)
+        assert half_way > 0, "the flange did not travel half the retreat distance"
+        drift_at[max_speed] = np.abs(displacement[half_way, 1:])
+    print(f"projected drift at 0.1 m of travel: {drift_at[0.1] * 1e3} mm (0.1 m/s), {drift_at[0.4] * 1e3} mm (0.4 m/s)")
+    # Far above the 1 µm-level drift of projected_exact on the same integrator (test above): not numerical.
+    assert drift_at[0.4].max() > 3e-3
+    # The same path at a quarter of the speed (1/16 of the velocity terms): within 30 %.
+    np.testing.assert_allclose(drift_at[0.1], drift_at[0.4], rtol=0.3)
 
 
 def test_exp1_configuration_projected_couples_less_than_unprojected(model: RobotModel) -> None:

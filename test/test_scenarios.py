@@ -76,6 +76,10 @@ def test_exp2_shortened(tmp_path: Path) -> None:
     assert projected["travel_m"] > 0.1  # away from the box, upwards
     assert projected["max_contact_force_N"] < 140.0  # ISO/TS 15066 quasi-static limit for hand/chest
     assert runs["reflex_k4"]["strategy"] == "reflex"
+    # The reflex has no direction of its own; it is measured along the scenario's (+z, away from the box)
+    # and moves away too, before it has to be stopped.
+    assert runs["reflex_k4"]["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
+    assert runs["reflex_k4"]["travel_m"] > 0.002 and runs["reflex_k4"]["extra"]["max_speed_mps"] > 0.05
     # On our light-wristed link-side model the reflex (eq. 10, K = 4) is unstable: the controller's speed
     # guard ends it, or lwr_sim's joint-speed monitoring stops the arm (the paper's operator pressed the
     # emergency stop); projected trips neither.
@@ -85,6 +89,9 @@ def test_exp2_shortened(tmp_path: Path) -> None:
     assert min(stops) > runs["reflex_k4"]["trigger_time_s"]
     assert runs["projected"]["extra"]["safety_stop_s"] is None
     assert runs["projected"]["extra"]["speed_guard_stop_s"] is None
+    report = (tmp_path / "report.md").read_text()
+    assert "`reflex_k4`: detection" in report and "unstable: the speed guard ended it" in report
+    assert "`projected`: detection" in report and "stable: at rest" in report
 
 
 def test_exp3_shortened(tmp_path: Path) -> None:
@@ -157,3 +164,36 @@ def test_planning_errors_are_run_errors(tmp_path: Path) -> None:
     planned = plan_runs("sim_sec4", tmp_path)
     gains = [run.a_des0 for run in planned]
     assert gains[0] == 30.0 and np.isclose(gains[1], gains[2])
+
+
+@pytest.mark.parametrize(
+    ("extra", "metrics", "verdict"),
+    [
+        ({"speed_guard_stop_s": "0.570"}, {"trigger_time_s": 0.526}, "unstable: the speed guard ended it 44 ms"),
+        ({"safety_stop_s": "0.6"}, {}, "unstable: lwr_sim's joint-speed monitoring stopped the arm at t = 0.600 s"),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 1.0},
+            {"travel_m": 0.81, "off_axis_max_m": [0.5, 0.1], "rotation_max_rad": 1.8},
+            "unstable: ran away (810.0 mm along, 500.0 mm across, 1.80 rad)",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 1.0},
+            {"travel_m": 0.1, "off_axis_max_m": [0.45, 0.1]},
+            "unstable: ran away",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": None},
+            {"travel_m": 0.2, "off_axis_max_m": [0.01, 0.0]},
+            "still",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 0.75},
+            {"travel_m": 0.2, "off_axis_max_m": [0.01, 0.0]},
+            "stable",
+        ),
+    ],
+)
+def test_stability_verdict(extra: dict, metrics: dict, verdict: str) -> None:
+    from dcreact_ros.scenarios.report import stability_verdict
+
+    assert stability_verdict({"extra": extra, "metrics": metrics}).startswith(verdict)

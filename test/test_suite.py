@@ -255,16 +255,49 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
         assert rejects.total == 5, (node_name, dict(rejects))
     assert set(nodes["reaction_controller"].rejects) == {r for r, _ in _bad_states(names)}
     assert probe.residuals == {}
-    # A valid state gets a command; when states stop, the controller faults within its timeout.
+    # A valid state gets a command; when the states, once advancing, stop, the controller faults within
+    # its timeout.
     good = JointState(name=names, position=Q0_SIM.tolist(), velocity=[0.0] * 7, effort=model.gravity(Q0_SIM).tolist())
-    ns_to_stamp(10_000_000, good.header.stamp)
-    probe.states_pub.publish(good)
-    ros.spin_until(lambda: 10_000_000 in probe.commands, 10.0, "a command for the valid state")
+    for stamp_ns in (10_000_000, 11_000_000):
+        ns_to_stamp(stamp_ns, good.header.stamp)
+        probe.states_pub.publish(good)
+        ros.spin_until(lambda stamp_ns=stamp_ns: stamp_ns in probe.commands, 10.0, "a command for the valid state")
     sent = time.monotonic()
     ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
     assert time.monotonic() - sent < 0.2 + 0.1  # timeout + one supervision period + slack
     # In FAULT a valid state gets no command, until ~/reset.
-    ns_to_stamp(11_000_000, good.header.stamp)
+    ns_to_stamp(12_000_000, good.header.stamp)
     probe.states_pub.publish(good)
     ros.spin_for(0.1)
-    assert 11_000_000 not in probe.commands
+    assert 12_000_000 not in probe.commands
+
+
+def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, model: RobotModel) -> None:
+    # One state, then silence: the source is waiting to start (lwr_sim re-publishes its first state while
+    # it waits for its readers, and under load those copies can come further apart than state_timeout_s).
+    params = {"reaction_controller": {"state_timeout_s": 0.2, "startup_state_timeout_s": 0.8}}
+    nodes = start_inprocess(ros, params, ["reaction_controller", "momentum_observer"])
+    probe = Probe(ros.node("probe"))
+    good = JointState(
+        name=list(model.joint_names),
+        position=Q0_SIM.tolist(),
+        velocity=[0.0] * 7,
+        effort=model.gravity(Q0_SIM).tolist(),
+    )
+    ns_to_stamp(0, good.header.stamp)
+    probe.states_pub.publish(good)
+    ros.spin_until(lambda: 0 in probe.commands, 10.0, "a command for the first state")
+    sent = time.monotonic()
+    ros.spin_for(0.5)  # well past state_timeout_s
+    assert "FAULT" not in probe.controller_states
+    ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
+    assert 0.8 <= time.monotonic() - sent < 0.8 + 0.1 + 0.2  # startup timeout + one supervision period + slack
+    assert "had not started" in nodes["reaction_controller"].controller.fault_reason
+    # The grace may not be shorter than the running timeout: refused at run time, with the reason.
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request()
+    request.parameters = [Parameter("startup_state_timeout_s", value=0.1).to_parameter_msg()]
+    refused = _call(ros, "reaction_controller", "set_parameters", SetParameters, request)
+    assert not refused.results[0].successful
+    assert "startup_state_timeout_s" in refused.results[0].reason

@@ -19,7 +19,8 @@ contact force estimated from r (said in the log). A direction given in a moving 
 (``lwr_flange``) is taken at the switch.
 
 FAULT (no command is published, so the hardware watchdog holds the arm; leave it with
-``~/reset``): no valid state for ``state_timeout_s``; residuals that lag the states without
+``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states'
+stamps first advance); residuals that lag the states without
 progress for ``observer_timeout_s`` once the observer was seen; or the collision monitor's
 liveliness lost once it was seen.
 """
@@ -256,7 +257,20 @@ PARAMETERS = [
         min=1.0,
         max=100.0,
     ),
-    Param("state_timeout_s", 0.5, "FAULT after this long without a valid joint state [s, wall time]", min=0.001),
+    Param(
+        "state_timeout_s",
+        0.5,
+        "FAULT after this long without a valid joint state, once the states' stamps have advanced [s, wall time]",
+        min=0.001,
+    ),
+    Param(
+        "startup_state_timeout_s",
+        3.0,
+        "FAULT after this long without a valid joint state while the source has not started (every state so far "
+        "has one stamp, e.g. lwr_sim re-publishing its first state while it waits for its readers); "
+        ">= state_timeout_s [s, wall time]",
+        min=0.001,
+    ),
     Param(
         "observer_timeout_s",
         0.5,
@@ -327,6 +341,11 @@ def _cross_check(P: Mapping[str, Any]) -> None:
         _controller_config(P)
     except ValueError as exc:
         raise ParameterError(f"reaction_controller parameters: {exc}") from exc
+    if P["startup_state_timeout_s"] < P["state_timeout_s"]:
+        raise ParameterError(
+            f"parameter 'startup_state_timeout_s' ({P['startup_state_timeout_s']} s) must be at least "
+            f"'state_timeout_s' ({P['state_timeout_s']} s)"
+        )
     direction = np.asarray(P["direction"])
     if np.any(direction) and np.linalg.norm(direction) < 1e-9:
         raise ParameterError("parameter 'direction' is too short to normalise")
@@ -356,6 +375,9 @@ class ReactionControllerNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_state_wall: float | None = None
         self._last_stamp_ns: int | None = None
+        # Whether a second, later stamp has arrived: until then the source waits to start, and
+        # under load its re-publications of one state can come further apart than state_timeout_s.
+        self._source_started = False
         self._residual: np.ndarray | None = None
         self._residual_stamp_ns: int | None = None
         # Wall time since which the residual stream has lagged the states without progress.
@@ -463,6 +485,7 @@ class ReactionControllerNode(Node):
             else:
                 self.rejects["stamp_not_increasing"] += 1
             return
+        self._source_started = self._source_started or self._last_stamp_ns is not None
         self._last_stamp_ns = stamp_ns
         self._last_state_wall = time.monotonic()
         if (
@@ -662,8 +685,10 @@ class ReactionControllerNode(Node):
             # so judge their age only once they had a chance to be taken.
             self.self_stalls += 1
             return
-        if self._last_state_wall is not None and now - self._last_state_wall > self.params["state_timeout_s"]:
-            self._fault(f"no valid joint state for {now - self._last_state_wall:.3f} s")
+        timeout = self.params["state_timeout_s" if self._source_started else "startup_state_timeout_s"]
+        if self._last_state_wall is not None and now - self._last_state_wall > timeout:
+            started = "" if self._source_started else " (the source had not started)"
+            self._fault(f"no valid joint state for {now - self._last_state_wall:.3f} s{started}")
         waiting = self._residual_waiting_since
         if (
             self.params["require_observer"]

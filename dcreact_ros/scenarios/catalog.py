@@ -159,7 +159,12 @@ SCENARIOS: dict[str, Scenario] = {
             "a_des0, rides a braking curve and brings the flange to rest at retreat_distance = 0.2 m with a 0.4 m/s "
             "speed cap. unprojected and projected_exact get the a_des0 that gives the same initial acceleration along "
             "the direction as projected at 30 m/s² (eq. 6 realises only J_c M⁻¹ N_dyn J_cᵀ Ω_c of a_des), computed "
-            "from the model at q0, as the paper matched its peaks by hand."
+            "from the model at q0, as the paper matched its peaks by hand. Why projected drifts more than the "
+            "paper's 2 / 4 mm: eq. 6 zeroes the torque-driven acceleration of the five other directions exactly, "
+            "but not the velocity terms −J_R M⁻¹ C q̇ + J̇_R q̇; these grow like q̇², as does the task acceleration "
+            "of a motion over a given distance, so the drift over a given travel does not depend on the speed "
+            "(test_closed_loop::test_projected_drift_is_geometric_not_numerical: the same at 0.1 and 0.4 m/s). It "
+            "is a property of the path on this arm model (Gaz 2016 link-side inertias), not numerical drift."
         ),
     ),
     "exp1": Scenario(
@@ -210,6 +215,9 @@ SCENARIOS: dict[str, Scenario] = {
             RunSpec("reflex_k4", "reflex", None, controller={"k_reflex": [4.0] * 7}),
             RunSpec("reflex_k5", "reflex", None, controller={"k_reflex": [5.0] * 7}),
             RunSpec("projected", "projected", 5.0),
+            RunSpec("reflex_k4_imperfect", "reflex", None, controller={"k_reflex": [4.0] * 7}, sim=HARDWARE_LIKE),
+            RunSpec("reflex_k5_imperfect", "reflex", None, controller={"k_reflex": [5.0] * 7}, sim=HARDWARE_LIKE),
+            RunSpec("projected_imperfect", "projected", 5.0, sim=HARDWARE_LIKE),
         ),
         paper={
             "reflex_k4": {"note": "marginally stable (emergency stop at 1.8 s); at most 0.1 m/s away from the box"},
@@ -218,7 +226,13 @@ SCENARIOS: dict[str, Scenario] = {
         },
         notes=(
             "The paper's paper box is a 0.3 kg box on a table here; the arm approaches it at 0.1 m/s under the "
-            "Cartesian impedance. Detection uses the paper's limits 9, 9, 4, 4, 1.5, 1.5, 1.5 Nm."
+            "Cartesian impedance. Detection uses the paper's limits 9, 9, 4, 4, 1.5, 1.5, 1.5 Nm. Every run is "
+            "measured along +z (away from the box), the reflex too. The runs are repeated with lwr_sim's "
+            "hardware-like imperfections (the paper's experiment is on hardware). On the ideal model the reflex "
+            "(τ = K r) accelerates the light link-side wrist past its speed limit within tens of milliseconds "
+            "and the controller's speed guard ends it; with the model error the residual is no longer zero in "
+            "free motion, τ = K r feeds that error back, and the arm runs away: the reflex depends on the "
+            "observer, the projected law (no r in it) does not, which is the paper's point."
         ),
     ),
     "exp3": Scenario(

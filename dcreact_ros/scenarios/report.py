@@ -112,11 +112,41 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
         if row["metrics"].get("detection_time_s") is not None:
             lines.append(
                 f"- `{row['label']}`: detection {_num(extra.get('detection_delay_s'), 4)} s after the first contact, "
-                f"peak contact force {_num(row['metrics'].get('max_contact_force_N'), 1)} N, largest speed away "
-                f"{_num(extra.get('max_speed_mps'), 3)} m/s, high-frequency (> {extra.get('hf_cutoff_hz')} Hz) "
-                f"acceleration RMS {_hf(extra)} m/s²."
+                f"peak contact force {_num(row['metrics'].get('max_contact_force_N'), 1)} N, moved "
+                f"{_mm(row['metrics'].get('travel_m'))} mm away at up to {_num(extra.get('max_speed_mps'), 3)} m/s, "
+                f"high-frequency (> {extra.get('hf_cutoff_hz')} Hz) acceleration RMS {_hf(extra)} m/s²; "
+                f"{stability_verdict(row)}."
             )
     return lines
+
+
+def stability_verdict(row: dict[str, Any]) -> str:
+    """How a reaction ended, in words: stopped by a guard, ran away, still moving, or at rest.
+
+    A reaction is judged unstable when a speed guard had to end it, or when the flange went
+    further than twice the retreat distance along the direction or sideways (a runaway: the
+    reflex feeds the residual's model error back into the torque).
+    """
+    extra, metrics = row["extra"], row["metrics"]
+    if extra.get("safety_stop_s"):
+        return (
+            f"unstable: lwr_sim's joint-speed monitoring stopped the arm at t = {float(extra['safety_stop_s']):.3f} s"
+        )
+    if extra.get("speed_guard_stop_s"):
+        after = float(extra["speed_guard_stop_s"]) - float(metrics.get("trigger_time_s") or 0.0)
+        return f"unstable: the speed guard ended it {after * 1e3:.0f} ms after the switch"
+    retreat = extra.get("retreat_distance_m")
+    travel, off_axis = metrics.get("travel_m"), metrics.get("off_axis_max_m")
+    if retreat and travel is not None and off_axis is not None and max(travel, *off_axis) > 2.0 * float(retreat):
+        return (
+            f"unstable: ran away ({_mm(travel)} mm along, {_mm(max(off_axis))} mm across, "
+            f"{float(metrics.get('rotation_max_rad') or 0.0):.2f} rad), more than twice the "
+            f"{_mm(float(retreat))} mm retreat"
+        )
+    rest = extra.get("time_to_rest_s")
+    if rest is None:
+        return "still moving at the end of the run"
+    return f"stable: at rest {float(rest):.2f} s after the switch"
 
 
 def _hf(extra: dict[str, Any]) -> str:
@@ -204,6 +234,19 @@ def run_and_report(
         started = time.monotonic()
         facts.append(execute_run(run, progress))
         progress(f"[{i}/{len(planned)}] {run.label} done in {time.monotonic() - started:.1f} s")
+    return report_runs(planned, facts, out_dir, progress)
+
+
+def report_runs(
+    planned: Sequence[PlannedRun],
+    facts: Sequence[dict[str, Any]],
+    out_dir: Path,
+    progress: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Analyse the bags of executed runs (``facts``: what :func:`execute_run` returned for each), then write
+    metrics.json, the figures and report.md, and print the table."""
+    out_dir = Path(out_dir)
+    scenario = planned[0].scenario
     model = RobotModel.from_urdf(urdf_path())
     analyses: list[RunAnalysis] = []
     rows = []
@@ -211,10 +254,17 @@ def run_and_report(
         progress(f"analysing {run.label} ...")
         data = load_run(run.bag_dir, progress=None, name=run.label)
         analysis = analyze_run(data, model)
+        if not analysis.basis.has_direction and scenario.direction is not None:
+            # A reaction without a direction of its own (reflex, stop, zero_gravity) is measured along
+            # the scenario's, so that "moves away from the box" is judged alike for every strategy.
+            analysis = analyze_run(
+                data, model, direction=scenario.direction, frame=scenario.frame, kinematics=analysis.kinematics
+            )
         analyses.append(analysis)
         extra = {"label": run.label, **analysis.extras, **fact}
         extra["safety_stop_s"] = (data.sim_diagnostics or {}).get("safety_stop_s") or None
         extra["speed_guard_stop_s"] = data.diagnostics.get(CONTROLLER_STATUS, {}).get("speed_guard_stop_s") or None
+        extra["retreat_distance_m"] = (analysis.reaction or {}).get("retreat_distance")
         if analysis.residual.shape[0] >= 2:
             extra["residual_max_nm"] = np.abs(analysis.residual).max(axis=0).round(4).tolist()
             extra["proposed_thresholds_nm"] = propose_thresholds(analysis.residual, 3.0, 0.1).round(3).tolist()
