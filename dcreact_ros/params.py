@@ -19,6 +19,7 @@ Usage::
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -35,7 +36,26 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-__all__ = ["Param", "ParameterError", "ParameterSet"]
+__all__ = ["Param", "ParameterError", "ParameterSet", "destroyed_if_init_fails"]
+
+
+def destroyed_if_init_fails(init: Callable[..., None]) -> Callable[..., None]:
+    """Decorate a Node's ``__init__``: if it raises (a bad parameter, say), destroy the half-built node.
+
+    Otherwise the node stays in its context's graph until the context ends, publishing nothing; in a
+    process that goes on (in-process tests, composition) others would see a second node of the name.
+    """
+
+    @functools.wraps(init)
+    def wrapper(self: Node, *args: Any, **kwargs: Any) -> None:
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            if hasattr(self, "_type_description_service"):  # the last thing Node.__init__ creates
+                self.destroy_node()
+            raise
+
+    return wrapper
 
 
 class ParameterError(ValueError):

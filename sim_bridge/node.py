@@ -56,7 +56,7 @@ from std_srvs.srv import Trigger
 
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet
+from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
     JointStateReader,
@@ -253,6 +253,7 @@ class LwrSimNode(Node):
         On an invalid start-up parameter, naming it.
     """
 
+    @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.world: LwrWorld | None = None

@@ -197,3 +197,15 @@ def test_stability_verdict(extra: dict, metrics: dict, verdict: str) -> None:
     from dcreact_ros.scenarios.report import stability_verdict
 
     assert stability_verdict({"extra": extra, "metrics": metrics}).startswith(verdict)
+
+
+def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) -> None:
+    # lwr_sim stalls for 3 s at t = 0.3 s: the controller sees no state for longer than its 0.5 s timeout.
+    planned = [run for run in plan_runs("sim_sec4", tmp_path, RunOptions(duration_s=1.0)) if run.label == "projected"]
+    planned[0].params["lwr_sim"].update({"fault_stall_at_s": 0.3, "fault_stall_ms": 3000.0})
+    document = run_and_report(planned, tmp_path, progress=lambda line: None)
+    extra = document["runs"][0]["extra"]
+    assert extra["controller_fault_s"] == pytest.approx(0.3, abs=0.05)
+    assert "FAULT" in extra["controller_states"]
+    report = (tmp_path / "report.md").read_text()
+    assert "`projected`: the controller went to FAULT at about t = " in report

@@ -293,11 +293,27 @@ def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, m
     ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
     assert 0.8 <= time.monotonic() - sent < 0.8 + 0.1 + 0.2  # startup timeout + one supervision period + slack
     assert "had not started" in nodes["reaction_controller"].controller.fault_reason
-    # The grace may not be shorter than the running timeout: refused at run time, with the reason.
+
+
+@pytest.mark.parametrize("module", ["reaction_controller", "momentum_observer", "collision_monitor", "lwr_sim"])
+def test_a_node_that_fails_to_start_leaves_nothing_in_the_graph(ros: RosHarness, module: str) -> None:
+    import importlib
+
     from rclpy.parameter import Parameter
 
-    request = SetParameters.Request()
-    request.parameters = [Parameter("startup_state_timeout_s", value=0.1).to_parameter_msg()]
-    refused = _call(ros, "reaction_controller", "set_parameters", SetParameters, request)
-    assert not refused.results[0].successful
-    assert "startup_state_timeout_s" in refused.results[0].reason
+    from dcreact_ros.params import ParameterError
+
+    node_class = {
+        "reaction_controller": "dcreact_ros.nodes.reaction_controller:ReactionControllerNode",
+        "momentum_observer": "dcreact_ros.nodes.momentum_observer:MomentumObserverNode",
+        "collision_monitor": "dcreact_ros.nodes.collision_monitor:CollisionMonitorNode",
+        "lwr_sim": "sim_bridge.node:LwrSimNode",
+    }[module]
+    path, name = node_class.split(":")
+    cls = getattr(importlib.import_module(path), name)
+    bad = Parameter("diagnostics_rate_hz", value=-1.0)  # below every node's range
+    with pytest.raises(ParameterError, match="diagnostics_rate_hz"):
+        cls(context=ros.context, parameter_overrides=[bad])
+    probe = ros.node("probe")
+    ros.spin_for(0.5)
+    assert module not in probe.get_node_names()

@@ -49,7 +49,7 @@ from dcreact_ros.bag.schemas import normalize_type_name
 from dcreact_ros.bag.writer import MIN_SPLIT_SIZE, BackgroundWriter, BagError, BagSummary, BagWriter
 from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet
+from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros_io import RejectCounter
 
 __all__ = ["LATCHED_TOPICS", "SPECS", "SUITE_TOPICS", "BagRecorder", "main"]
@@ -308,6 +308,7 @@ class BagRecorder(Node):
         be created, or a requested type that is not installed.
     """
 
+    @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_recorder", **kwargs)
         self._closed = False

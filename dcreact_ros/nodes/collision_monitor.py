@@ -30,7 +30,7 @@ from std_srvs.srv import Trigger
 from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterSet
+from dcreact_ros.params import Param, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
     LATCHED_QOS,
@@ -73,6 +73,7 @@ PARAMETERS = [
 class CollisionMonitorNode(Node):
     """Thin node over :class:`dcreact_ros.core.detection.CollisionDetector`."""
 
+    @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, PARAMETERS)

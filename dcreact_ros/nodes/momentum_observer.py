@@ -29,7 +29,7 @@ from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.observer import MomentumObserver
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet
+from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
@@ -95,6 +95,7 @@ def _cross_check(values: Mapping[str, Any]) -> None:
 class MomentumObserverNode(Node):
     """Thin node over :class:`dcreact_ros.core.observer.MomentumObserver`."""
 
+    @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, PARAMETERS, _cross_check)

@@ -56,7 +56,7 @@ from dcreact_ros.core.reaction import STRATEGIES, TASK_STRATEGIES, basis_axis_na
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.executor import take_polled
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet
+from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
@@ -267,8 +267,8 @@ PARAMETERS = [
         "startup_state_timeout_s",
         3.0,
         "FAULT after this long without a valid joint state while the source has not started (every state so far "
-        "has one stamp, e.g. lwr_sim re-publishing its first state while it waits for its readers); "
-        ">= state_timeout_s [s, wall time]",
+        "has one stamp, e.g. lwr_sim re-publishing its first state while it waits for its readers); the larger "
+        "of this and state_timeout_s applies [s, wall time]",
         min=0.001,
     ),
     Param(
@@ -341,11 +341,6 @@ def _cross_check(P: Mapping[str, Any]) -> None:
         _controller_config(P)
     except ValueError as exc:
         raise ParameterError(f"reaction_controller parameters: {exc}") from exc
-    if P["startup_state_timeout_s"] < P["state_timeout_s"]:
-        raise ParameterError(
-            f"parameter 'startup_state_timeout_s' ({P['startup_state_timeout_s']} s) must be at least "
-            f"'state_timeout_s' ({P['state_timeout_s']} s)"
-        )
     direction = np.asarray(P["direction"])
     if np.any(direction) and np.linalg.norm(direction) < 1e-9:
         raise ParameterError("parameter 'direction' is too short to normalise")
@@ -354,6 +349,7 @@ def _cross_check(P: Mapping[str, Any]) -> None:
 class ReactionControllerNode(Node):
     """The switching controller as a ROS 2 node."""
 
+    @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, PARAMETERS, _cross_check)
@@ -685,7 +681,9 @@ class ReactionControllerNode(Node):
             # so judge their age only once they had a chance to be taken.
             self.self_stalls += 1
             return
-        timeout = self.params["state_timeout_s" if self._source_started else "startup_state_timeout_s"]
+        timeout = self.params["state_timeout_s"]
+        if not self._source_started:
+            timeout = max(timeout, self.params["startup_state_timeout_s"])
         if self._last_state_wall is not None and now - self._last_state_wall > timeout:
             started = "" if self._source_started else " (the source had not started)"
             self._fault(f"no valid joint state for {now - self._last_state_wall:.3f} s{started}")

@@ -84,9 +84,10 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
             paper = scenario.paper.get(label, {}).get("off_axis_max_m")
             ours = drift(label)
             if paper and ours:
+                factors = " / ".join(f"{o / p:.2g}×" if p else "–" for o, p in zip(ours, paper, strict=True))
                 lines.append(
                     f"  - `{label}`: paper {_mm(paper[0])} / {_mm(paper[1])} mm, "
-                    f"ours {_mm(ours[0])} / {_mm(ours[1])} mm."
+                    f"ours {_mm(ours[0])} / {_mm(ours[1])} mm ({factors} the paper's)."
                 )
     exact = drift("projected_exact")
     if exact is not None:
@@ -97,6 +98,12 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
             lines.append(
                 f"- `{row['label']}`: the simulated hardware's joint-speed monitoring stopped the arm at "
                 f"t = {float(extra['safety_stop_s']):.3f} s (a joint above 1.2 × its speed limit): unstable."
+            )
+        if extra.get("controller_fault_s") is not None:
+            lines.append(
+                f"- `{row['label']}`: the controller went to FAULT at about t = "
+                f"{float(extra['controller_fault_s']):.3f} s (see its log); the run ended there and its figures "
+                "are not a result."
             )
         if extra.get("recovered_bag"):
             lines.append(

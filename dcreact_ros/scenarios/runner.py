@@ -42,6 +42,8 @@ SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reacti
 JOINT_STATE_READERS = 3
 #: Abort a run when simulated time does not advance for this long [s of wall time].
 STALL_TIMEOUT_S = 60.0
+#: lwr_sim's command_timeout_s in the runner's lockstep runs [s, wall time].
+LOCKSTEP_COMMAND_TIMEOUT_S = 1.0
 
 
 class RunError(RuntimeError):
@@ -200,6 +202,11 @@ def _node_parameters(
     sim["pause_at_s"] = float(scenario.duration_s)
     if options.realtime:
         sim["mode"] = "realtime"
+    else:
+        # Lockstep waits this long for each command before stepping without it, so that a scheduling stall
+        # of a loaded machine (a controller not run for 0.3 s was seen on 2 cores) cannot change the run.
+        # A controller that stops answering FAULTs, and that ends the run (execute_run).
+        sim["command_timeout_s"] = LOCKSTEP_COMMAND_TIMEOUT_S
     if options.realtime_priority:
         # The 1 kHz loop itself: the simulator and the controller pre-empt the observer, monitor, recorder.
         sim["realtime_priority"] = options.realtime_priority
@@ -352,7 +359,8 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
 
     Keys: ``exit_codes``, ``wall_time_s`` (all of it), ``rtf`` (simulated seconds per wall second
     while running), ``domain_id``, ``controller_states``, ``diagnostics`` (the last /diagnostics
-    status of every node, key/values), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of
+    status of every node, key/values), ``controller_fault_s`` (the simulated time at which a controller
+    FAULT ended the run early, else None), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of
     (wall seconds since the simulator started, resident memory [MB]) samples.
 
     Raises
@@ -383,10 +391,17 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             last_report = last_progress = running_since = last_rss = time.monotonic()
             last_time = first_time = follower.sim_time
             rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
+            fault_at_s = None
             while follower.sim_time < duration:
                 follower.spin(0.05)
                 _check_alive(processes)
                 now = time.monotonic()
+                if "FAULT" in follower.states:
+                    # Nothing the controller does after a FAULT is part of the study, and in lockstep the
+                    # simulator would crawl on at one step per command timeout.
+                    fault_at_s = follower.sim_time
+                    progress(f"  {run.label}: the controller went to FAULT at about t = {fault_at_s:.3f} s; run ended")
+                    break
                 if rss_period_s > 0 and now - last_rss >= rss_period_s:
                     last_rss = now
                     for name, process in processes.items():
@@ -458,6 +473,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
         "rtf": rtf,
         "domain_id": domain,
         "controller_states": controller_states,
+        "controller_fault_s": fault_at_s,
         "diagnostics": diagnostics,
     }
     if rss_period_s > 0:
