@@ -312,8 +312,11 @@ def test_a_node_that_fails_to_start_leaves_nothing_in_the_graph(ros: RosHarness,
     path, name = node_class.split(":")
     cls = getattr(importlib.import_module(path), name)
     bad = Parameter("diagnostics_rate_hz", value=-1.0)  # below every node's range
-    with pytest.raises(ParameterError, match="diagnostics_rate_hz"):
+    with pytest.raises(ParameterError, match="diagnostics_rate_hz") as failure:
         cls(context=ros.context, parameter_overrides=[bad])
+    # The traceback keeps the half-built node alive (as a caller that logs or re-raises it would).
+    assert failure.traceback
     probe = ros.node("probe")
     ros.spin_for(0.5)
     assert module not in probe.get_node_names()
+    del failure
