@@ -147,6 +147,7 @@ def test_projected_exact_from_a_configuration_of_our_own(
         (["run", "sim_sec4", "--a-des0", "-3"], "--a-des0 must be positive"),
         (["run", "sim_sec4", "--duration", "0"], "--duration must be positive"),
         (["run", "sim_sec4", "--strategy", "fly"], "invalid choice"),
+        (["run", "exp1", "--seed", "-1"], "--seed must be in 0.."),
     ],
 )
 def test_bad_options_fail_before_anything_starts(tmp_path: Path, args: list[str], message: str) -> None:
@@ -156,6 +157,15 @@ def test_bad_options_fail_before_anything_starts(tmp_path: Path, args: list[str]
     assert out.returncode == 2, out.stdout + out.stderr
     assert message in out.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_seed_reaches_the_imperfect_runs_only(tmp_path: Path) -> None:
+    planned = {run.label: run for run in plan_runs("exp1", tmp_path, RunOptions(seed=123))}
+    assert planned["projected_imperfect"].params["lwr_sim"]["seed"] == 123
+    assert planned["unprojected_imperfect"].params["lwr_sim"]["seed"] == 123
+    assert planned["projected"].params["lwr_sim"]["seed"] == 0  # the ideal runs keep the shipped default
+    default = {run.label: run for run in plan_runs("exp1", tmp_path)}
+    assert default["projected_imperfect"].params["lwr_sim"]["seed"] == 7
 
 
 def test_planning_errors_are_run_errors(tmp_path: Path) -> None:

@@ -43,6 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0,
         help="SCHED_FIFO priority of lwr_sim and the controller (1-99, needs root); 0 = default scheduling",
     )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of lwr_sim's hardware-like imperfections (model error, friction, noise) in the runs that have them",
+    )
     parser.set_defaults(func=run)
 
 
@@ -59,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         realtime=args.realtime,
         realtime_priority=args.rt_priority,
+        seed=args.seed,
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")

@@ -62,6 +62,7 @@ class RunOptions:
     duration_s: float | None = None
     realtime: bool = False
     realtime_priority: int = 0
+    seed: int | None = None
 
 
 @dataclass
@@ -137,6 +138,8 @@ def _scenario_with_options(scenario: Scenario, options: RunOptions, model: Robot
         if not (math.isfinite(options.duration_s) and options.duration_s > 0):
             raise RunError(f"--duration must be positive, got {options.duration_s}")
         changes["duration_s"] = float(options.duration_s)
+    if options.seed is not None and not 0 <= options.seed < 2**31:
+        raise RunError(f"--seed must be in 0..{2**31 - 1}, got {options.seed}")
     if options.strategies:
         bad = [s for s in options.strategies if s not in STRATEGIES]
         if bad:
@@ -213,6 +216,8 @@ def _node_parameters(
         params["reaction_controller"]["realtime_priority"] = options.realtime_priority
     for key, value in {**scenario.sim, **spec.sim}.items():
         sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
+    if options.seed is not None and "seed" in {**scenario.sim, **spec.sim}:
+        sim["seed"] = int(options.seed)
     controller = params["reaction_controller"]
     controller.update(scenario.controller)
     controller.update({"strategy": spec.strategy, "a_des0": a_des0, "direction_frame": scenario.frame})
