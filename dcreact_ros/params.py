@@ -36,7 +36,17 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-__all__ = ["Param", "ParameterError", "ParameterSet", "destroyed_if_init_fails"]
+from dcreact_ros.core.model import RobotModel
+from dcreact_ros.resources import urdf_path
+
+__all__ = [
+    "REALTIME_PRIORITY",
+    "Param",
+    "ParameterError",
+    "ParameterSet",
+    "destroyed_if_init_fails",
+    "model_from_parameter",
+]
 
 
 def destroyed_if_init_fails(init: Callable[..., None]) -> Callable[..., None]:
@@ -340,3 +350,29 @@ class ParameterSet:
         for listener in self._listeners:
             listener(changes)
         return SetParametersResult(successful=True)
+
+
+#: The nodes of the 1 kHz loop (lwr_sim, reaction_controller) can run their threads under SCHED_FIFO.
+REALTIME_PRIORITY = Param(
+    "realtime_priority",
+    0,
+    "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
+    "loop pre-empts everything else on the machine; 0 = default scheduling",
+    min=0,
+    max=99,
+    read_only=True,
+)
+
+
+def model_from_parameter(path: str) -> RobotModel:
+    """The robot model of a node's ``urdf_path`` parameter ('' = the package's URDF).
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter, if the URDF cannot be loaded as a 7-joint arm.
+    """
+    try:
+        return RobotModel.from_urdf(path or urdf_path())
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'urdf_path': {exc}") from exc

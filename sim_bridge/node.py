@@ -56,7 +56,7 @@ from std_srvs.srv import Trigger
 
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
+from dcreact_ros.params import REALTIME_PRIORITY, Param, ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
     JointStateReader,
@@ -209,15 +209,7 @@ PARAMETERS: list[Param] = [
         "of a study, so that stopping the nodes afterwards changes nothing [s]; negative = never",
         max=1.0e6,
     ),
-    Param(
-        "realtime_priority",
-        0,
-        "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
-        "loop pre-empts everything else on the machine; 0 = default scheduling",
-        min=0,
-        max=99,
-        read_only=True,
-    ),
+    REALTIME_PRIORITY,
     Param(
         "diagnostics_rate_hz",
         1.0,

@@ -25,12 +25,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from dcreact_ros.core.controller import estimate_wrench
-from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.observer import MomentumObserver
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
-from dcreact_ros.resources import urdf_path
+from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails, model_from_parameter
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
     JointStateReader,
@@ -100,10 +98,7 @@ class MomentumObserverNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, PARAMETERS, _cross_check)
         P = self.params
-        try:
-            self.model = RobotModel.from_urdf(P["urdf_path"] or urdf_path())
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'urdf_path': {exc}") from exc
+        self.model = model_from_parameter(P["urdf_path"])
         self.observer = MomentumObserver(self.model, P["gains"], P["nominal_dt_s"])
         self.params.on_change(self._on_params)
         self.reader = JointStateReader(self.model.joint_names)

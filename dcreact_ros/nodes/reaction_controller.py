@@ -51,13 +51,18 @@ from dcreact_ros.core.controller import (
     resolve_direction,
 )
 from dcreact_ros.core.impedance import CartesianImpedance, TargetRamp
-from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import STRATEGIES, TASK_STRATEGIES, basis_axis_names, unit_direction
 from dcreact_ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.executor import take_polled
 from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
-from dcreact_ros.resources import urdf_path
+from dcreact_ros.params import (
+    REALTIME_PRIORITY,
+    Param,
+    ParameterError,
+    ParameterSet,
+    destroyed_if_init_fails,
+    model_from_parameter,
+)
 from dcreact_ros.ros_io import (
     CONTROL_QOS,
     HEARTBEAT_LEASE_S,
@@ -280,15 +285,7 @@ PARAMETERS = [
     ),
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
     Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
-    Param(
-        "realtime_priority",
-        0,
-        "SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz "
-        "loop pre-empts everything else on the machine; 0 = default scheduling",
-        min=0,
-        max=99,
-        read_only=True,
-    ),
+    REALTIME_PRIORITY,
     Param("diagnostics_rate_hz", 2.0, "rate of the /diagnostics status [Hz, wall time]", min=0.1, max=100.0),
 ]
 
@@ -354,10 +351,7 @@ class ReactionControllerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, PARAMETERS, _cross_check)
         P = self.params
-        try:
-            self.model = RobotModel.from_urdf(P["urdf_path"] or urdf_path())
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'urdf_path': {exc}") from exc
+        self.model = model_from_parameter(P["urdf_path"])
         if P["direction_frame"] not in self.model.frame_names():
             raise ParameterError(f"parameter 'direction_frame': no frame {P['direction_frame']!r} in the URDF")
         self.controller = SwitchingController(self.model, _controller_config(P))
