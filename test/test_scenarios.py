@@ -95,11 +95,13 @@ def test_exp2_shortened(tmp_path: Path) -> None:
 
 
 def test_exp3_shortened(tmp_path: Path) -> None:
-    runs = _run("exp3", tmp_path, ["projected"], duration_s=1.6)
-    row = runs["projected"]
-    assert row["detection_time_s"] is not None
-    assert row["trigger_time_s"] >= row["detection_time_s"]
-    assert row["travel_m"] > 0.1
+    runs = _run("exp3", tmp_path, ["projected", "projected_exact_imperfect"], duration_s=1.6)
+    for row in runs.values():
+        assert row["detection_time_s"] is not None
+        assert row["trigger_time_s"] >= row["detection_time_s"]
+        assert row["travel_m"] > 0.1
+    # Moving at the switch, with model error, friction and noise: our extension stops the off-axis drift too.
+    assert max(runs["projected_exact_imperfect"]["off_axis_max_m"]) < 1e-3
 
 
 def test_hold_has_no_false_detection(tmp_path: Path) -> None:

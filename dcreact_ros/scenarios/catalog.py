@@ -255,6 +255,7 @@ SCENARIOS: dict[str, Scenario] = {
             RunSpec("unprojected", "unprojected", 23.0),
             RunSpec("projected_imperfect", "projected", 30.0, sim=HARDWARE_LIKE),
             RunSpec("unprojected_imperfect", "unprojected", 23.0, sim=HARDWARE_LIKE),
+            RunSpec("projected_exact_imperfect", "projected_exact", 23.0, sim=HARDWARE_LIKE),
         ),
         paper={
             "projected_imperfect": {"travel_m": 0.2, "off_axis_max_m": [0.06, 0.004]},
@@ -262,7 +263,10 @@ SCENARIOS: dict[str, Scenario] = {
         },
         notes=(
             "The paper does not say where the obstacle was; here the flange moves at 0.2 m/s in +x and −z into the "
-            "top of a box, and reacts along +z. The x velocity it has at the switch shows up as off-axis motion."
+            "top of a box, and reacts along +z. The x velocity it has at the switch shows up as off-axis motion: "
+            "eq. 6 zeroes the acceleration of the other directions, not their velocity, so under projected the "
+            "flange keeps the x speed it had until friction takes it (with the model error alone, no friction, "
+            "it coasts 95 mm). projected_exact also feeds back the drift since the switch, and stops it."
         ),
     ),
     "hold": Scenario(
