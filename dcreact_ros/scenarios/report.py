@@ -89,9 +89,10 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
                     f"  - `{label}`: paper {_mm(paper[0])} / {_mm(paper[1])} mm, "
                     f"ours {_mm(ours[0])} / {_mm(ours[1])} mm ({factors} the paper's)."
                 )
-    exact = drift("projected_exact")
-    if exact is not None:
-        lines.append(f"- `projected_exact` (our extension) off-axis drift: {_mm(exact[0])} / {_mm(exact[1])} mm.")
+    for label in (label for label in by_label if label.startswith("projected_exact")):
+        exact = drift(label)
+        if exact is not None:
+            lines.append(f"- `{label}` (our extension) off-axis drift: {_mm(exact[0])} / {_mm(exact[1])} mm.")
     for row in rows:
         extra = row["extra"]
         if extra.get("safety_stop_s"):
