@@ -210,19 +210,19 @@ def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[
     for message in iter_messages(bag_dir, topics=list(stamps)):
         stamps[message.topic].add(message.publish_time_ns)
         recorded_commands += message.topic == "/torque_command"
-    states = np.array(sorted(stamps["/joint_states"]), dtype=np.int64)
+    states = len(stamps["/joint_states"])
     published_states = _int(diagnostics.get("lwr_sim", {}), "steps") + 1
     published_commands = _int(diagnostics.get("reaction_controller", {}), "commands")
-    missing_states = max(published_states - int(states.size), 0)
+    missing_states = max(published_states - states, 0)
     missing_commands = max(published_commands - recorded_commands, 0)
     counts = {
         "states_published": published_states,
-        "states": int(states.size),
+        "states": states,
         "commands_published": published_commands,
         "commands": recorded_commands,
         "missing_states": missing_states,
         "missing_commands": missing_commands,
-        "states_not_answered": int(states.size) - len(stamps["/torque_command"] & set(stamps["/joint_states"])),
+        "states_not_answered": states - len(stamps["/torque_command"] & stamps["/joint_states"]),
     }
     return missing_states + missing_commands, counts
 

@@ -82,6 +82,7 @@ class WaitSetExecutor(Executor):
         self._dirty = True
         self._event_wait_set: Any = None
         self._events_polled = 0.0
+        self._has_slow = False  # services, clients or QoS event handlers to poll (set by _rebuild)
         self.wakeups = 0
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
@@ -140,6 +141,7 @@ class WaitSetExecutor(Executor):
         self._wait_set = _rclpy.WaitSet(*base_counts, self._context.handle)
         self._event_wait_set = _rclpy.WaitSet(*event_counts, self._context.handle)
         self._entities = entities
+        self._has_slow = bool(entities["waitables"] or entities["services"] or entities["clients"])
         self._by_pointer = {
             kind: {entity.handle.pointer: entity for entity in entities[kind]}
             for kind in ("subs", "timers", "services", "clients", "guards")
@@ -175,7 +177,7 @@ class WaitSetExecutor(Executor):
         # wakes it on every status change of the event handlers' readers and writers (about ten
         # spurious wake-ups per message), none of which they then report as ready.
         timeout_ns = timeout_sec_to_nsec(timeout_sec)
-        if e["waitables"] or e["services"] or e["clients"]:
+        if self._has_slow:
             poll_ns = int(EVENT_POLL_S * 1e9)
             timeout_ns = poll_ns if timeout_ns < 0 else min(timeout_ns, poll_ns)
         wait_set.wait(timeout_ns)
@@ -229,7 +231,7 @@ class WaitSetExecutor(Executor):
         """Services, clients and QoS events that are ready, at most every EVENT_POLL_S (else nothing)."""
         e = self._entities
         now = time.monotonic()
-        if not (e["waitables"] or e["services"] or e["clients"]) or now - self._events_polled < EVENT_POLL_S:
+        if not self._has_slow or now - self._events_polled < EVENT_POLL_S:
             return [], [], []
         self._events_polled = now
         slow = self._event_wait_set

@@ -68,3 +68,23 @@ def test_bad_configuration() -> None:
         TorqueLimiter(LIMIT, rate_limit=-1.0)
     with pytest.raises(ValueError):
         TorqueLimiter(LIMIT, limit_fraction=1.5)
+
+
+@pytest.mark.parametrize("preserve", [False, True])
+@pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), float("inf")])
+def test_an_unusable_interval_allows_no_change_where_the_rate_is_limited(preserve: bool, dt: float) -> None:
+    # Joint 0 is unlimited (inf), joint 1 limited: inf × 0 must not turn into a NaN step.
+    limiter = TorqueLimiter(np.array([100.0, 100.0]), rate_limit=np.array([np.inf, 10.0]), preserve_direction=preserve)
+    limiter.reset(np.zeros(2))
+    out = limiter.apply(np.array([5.0, 5.0]), dt)
+    assert np.isfinite(out).all()
+    np.testing.assert_array_equal(out, [0.0, 0.0] if preserve else [5.0, 0.0])
+    # A change of the unlimited joint alone is allowed whatever the interval.
+    np.testing.assert_array_equal(limiter.apply(np.array([7.0, out[1]]), dt), [7.0, out[1]])
+
+
+def test_rate_limit_can_be_reassigned() -> None:
+    limiter = TorqueLimiter(np.full(2, 100.0), rate_limit=1000.0)
+    limiter.reset(np.zeros(2))
+    limiter.rate_limit = np.full(2, 10.0)  # what the controller node does on a parameter change
+    np.testing.assert_allclose(limiter.apply(np.array([5.0, 0.0]), 0.1), [1.0, 0.0])

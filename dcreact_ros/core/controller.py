@@ -374,6 +374,8 @@ class SwitchingController:
         self._pending: tuple[np.ndarray | None, np.ndarray | None, str] | None = None
         self._last_time: float | None = None
         self.speed_guard_stops = 0
+        self._speed_guard_fraction = math.nan  # ≠ any value: the limit is derived on first use
+        self._speed_guard_limit = np.zeros(model.n)
         #: Time [s] at which the speed guard last ended a reaction (None: never).
         self.speed_guard_stop_time: float | None = None
         self._explicit_target = False
@@ -479,7 +481,10 @@ class SwitchingController:
             self._switch_to_reaction(terms, residual, time)
         if self.state is ControllerState.REACTION:
             guard = self.config.speed_guard
-            if guard > 0.0 and np.any(np.abs(terms.dq) > guard * self.model.velocity_limit):
+            if guard != self._speed_guard_fraction:  # the config may be changed at run time
+                self._speed_guard_fraction = guard
+                self._speed_guard_limit = guard * self.model.velocity_limit
+            if guard > 0.0 and np.any(np.abs(terms.dq) > self._speed_guard_limit):
                 # The reaction drives a joint past its speed limit (near a singularity, or an unstable
                 # reflex): end it here and hold, before the hardware's own speed monitoring stops the arm.
                 self.speed_guard_stops += 1

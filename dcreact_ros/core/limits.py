@@ -90,15 +90,25 @@ class TorqueLimiter:
             rate = np.broadcast_to(np.asarray(rate_limit, dtype=float), (n,)).copy()
             if np.any(np.isnan(rate)) or np.any(rate <= 0):
                 raise ValueError(f"rate_limit must be positive, got {rate_limit}")
-        self.rate_limit = rate
+        self.rate_limit = rate  # the setter below also derives what apply() needs from it
         self.preserve_direction = preserve_direction
         self._previous: np.ndarray | None = None
         self.saturated_count = 0
         self.rate_limited_count = 0
 
     @property
-    def _rate_limited(self) -> bool:
-        return bool(np.isfinite(self.rate_limit).any())
+    def rate_limit(self) -> np.ndarray:
+        """Largest torque change per joint [Nm/s] (``inf`` = none); may be reassigned."""
+        return self._rate
+
+    @rate_limit.setter
+    def rate_limit(self, rate: np.ndarray) -> None:
+        rate = np.array(rate, dtype=float)
+        self._rate = rate
+        self._finite_rate = np.isfinite(rate)
+        self._rate_limited = bool(self._finite_rate.any())
+        # The allowed step when no time has passed (or dt is unusable): none, except where unlimited.
+        self._no_step = np.where(self._finite_rate, 0.0, np.inf)
 
     def reset(self, previous: np.ndarray | None = None) -> None:
         """Forget the previous command (the next one is only saturated), or start from ``previous``."""
@@ -134,15 +144,16 @@ class TorqueLimiter:
             out = tau.copy()
         previous = self._previous
         if previous is not None and self._rate_limited:
-            # A non-finite or negative interval allows no change at all (rather than an unlimited one).
+            # A zero, negative or non-finite interval allows no change at all (rather than an unlimited one).
             dt = float(dt)
-            max_step = self.rate_limit * (dt if math.isfinite(dt) and dt > 0.0 else 0.0)
+            dt_usable = math.isfinite(dt) and dt > 0.0
+            max_step = self._rate * dt if dt_usable else self._no_step
             step = out - previous
             if self.preserve_direction:
-                # |Δτ_j| / max step_j, with 0/0 = 0 (no change where none is allowed) and x/0 = ∞.
-                excess_j = np.divide(np.abs(step), max_step, out=np.zeros_like(step), where=max_step > 0)
-                excess_j[(max_step <= 0) & (step != 0)] = np.inf
-                excess = float(excess_j.max())
+                if dt_usable:
+                    excess = float(np.max(np.abs(step) / max_step))  # max_step > 0 (inf where unlimited)
+                else:
+                    excess = math.inf if step[self._finite_rate].any() else 0.0
                 if excess > 1.0:
                     out = previous + step / excess if np.isfinite(excess) else previous.copy()
                     self.rate_limited_count += 1

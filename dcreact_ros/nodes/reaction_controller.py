@@ -356,6 +356,7 @@ class ReactionControllerNode(Node):
             raise ParameterError(f"parameter 'direction_frame': no frame {P['direction_frame']!r} in the URDF")
         self.controller = SwitchingController(self.model, _controller_config(P))
         self.params.on_change(self._on_params)
+        self._plausible_bounds = self._plausibility_bounds()
         self.reader = JointStateReader(self.model.joint_names, required=("position", "velocity"))
         self.rejects: RejectCounter = self.reader.rejects
         # Residuals are read by joint name too (in any order), like the monitor reads them.
@@ -430,6 +431,7 @@ class ReactionControllerNode(Node):
         config.hold_frequency_hz = P["hold_frequency_hz"]
         config.hold_damping_ratio = P["hold_damping_ratio"]
         config.speed_guard = P["speed_guard_fraction"]
+        self._plausible_bounds = self._plausibility_bounds()
         limiter = self.controller.limiter
         limiter.rate_limit = np.full(self.model.n, P["rate_limit"])
         limiter.limit = self.model.effort_limit * P["limit_fraction"]
@@ -510,15 +512,17 @@ class ReactionControllerNode(Node):
         self._last_command = command
         self.commands += 1
 
-    def _plausible(self, q: np.ndarray, dq: np.ndarray) -> bool:
-        """Finite is not enough: a sensor glitch far outside the limits must not become a hold target."""
+    def _plausibility_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lowest q, highest q, largest |q̇|) of a plausible state, from the parameters (kept per change)."""
         margin = self.params["plausible_position_margin"]
         model = self.model
-        return bool(
-            np.all(q >= model.position_lower - margin)
-            and np.all(q <= model.position_upper + margin)
-            and np.all(np.abs(dq) <= self.params["plausible_speed_factor"] * model.velocity_limit)
-        )
+        speed = self.params["plausible_speed_factor"] * model.velocity_limit
+        return model.position_lower - margin, model.position_upper + margin, speed
+
+    def _plausible(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Finite is not enough: a sensor glitch far outside the limits must not become a hold target."""
+        lower, upper, speed = self._plausible_bounds
+        return bool(np.all(q >= lower) and np.all(q <= upper) and np.all(np.abs(dq) <= speed))
 
     def _start_reaction(self, q: np.ndarray, cause: str) -> None:
         strategy = self.controller.config.reaction.strategy
