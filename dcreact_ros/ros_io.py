@@ -50,6 +50,16 @@ LATCHED_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+#: For a reader that must see every change of a latched topic, not only the newest (a monitor, a test
+#: probe): offered LATCHED_QOS matches it, and a busy reader keeps up to 100 unread changes instead of
+#: one (with depth 1 a REACTION that ended before the reader took it was replaced by POST_REACTION).
+LATCHED_LOG_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 
 #: Liveliness lease that a suite node offers on its heartbeat topic [s]. DDS declares the
 #: writer dead this long after its process stops (even after SIGKILL).

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from suite_support import Probe
 
 from dcreact_ros.core.model import RobotModel
-from dcreact_ros.ros_io import LATCHED_QOS, stamp_to_ns
+from dcreact_ros.ros_io import LATCHED_LOG_QOS, stamp_to_ns
 
 __all__ = [
     "JOINTS",
@@ -143,7 +143,7 @@ class ReliabilityProbe(Probe):
     def __post_init__(self) -> None:
         super().__post_init__()
         n = self.node
-        n.create_subscription(String, "/controller/state", self._on_controller_state_wall, LATCHED_QOS)
+        n.create_subscription(String, "/controller/state", self._on_controller_state_wall, LATCHED_LOG_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
 
     def _on_state(self, m: JointState) -> None:
@@ -318,7 +318,7 @@ from rclpy.node import Node
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
-from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
+from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_LOG_QOS, stamp_to_ns
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--out", required=True)
@@ -338,8 +338,12 @@ def on_command(m):
     seen["commands"] += 1
 node.create_subscription(JointState, "/joint_states", on_state, CONTROL_QOS)
 node.create_subscription(JointState, "/torque_command", on_command, CONTROL_QOS)
-node.create_subscription(String, "/controller/state", lambda m: seen["controller_states"].append(m.data), LATCHED_QOS)
-node.create_subscription(String, "/reaction/active", lambda m: seen["active"].append(json.loads(m.data)), LATCHED_QOS)
+def on_controller_state(m):
+    seen["controller_states"].append(m.data)
+def on_active(m):
+    seen["active"].append(json.loads(m.data))
+node.create_subscription(String, "/controller/state", on_controller_state, LATCHED_LOG_QOS)
+node.create_subscription(String, "/reaction/active", on_active, LATCHED_LOG_QOS)
 node.create_subscription(
     JointState, "/collision/event", lambda m: seen["events"].append([stamp_to_ns(m.header.stamp), list(m.name)]), 10
 )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +20,7 @@ from std_msgs.msg import Bool, Empty, String
 from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
 from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
-from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
+from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_LOG_QOS, stamp_to_ns
 from sim_bridge.node import LwrSimNode
 
 NODE_CLASSES = {
@@ -56,10 +57,14 @@ class Probe:
         n.create_subscription(JointState, "/joint_states", self._on_state, CONTROL_QOS)
         n.create_subscription(JointState, "/torque_command", self._on_command, CONTROL_QOS)
         n.create_subscription(JointState, "/observer/external_torque", self._on_residual, CONTROL_QOS)
-        n.create_subscription(String, "/controller/state", lambda m: self.controller_states.append(m.data), LATCHED_QOS)
-        n.create_subscription(String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_QOS)
+        n.create_subscription(
+            String, "/controller/state", lambda m: self.controller_states.append(m.data), LATCHED_LOG_QOS
+        )
+        n.create_subscription(
+            String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_LOG_QOS
+        )
         n.create_subscription(JointState, "/collision/event", self._on_event, CONTROL_QOS)
-        n.create_subscription(Bool, "/collision/detected", lambda m: self.detected.append(m.data), LATCHED_QOS)
+        n.create_subscription(Bool, "/collision/detected", lambda m: self.detected.append(m.data), LATCHED_LOG_QOS)
         self.trigger_pub = n.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.direction_pub = n.create_publisher(Vector3Stamped, "/reaction/direction", CONTROL_QOS)
         self.wrench_pub = n.create_publisher(WrenchStamped, "/sim/apply_wrench", CONTROL_QOS)
@@ -83,7 +88,16 @@ class Probe:
     def sim_time(self) -> float:
         return self.states[-1].stamp_ns * 1e-9 if self.states else 0.0
 
-    def trigger(self) -> None:
+    def trigger(self, match_timeout_s: float = 20.0) -> None:
+        """Publish one trigger, once the publisher has matched a reader (the controller's subscription).
+
+        Published before the match, a volatile sample reaches nobody: under load, the reader of a
+        publisher created a moment ago could still be in discovery, and a test would wait in vain.
+        """
+        deadline = time.monotonic() + match_timeout_s
+        while self.trigger_pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, f"no reader of /reaction/trigger after {match_timeout_s} s"
+            time.sleep(0.01)
         self.trigger_pub.publish(Empty())
 
     def push(self, link: str, force: Iterable[float], torque: Iterable[float] = (0.0, 0.0, 0.0)) -> None:

@@ -34,7 +34,7 @@ from dcreact_ros.bag.metadata import read_metadata
 from dcreact_ros.cli.main import main
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.nodes.bag_recorder import BagRecorder
-from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS, stamp_to_ns
+from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_LOG_QOS, stamp_to_ns
 
 SIM_TIME_S = 10.0
 SUITE = ("momentum_observer", "collision_monitor", "reaction_controller", "lwr_sim")  # the simulator last
@@ -58,7 +58,9 @@ class LeanProbe:
         n = self.node
         n.create_subscription(JointState, "/joint_states", self._on_state, CONTROL_QOS)
         n.create_subscription(JointState, "/torque_command", self._on_command, CONTROL_QOS)
-        n.create_subscription(String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_QOS)
+        n.create_subscription(
+            String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_LOG_QOS
+        )
         n.create_subscription(JointState, "/collision/event", self._on_event, CONTROL_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
 

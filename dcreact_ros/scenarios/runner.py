@@ -290,7 +290,7 @@ class _Follower:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Empty, String
 
-        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS
+        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_LOG_QOS
 
         self._rclpy = rclpy
         self.context = Context()
@@ -306,7 +306,9 @@ class _Follower:
             # does not start before all its readers, this one included, are matched.
             self.node.create_subscription(JointState, "/joint_states", self._on_state_bytes, CONTROL_QOS, raw=True)
         self._follow_clock = follow_clock
-        self.node.create_subscription(String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_QOS)
+        self.node.create_subscription(
+            String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_LOG_QOS
+        )
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
@@ -416,7 +418,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                 if (
                     scenario.trigger == "topic"
                     and follower.sim_time >= scenario.trigger_time_s
-                    and "REACTION" not in follower.states
+                    and not {"REACTION", "POST_REACTION"} & set(follower.states)
                     and now - last_trigger >= TRIGGER_RETRY_S
                 ):
                     # Like an operator pressing the button again: on a loaded machine a first sample can
