@@ -39,6 +39,20 @@ class Sample:
     effort: np.ndarray
 
 
+def publish_when_matched(publisher: Any, msg: Any, match_timeout_s: float = 20.0) -> None:
+    """Publish ``msg`` once ``publisher`` has matched a reader.
+
+    A one-shot command (trigger, push, direction) on a volatile topic, published before the match, reaches
+    nobody: under load a publisher created a moment ago can still be in discovery, and the test would wait
+    in vain for its effect (seen: about 1 run in 7 of the two-domain isolation test).
+    """
+    deadline = time.monotonic() + match_timeout_s
+    while publisher.get_subscription_count() == 0:
+        assert time.monotonic() < deadline, f"no reader of {publisher.topic_name} after {match_timeout_s} s"
+        time.sleep(0.01)
+    publisher.publish(msg)
+
+
 @dataclass
 class Probe:
     """Records the suite's topics and publishes the user inputs (trigger, direction, push)."""
@@ -88,24 +102,15 @@ class Probe:
     def sim_time(self) -> float:
         return self.states[-1].stamp_ns * 1e-9 if self.states else 0.0
 
-    def trigger(self, match_timeout_s: float = 20.0) -> None:
-        """Publish one trigger, once the publisher has matched a reader (the controller's subscription).
-
-        Published before the match, a volatile sample reaches nobody: under load, the reader of a
-        publisher created a moment ago could still be in discovery, and a test would wait in vain.
-        """
-        deadline = time.monotonic() + match_timeout_s
-        while self.trigger_pub.get_subscription_count() == 0:
-            assert time.monotonic() < deadline, f"no reader of /reaction/trigger after {match_timeout_s} s"
-            time.sleep(0.01)
-        self.trigger_pub.publish(Empty())
+    def trigger(self) -> None:
+        publish_when_matched(self.trigger_pub, Empty())
 
     def push(self, link: str, force: Iterable[float], torque: Iterable[float] = (0.0, 0.0, 0.0)) -> None:
         msg = WrenchStamped()
         msg.header.frame_id = link
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force)
         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in torque)
-        self.wrench_pub.publish(msg)
+        publish_when_matched(self.wrench_pub, msg)
 
     def state_at(self, stamp_ns: int) -> Sample:
         return next(s for s in self.states if s.stamp_ns == stamp_ns)

@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 from ros_support import CONFIG, NodeProcess, RosHarness
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from suite_support import publish_when_matched
 from support import Q0_SIM
 
 from dcreact_ros.core.model import RobotModel
@@ -106,7 +107,7 @@ class Driver:
         msg.header.frame_id = link
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force)
         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in torque)
-        self.wrench_pub.publish(msg)
+        publish_when_matched(self.wrench_pub, msg)
 
 
 def _sim(ros: RosHarness, namespace: str = "", **params: Any) -> LwrSimNode:

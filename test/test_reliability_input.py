@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from reliability_support import JOINTS, SUITE, ReliabilityProbe, call_service, check_commands
 from ros_support import RosHarness
 from sensor_msgs.msg import JointState
-from suite_support import start_inprocess
+from suite_support import publish_when_matched, start_inprocess
 from support import Q0_SIM
 
 from dcreact_ros.core.detection import PAPER_THRESHOLDS
@@ -249,7 +249,7 @@ def test_bad_directions_and_targets_at_the_controller(ros: RosHarness, model: Ro
         msg.vector.x, msg.vector.y, msg.vector.z = x, y, z
         return msg
 
-    probe.direction_pub.publish(direction(0.0, 0.0, 1.0))  # the valid one
+    publish_when_matched(probe.direction_pub, direction(0.0, 0.0, 1.0))  # the valid one
     ros.spin_until(lambda: controller._direction_topic is not None, 5.0, "the valid direction")
     bad_directions = [
         ("zero", direction(0.0, 0.0, 0.0), "direction_invalid"),
@@ -279,7 +279,7 @@ def test_bad_directions_and_targets_at_the_controller(ros: RosHarness, model: Ro
     ]
     for label, msg in bad_targets:
         before = controller.rejects["impedance_target_invalid"]
-        target_pub.publish(msg)
+        publish_when_matched(target_pub, msg)
         ros.spin_until(
             lambda b=before: controller.rejects["impedance_target_invalid"] == b + 1, 5.0, f"'{label}' refused"
         )

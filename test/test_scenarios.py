@@ -217,7 +217,8 @@ def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) 
     planned[0].params["lwr_sim"].update({"fault_stall_at_s": 0.3, "fault_stall_ms": 3000.0})
     document = run_and_report(planned, tmp_path, progress=lambda line: None)
     extra = document["runs"][0]["extra"]
-    assert extra["controller_fault_s"] == pytest.approx(0.3, abs=0.05)
+    # Dated by the bag: the last state before the FAULT, one 1 ms step of the stall's start at most.
+    assert extra["controller_fault_s"] == pytest.approx(0.3, abs=0.0015)
     assert "FAULT" in extra["controller_states"]
     report = (tmp_path / "report.md").read_text()
     assert "`projected`: the controller went to FAULT at about t = " in report
