@@ -23,6 +23,7 @@ from dcreact_ros.cdr import CdrError, JointStateCodec, decode_joint_state
 __all__ = [
     "CONTROL_QOS",
     "HEARTBEAT_LEASE_S",
+    "LATCHED_LOG_QOS",
     "LATCHED_QOS",
     "JointStateReader",
     "JointStateWriter",

@@ -291,7 +291,9 @@ def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, m
     ros.spin_for(0.5)  # well past state_timeout_s
     assert "FAULT" not in probe.controller_states
     ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
-    assert 0.8 <= time.monotonic() - sent < 0.8 + 0.1 + 0.2  # startup timeout + one supervision period + slack
+    # The controller's clock started when it took the state, a little before `sent` (the command's way back
+    # to this probe): hence the 50 ms below the startup timeout; above it, one supervision period + slack.
+    assert 0.8 - 0.05 <= time.monotonic() - sent < 0.8 + 0.1 + 0.2
     assert "had not started" in nodes["reaction_controller"].controller.fault_reason
 
 
