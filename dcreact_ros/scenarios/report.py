@@ -273,9 +273,8 @@ def report_runs(
         if fact.get("controller_fault_s") is not None:
             # The bag dates the FAULT by the last state before it; the runner only by its coarse view of
             # the simulated time (lwr_sim's status, about every 0.1 s), which it keeps where the bag has none.
-            recorded = [c.time_s for c in data.controller_states if c.state == "FAULT" and c.time_s is not None]
-            if recorded:
-                extra["controller_fault_s"] = recorded[0]
+            faults = (c.time_s for c in data.controller_states if c.state == "FAULT" and c.time_s is not None)
+            extra["controller_fault_s"] = next(faults, fact["controller_fault_s"])
         extra["safety_stop_s"] = (data.sim_diagnostics or {}).get("safety_stop_s") or None
         extra["speed_guard_stop_s"] = data.diagnostics.get(CONTROLLER_STATUS, {}).get("speed_guard_stop_s") or None
         extra["retreat_distance_m"] = (analysis.reaction or {}).get("retreat_distance")
