@@ -157,6 +157,7 @@ def _isolation_run(lab: NetnsLab, tmp_path: Path, attacker_static_peer: bool, lo
             "states": len(v["states"]),
             "controller": v["controller_states"],
             "events": v["events"],
+            "reactions": v["active"],
         }
         for k, v in seen.items()
     }
@@ -175,6 +176,7 @@ def _check_isolated(seen: dict) -> None:
     assert not SUITE_NODE_NAMES & set(attacker["nodes"]), attacker["nodes"]
     assert attacker["states"] == [] and attacker["commands"] == 0 and attacker["controller_states"] == []
     assert "REACTION" not in witness["controller_states"] and witness["events"] == [], witness["controller_states"]
+    assert witness["active"] == [], witness["active"]  # latched: a witness that matched late would still see one
 
 
 def test_localhost_suite_is_unreachable_from_another_network_namespace(lab: NetnsLab, tmp_path: Path) -> None:
@@ -201,8 +203,12 @@ def test_a_static_peer_reaches_a_localhost_suite(lab: NetnsLab, tmp_path: Path) 
     # finds there and, through them, some others; not necessarily all.)
     assert SUITE_NODE_NAMES & set(attacker["nodes"]), attacker["nodes"]
     # Whether it also reads lwr_sim's states depends on which participants it found (seen both ways);
-    # reaching the controller is the danger, and that it always does.
-    assert "REACTION" in witness["controller_states"], witness["controller_states"]
+    # reaching the controller is the danger, and that it always does. The witness's evidence is the latched
+    # /reaction/active: under load it has matched the controller only after the reaction had ended (it then
+    # got the newest /controller/state alone, POST_REACTION), and a late joiner still gets that record.
+    assert witness["active"], witness["controller_states"]
+    assert witness["active"][-1]["cause"] in ("trigger", "collision"), witness["active"]
+    assert witness["controller_states"][-1] in ("REACTION", "POST_REACTION"), witness["controller_states"]
 
 
 def test_loopback_only_profile_blocks_a_static_peer(lab: NetnsLab, tmp_path: Path) -> None:
