@@ -74,7 +74,7 @@ def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> No
                 other.spin_for(0.05)
                 ros.spin_for(0.05)
             deadline = time.monotonic() + 60.0
-            while "REACTION" not in probe_b.controller_states:
+            while not probe_b.active:  # latched: there even if the probe's reader matched after the reaction
                 assert time.monotonic() < deadline, probe_b.controller_states
                 other.spin_for(0.05)
                 ros.spin_for(0.02)
@@ -105,7 +105,7 @@ def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> No
     rejects_a = nodes_a["lwr_sim"].rejects
     assert rejects_a.total == rejects_a["stale"] <= STARTUP_STALE_MAX, dict(rejects_a)
     assert 0 <= int(diag_b.get("rejected", "-1")) <= STARTUP_STALE_MAX, diag_b
-    assert "REACTION" in probe_b.controller_states
+    assert probe_b.active[-1]["cause"] == "trigger", probe_b.active
     assert "REACTION" not in probe_a.controller_states and not probe_a.active
 
 
