@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +78,8 @@ def test_torque_rate_limit_holds(ros: RosHarness, model: RobotModel) -> None:
     assert stats_first.max_rate_ratio > 0.99 and stats_second.max_rate_ratio > 0.99  # the limit was reached
 
 
-def _exp2_peak_force(tmp_path: Path, label: str) -> tuple[float, dict]:
+def _exp2_peak_force(tmp_path: Path, label: str) -> tuple[float, dict, list[str]]:
+    """Peak contact force [N], the run's facts, and the reactions the bag recorded (/reaction/active)."""
     runs = {run.label: run for run in plan_runs("exp2", tmp_path)}
     run = runs[label]
     facts = execute_run(run, progress=print)
@@ -86,16 +88,18 @@ def _exp2_peak_force(tmp_path: Path, label: str) -> tuple[float, dict]:
         for m in iter_messages(run.bag_dir, ["/sim/contact_force"], decode=True)
     ]
     assert forces, "no /sim/contact_force in the bag"
-    return float(np.linalg.norm(forces, axis=1).max()), facts
+    reactions = [m.message.data for m in iter_messages(run.bag_dir, ["/reaction/active"], decode=True)]
+    return float(np.linalg.norm(forces, axis=1).max()), facts, reactions
 
 
 def _check_exp2(tmp_path: Path, label: str) -> None:
-    peak, facts = _exp2_peak_force(tmp_path, label)
+    peak, facts, reactions = _exp2_peak_force(tmp_path, label)
     states = facts["controller_states"]
     margin = ISO_TS_15066_QUASI_STATIC_N - peak
     print(f"exp2 {label}: peak contact force {peak:.1f} N, {margin:+.1f} N to the 140 N limit; states {states}")
-    # The arm must have touched the box and reacted, or the check below would be empty.
-    assert peak > 1.0 and "REACTION" in states
+    # The arm must have touched the box and reacted on the detection, or the check below would be empty.
+    # (The reaction's latched record, not the states the runner saw: a late-matched reader can miss one.)
+    assert peak > 1.0 and len(reactions) == 1 and json.loads(reactions[0])["cause"] == "collision", reactions
     assert peak < ISO_TS_15066_QUASI_STATIC_N, (
         f"exp2 {label}: the peak contact force {peak:.1f} N exceeds ISO/TS 15066's quasi-static 140 N "
         f"by {-margin:.1f} N"
