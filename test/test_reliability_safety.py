@@ -83,12 +83,13 @@ def _exp2_peak_force(tmp_path: Path, label: str) -> tuple[float, dict, list[str]
     runs = {run.label: run for run in plan_runs("exp2", tmp_path)}
     run = runs[label]
     facts = execute_run(run, progress=print)
-    forces = [
-        np.array([m.message.wrench.force.x, m.message.wrench.force.y, m.message.wrench.force.z])
-        for m in iter_messages(run.bag_dir, ["/sim/contact_force"], decode=True)
-    ]
+    forces, reactions = [], []
+    for m in iter_messages(run.bag_dir, ["/sim/contact_force", "/reaction/active"], decode=True):
+        if m.topic == "/reaction/active":
+            reactions.append(m.message.data)
+        else:
+            forces.append([m.message.wrench.force.x, m.message.wrench.force.y, m.message.wrench.force.z])
     assert forces, "no /sim/contact_force in the bag"
-    reactions = [m.message.data for m in iter_messages(run.bag_dir, ["/reaction/active"], decode=True)]
     return float(np.linalg.norm(forces, axis=1).max()), facts, reactions
 
 

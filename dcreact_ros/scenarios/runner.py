@@ -309,9 +309,16 @@ class _Follower:
         self.node.create_subscription(
             String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_LOG_QOS
         )
+        # A reaction's latched record: there even for a reader that matched the controller after the switch
+        # (which gets the newest state alone), unlike REACTION in ``states``.
+        self.reactions = 0
+        self.node.create_subscription(String, "/reaction/active", self._on_reaction, LATCHED_LOG_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
+
+    def _on_reaction(self, msg: Any) -> None:
+        self.reactions += 1
 
     def _on_state_bytes(self, data: bytes) -> None:
         stamp_ns = header_stamp_ns(data)
@@ -366,9 +373,10 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
 
     Keys: ``exit_codes``, ``wall_time_s`` (all of it), ``rtf`` (simulated seconds per wall second
     while running), ``domain_id``, ``controller_states``, ``diagnostics`` (the last /diagnostics
-    status of every node, key/values), ``controller_fault_s`` (the simulated time at which a controller
-    FAULT ended the run early, else None), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of
-    (wall seconds since the simulator started, resident memory [MB]) samples.
+    status of every node, key/values), ``controller_fault_s`` (about the simulated time at which a
+    controller FAULT ended the run early, from lwr_sim's status, else None; ``report_runs`` dates it
+    from the bag), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of (wall seconds since
+    the simulator started, resident memory [MB]) samples.
 
     Raises
     ------
@@ -418,7 +426,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                 if (
                     scenario.trigger == "topic"
                     and follower.sim_time >= scenario.trigger_time_s
-                    and not {"REACTION", "POST_REACTION"} & set(follower.states)
+                    and not follower.reactions
                     and now - last_trigger >= TRIGGER_RETRY_S
                 ):
                     # Like an operator pressing the button again: on a loaded machine a first sample can
