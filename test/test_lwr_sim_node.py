@@ -123,11 +123,19 @@ def _run_until(ros: RosHarness, driver: Driver, t_s: float, timeout_s: float = 6
 
 
 def _fresh_diagnostics(ros: RosHarness, driver: Driver, sim: LwrSimNode) -> dict[str, str]:
-    """Ask the node for a status now and wait until it arrives over DDS."""
-    count = len(driver.diagnostics)
+    """Ask the node for a status now and wait until it, or a later one, arrives over DDS.
+
+    A periodic status published just before the request can still be on its way; it is told apart
+    by its step count, which is lower than the node's at the request.
+    """
+    steps = sim.steps
     sim.publish_diagnostics()
-    ros.spin_until(lambda: len(driver.diagnostics) > count, 10.0, "/diagnostics")
-    return driver.diagnostics[-1]
+
+    def fresh() -> bool:
+        return any(int(d["steps"]) >= steps for d in driver.diagnostics)
+
+    ros.spin_until(fresh, 10.0, "/diagnostics")
+    return next(d for d in reversed(driver.diagnostics) if int(d["steps"]) >= steps)
 
 
 def _quiesce(ros: RosHarness, driver: Driver) -> None:
