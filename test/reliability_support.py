@@ -315,6 +315,7 @@ PEER_SCRIPT = r"""
 import argparse, json, time
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
@@ -336,8 +337,9 @@ def on_state(m):
     seen["states"].append([stamp_to_ns(m.header.stamp), list(m.position), list(m.velocity)])
 def on_command(m):
     seen["commands"] += 1
-node.create_subscription(JointState, "/joint_states", on_state, CONTROL_QOS)
-node.create_subscription(JointState, "/torque_command", on_command, CONTROL_QOS)
+# 1 s of backlog: lockstep does not wait for this reader (see ros_support.RECORD_QOS).
+node.create_subscription(JointState, "/joint_states", on_state, QoSProfile(depth=1000))
+node.create_subscription(JointState, "/torque_command", on_command, QoSProfile(depth=1000))
 def on_controller_state(m):
     seen["controller_states"].append(m.data)
 def on_active(m):
@@ -358,9 +360,9 @@ k = 0
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.01)
     now = time.monotonic()
-    seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
     if now - last_action > 0.1:
         last_action = now
+        seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
         if args.attack:
             trigger.publish(Empty())
             w = WrenchStamped()
@@ -377,6 +379,7 @@ while time.monotonic() < end:
             done_at = seen["states"][-1][0]
         elif seen["states"][-1][0] >= done_at + 100_000_000:
             break
+seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
 seen["nodes"] = sorted(seen["nodes"])
 seen["wall_s"] = time.monotonic() - start
 with open(args.out, "w") as f:

@@ -21,14 +21,20 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from dcreact_ros.domains import claim_domain
 
-__all__ = ["BIN", "CONFIG", "ROOT", "NodeProcess", "RosHarness", "claim_domain"]
+__all__ = ["BIN", "CONFIG", "RECORD_QOS", "ROOT", "NodeProcess", "RosHarness", "claim_domain"]
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "dcreact.yaml"
+
+#: For a test's reader of a 1 kHz stream that it must record whole: reliable and volatile like the
+#: suite's CONTROL_QOS writers, but with 1 s of backlog, since lockstep does not wait for a recorder
+#: that a loaded machine makes fall behind (at depth 10 it would lose samples).
+RECORD_QOS = QoSProfile(depth=1000)
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 

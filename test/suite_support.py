@@ -13,7 +13,7 @@ import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_support import NodeProcess, RosHarness
+from ros_support import RECORD_QOS, NodeProcess, RosHarness
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty, String
 
@@ -68,16 +68,16 @@ class Probe:
 
     def __post_init__(self) -> None:
         n = self.node
-        n.create_subscription(JointState, "/joint_states", self._on_state, CONTROL_QOS)
-        n.create_subscription(JointState, "/torque_command", self._on_command, CONTROL_QOS)
-        n.create_subscription(JointState, "/observer/external_torque", self._on_residual, CONTROL_QOS)
+        n.create_subscription(JointState, "/joint_states", self._on_state, RECORD_QOS)
+        n.create_subscription(JointState, "/torque_command", self._on_command, RECORD_QOS)
+        n.create_subscription(JointState, "/observer/external_torque", self._on_residual, RECORD_QOS)
         n.create_subscription(
             String, "/controller/state", lambda m: self.controller_states.append(m.data), LATCHED_LOG_QOS
         )
         n.create_subscription(
             String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_LOG_QOS
         )
-        n.create_subscription(JointState, "/collision/event", self._on_event, CONTROL_QOS)
+        n.create_subscription(JointState, "/collision/event", self._on_event, RECORD_QOS)
         n.create_subscription(Bool, "/collision/detected", lambda m: self.detected.append(m.data), LATCHED_LOG_QOS)
         self.trigger_pub = n.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.direction_pub = n.create_publisher(Vector3Stamped, "/reaction/direction", CONTROL_QOS)

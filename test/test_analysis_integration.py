@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_support import RosHarness
+from ros_support import RECORD_QOS, RosHarness
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
@@ -56,12 +56,12 @@ class LeanProbe:
 
     def __post_init__(self) -> None:
         n = self.node
-        n.create_subscription(JointState, "/joint_states", self._on_state, CONTROL_QOS)
-        n.create_subscription(JointState, "/torque_command", self._on_command, CONTROL_QOS)
+        n.create_subscription(JointState, "/joint_states", self._on_state, RECORD_QOS)
+        n.create_subscription(JointState, "/torque_command", self._on_command, RECORD_QOS)
         n.create_subscription(
             String, "/reaction/active", lambda m: self.active.append(json.loads(m.data)), LATCHED_LOG_QOS
         )
-        n.create_subscription(JointState, "/collision/event", self._on_event, CONTROL_QOS)
+        n.create_subscription(JointState, "/collision/event", self._on_event, RECORD_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
 
     def _on_state(self, m: JointState) -> None:

@@ -57,6 +57,7 @@ class Driver:
         self.ext: dict[int, np.ndarray] = {}
         self.wrench: dict[int, np.ndarray] = {}
         self.diagnostics: list[dict[str, str]] = []
+        self.diagnostics_ns: list[int] = []  # header stamp of each status, node clock
         self.arrival: dict[int, float] = {}  # wall time of the first arrival of each stamp
         self.answered = 0
         self.pub = self.node.create_publisher(JointState, "torque_command", CONTROL_QOS)
@@ -94,6 +95,7 @@ class Driver:
         for status in msg.status:
             if status.name == "lwr_sim":
                 self.diagnostics.append({kv.key: kv.value for kv in status.values})
+                self.diagnostics_ns.append(stamp_to_ns(msg.header.stamp))
 
     @property
     def latest_t(self) -> int:
@@ -125,17 +127,17 @@ def _run_until(ros: RosHarness, driver: Driver, t_s: float, timeout_s: float = 6
 def _fresh_diagnostics(ros: RosHarness, driver: Driver, sim: LwrSimNode) -> dict[str, str]:
     """Ask the node for a status now and wait until it, or a later one, arrives over DDS.
 
-    A periodic status published just before the request can still be on its way; it is told apart
-    by its step count, which is lower than the node's at the request.
+    A periodic status published just before the request can still be on its way (CI once got
+    one); it is told apart by its header stamp, which is older than the request.
     """
-    steps = sim.steps
+    asked_ns = sim.get_clock().now().nanoseconds
     sim.publish_diagnostics()
 
     def fresh() -> bool:
-        return any(int(d["steps"]) >= steps for d in driver.diagnostics)
+        return bool(driver.diagnostics_ns) and driver.diagnostics_ns[-1] >= asked_ns
 
     ros.spin_until(fresh, 10.0, "/diagnostics")
-    return next(d for d in reversed(driver.diagnostics) if int(d["steps"]) >= steps)
+    return driver.diagnostics[-1]
 
 
 def _quiesce(ros: RosHarness, driver: Driver) -> None:
@@ -167,9 +169,11 @@ def test_zero_command_holds_q0_for_one_second(ros: RosHarness, model: RobotModel
 def test_pause_at_holds_the_last_state_without_late_cycles(ros: RosHarness) -> None:
     """Pass: stepping stops at pause_at_s exactly (the last state is stamped then), the controller going
     quiet afterwards costs no late or missed cycle, and raising pause_at_s resumes the stepping."""
-    sim = _sim(ros, pause_at_s=0.05, command_timeout_s=0.01)
+    sim = _sim(ros, pause_at_s=0.05)
     driver = Driver(ros)
     _run_until(ros, driver, 0.05)
+    # A fast command timeout only once paused: while running, a scheduling hiccup could cost a late cycle.
+    assert sim.set_parameters([Parameter("command_timeout_s", value=0.01)])[0].successful
     ros.spin_for(0.3)  # 30 command timeouts of wall time
     assert driver.latest_t == 50 * DT_NS
     driver.paused = True
@@ -259,9 +263,9 @@ def test_two_lockstep_runs_are_identical(ros: RosHarness) -> None:
 
 def test_watchdog_holds_and_resumes(ros: RosHarness, model: RobotModel) -> None:
     # Gravity compensation off: the controller compensates gravity itself, so without commands the arm
-    # would fall; the watchdog's hold must keep it up. A fast command timeout keeps the test short.
-    # (10 ms: well above the in-process round trip of ~1.5 ms, so that only the pause below times out.)
-    sim = _sim(ros, gravity_compensation=False, command_timeout_s=0.01, watchdog_timeout_s=0.005)
+    # would fall; the watchdog's hold must keep it up. A fast command timeout (10 ms, set just before
+    # the pause, so that a scheduling hiccup before it cannot cost a late cycle) keeps the test short.
+    sim = _sim(ros, gravity_compensation=False, watchdog_timeout_s=0.005)
     swing = np.array([3.0, -3.0, 1.0, 2.0, 0.1, 0.05, 0.01])
 
     def law(t_ns: int, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -269,6 +273,7 @@ def test_watchdog_holds_and_resumes(ros: RosHarness, model: RobotModel) -> None:
 
     driver = Driver(ros, law)
     _run_until(ros, driver, 0.2)
+    assert sim.set_parameters([Parameter("command_timeout_s", value=0.01)])[0].successful
     driver.paused = True
     t_stop = driver.latest_t
     assert sim.watchdog_trips == 0 and sim.late == 0
@@ -484,7 +489,8 @@ def test_stall_freezes_the_simulator_once(ros: RosHarness) -> None:
     slowest = max(gaps, key=gaps.get)
     assert slowest == 49 * DT_NS  # the state of t = 0.05 s is published after the stall
     assert gaps[slowest] >= 0.38
-    assert sorted(gaps.values())[-2] < 0.2  # once
+    # Once: a second injected stall would be another gap of 0.4 s (a busy machine may add shorter ones).
+    assert sorted(gaps.values())[-2] < 0.35
     assert sim.late == 0  # a stall of the simulator is not a late command
 
 

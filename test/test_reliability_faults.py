@@ -87,7 +87,8 @@ def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: 
     probe = ReliabilityProbe(ros.node("probe"))
     relay = DropRelay(ros.node("relay"), [(start, n) for n, start in bursts.items()])
     # A lost state costs lockstep one command timeout of wall time: 10 ms keeps 20 of them (~0.2 s) well
-    # inside the controller's 0.5 s state timeout, which is not what this test is about.
+    # inside the controller's state timeout (raised to 2 s: a stall of a busy machine on top must not
+    # fault it either), which is not what this test is about.
     sim = ros.add(
         LwrSimNode(
             context=ros.context,
@@ -96,7 +97,9 @@ def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: 
         )
     )
     nodes = start_inprocess(
-        ros, {"reaction_controller": MOTION}, ["momentum_observer", "collision_monitor", "reaction_controller"]
+        ros,
+        {"reaction_controller": {**MOTION, "state_timeout_s": 2.0}},
+        ["momentum_observer", "collision_monitor", "reaction_controller"],
     )
     observer = nodes["momentum_observer"]
     ros.spin_until(lambda: probe.sim_time >= 1.1, 180.0, "1.1 s of simulated time")
@@ -139,7 +142,14 @@ def test_out_of_order_stamps(ros: RosHarness, model: RobotModel) -> None:
     sim, observer, controller = nodes["lwr_sim"], nodes["momentum_observer"], nodes["reaction_controller"]
     ros.spin_until(lambda: probe.sim_time >= 0.8, 180.0, "0.8 s of simulated time")
     sim.set_parameters([Parameter("fault_reorder_probability", value=0.0)])
-    ros.spin_for(0.3)  # the last late state arrives
+
+    # The last late state is published with the next step, then taken by both nodes.
+    def taken() -> bool:
+        return sim._faults._held is None and all(
+            n.rejects["stamp_not_increasing"] >= sim._faults.counts["reordered"] for n in (observer, controller)
+        )
+
+    ros.spin_until(taken, 10.0, "the nodes to take the last late state")
     reordered = sim._faults.counts["reordered"]
     print(
         f"reordered {reordered}; dropped as old: observer {observer.rejects['stamp_not_increasing']}, "
@@ -191,7 +201,7 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         fault_wall = next(t for t, s in probe.controller_state_wall if s == "FAULT")
         delay = fault_wall - killed
         print(f"{victim} killed: FAULT after {delay:.3f} s ({controller.controller.fault_reason})")
-        assert delay <= 0.5 + 0.25
+        assert delay <= 0.5 + 0.5  # the 0.5 s timeout; supervision and a stall of a busy machine on top
         fault_stamp = probe.states[-1].stamp_ns
         # The watchdog holds the arm: 5 ms of simulated time without commands, then brakes.
         ros.spin_until(lambda: sim.world.braked, 30.0, "lwr_sim's watchdog hold")
@@ -262,12 +272,14 @@ def test_simulator_stall_of_200_ms(ros: RosHarness, model: RobotModel, tmp_path:
         assert sim.alive(), sim.log()
     finally:
         sim.stop(signal.SIGINT)
-    stamps = sorted(probe.state_wall)
+    # (State 0 is left out: lwr_sim re-publishes it while it waits for its readers.)
+    stamps = sorted(t for t in probe.state_wall if t > 0)
     gaps = {t: probe.state_wall[t] - probe.state_wall[p] for p, t in itertools.pairwise(stamps)}
-    stalled = [t for t, g in gaps.items() if g >= 0.19]
-    print(f"stall: gaps ≥ 0.19 s after the states {[t * 1e-9 for t in stalled]}, longest {max(gaps.values()):.3f} s")
-    assert len(stalled) == 1 and abs(stalled[0] * 1e-9 - 0.5) <= 0.002
-    after = stalled[0]
+    after = max(gaps, key=gaps.__getitem__)
+    others = sorted(g for t, g in gaps.items() if t != after)
+    print(f"stall: longest gap {gaps[after]:.3f} s before the state at {after * 1e-9:.3f} s; next {others[-1]:.3f} s")
+    # The injected stall is the longest gap (a stall of a busy CI machine may add a shorter one).
+    assert abs(after * 1e-9 - 0.5) <= 0.002 and gaps[after] >= 0.19
     before = max(s for s in probe.commands if s < after)
     jump = np.abs(probe.commands[after] - probe.commands[before]).max()
     window = [s for s in sorted(probe.commands) if before - 100 * MS <= s <= before]

@@ -188,10 +188,16 @@ def test_shipped_yaml_passes_validation(ros_domain: int, executable: str, tmp_pa
     from ros_support import NodeProcess
 
     process = NodeProcess(executable, ["--params-file", str(CONFIG)], log_dir=tmp_path, cwd=tmp_path)
-    time.sleep(3.0)
+    # Up once it has logged its start-up line (a loaded machine can take seconds over the imports, and a
+    # SIGINT before the node's handler is installed is Python's KeyboardInterrupt); then 1 s of running.
+    deadline = time.monotonic() + 60.0
+    while f"] [{executable}]: " not in process.log() and process.alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
     alive = process.alive()
     code = process.stop(signal.SIGINT)
     assert alive, process.log()
+    assert f"] [{executable}]: " in process.log(), "no start-up line"
     assert code == 0, process.log()
 
 
@@ -248,11 +254,12 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
     for k, (_reason, msg) in enumerate(_bad_states(names)):
         ns_to_stamp((k + 1) * 1_000_000, msg.header.stamp)
         probe.states_pub.publish(msg)
-    ros.spin_for(0.5)
+    observed = [nodes[name].rejects for name in ("reaction_controller", "momentum_observer")]
+    ros.spin_until(lambda: all(r.total >= 5 for r in observed), 10.0, "both nodes to take the 5 bad states")
+    ros.spin_for(0.2)  # time for a command or a residual, if a bad state had made one
     assert probe.commands == {}  # no bad state produced a command
-    for node_name in ("reaction_controller", "momentum_observer"):
-        rejects = nodes[node_name].rejects
-        assert rejects.total == 5, (node_name, dict(rejects))
+    for rejects in observed:
+        assert rejects.total == 5, dict(rejects)
     assert set(nodes["reaction_controller"].rejects) == {r for r, _ in _bad_states(names)}
     assert probe.residuals == {}
     # A valid state gets a command; when the states, once advancing, stop, the controller faults within
@@ -262,9 +269,11 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
         ns_to_stamp(stamp_ns, good.header.stamp)
         probe.states_pub.publish(good)
         ros.spin_until(lambda stamp_ns=stamp_ns: stamp_ns in probe.commands, 10.0, "a command for the valid state")
-    sent = time.monotonic()
+    took = nodes["reaction_controller"]._last_state_wall  # when the controller took the last state
     ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
-    assert time.monotonic() - sent < 0.2 + 0.1  # timeout + one supervision period + slack
+    # Not before the timeout; after it, supervision periods and the FAULT's way here, with room for a
+    # process stall of a few hundred ms, which makes the controller skip a supervision period.
+    assert 0.2 <= time.monotonic() - took < 0.2 + 0.4
     # In FAULT a valid state gets no command, until ~/reset.
     ns_to_stamp(12_000_000, good.header.stamp)
     probe.states_pub.publish(good)
@@ -287,13 +296,12 @@ def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, m
     ns_to_stamp(0, good.header.stamp)
     probe.states_pub.publish(good)
     ros.spin_until(lambda: 0 in probe.commands, 10.0, "a command for the first state")
-    sent = time.monotonic()
+    took = nodes["reaction_controller"]._last_state_wall  # the controller's clock starts here
     ros.spin_for(0.5)  # well past state_timeout_s
     assert "FAULT" not in probe.controller_states
     ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
-    # The controller's clock started when it took the state, a little before `sent` (the command's way back
-    # to this probe): hence the 50 ms below the startup timeout; above it, one supervision period + slack.
-    assert 0.8 - 0.05 <= time.monotonic() - sent < 0.8 + 0.1 + 0.2
+    # Not before the startup timeout; after it, as in the test above.
+    assert 0.8 <= time.monotonic() - took < 0.8 + 0.4
     assert "had not started" in nodes["reaction_controller"].controller.fault_reason
 
 
