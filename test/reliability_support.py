@@ -357,12 +357,14 @@ end = start + args.seconds
 last_action = 0.0
 done_at = None
 k = 0
+def note_nodes():
+    seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.01)
     now = time.monotonic()
     if now - last_action > 0.1:
         last_action = now
-        seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
+        note_nodes()  # at 10 Hz: a graph query on every pass slowed the reading of the 1 kHz streams
         if args.attack:
             trigger.publish(Empty())
             w = WrenchStamped()
@@ -379,7 +381,7 @@ while time.monotonic() < end:
             done_at = seen["states"][-1][0]
         elif seen["states"][-1][0] >= done_at + 100_000_000:
             break
-seen["nodes"].update(n for n in node.get_node_names() if n != args.name)
+note_nodes()
 seen["nodes"] = sorted(seen["nodes"])
 seen["wall_s"] = time.monotonic() - start
 with open(args.out, "w") as f:

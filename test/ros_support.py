@@ -58,6 +58,18 @@ class RosHarness:
         self.executor.add_node(node)
         return node
 
+    def use_node_executor(self) -> None:
+        """Spin with the executor the suite's executables use (WaitSetExecutor) from now on.
+
+        For a test that measures a node's own throughput rather than the harness's; call it before
+        adding any node.
+        """
+        from dcreact_ros.executor import WaitSetExecutor
+
+        assert not self.nodes, "use_node_executor() must come before the first node"
+        self.executor.shutdown(timeout_sec=1.0)
+        self.executor = WaitSetExecutor(context=self.context)
+
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:

@@ -23,7 +23,6 @@ from test_bag_writer import JOINTS, TYPESTORE, stamp
 from dcreact_ros.bag import bag_info, iter_messages, recover_bag
 from dcreact_ros.bag.metadata import read_metadata
 from dcreact_ros.bag.recover import is_complete_mcap
-from dcreact_ros.executor import WaitSetExecutor
 from dcreact_ros.nodes.bag_recorder import SUITE_TOPICS, BagRecorder, header_stamp_ns
 from dcreact_ros.params import ParameterError
 from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_QOS
@@ -318,12 +317,8 @@ def test_sustained_rate_from_another_process(ros: RosHarness, tmp_path: Path) ->
     The recorder is spun by the executor its executable uses (WaitSetExecutor), not by the harness's.
     """
     bag = tmp_path / "bag"
-    rec = BagRecorder(
-        context=ros.context,
-        parameter_overrides=[Parameter("output", value=str(bag)), Parameter("topics", value=["/joint_states"])],
-    )
-    executor = WaitSetExecutor(context=ros.context)
-    executor.add_node(rec)
+    ros.use_node_executor()
+    rec = recorder(ros, output=str(bag), topics=["/joint_states"])
     rate, n = 5000.0, 10000
     publisher = subprocess.Popen(
         [sys.executable, "-c", PUBLISHER, str(rate), str(n)],
@@ -332,19 +327,13 @@ def test_sustained_rate_from_another_process(ros: RosHarness, tmp_path: Path) ->
         text=True,
     )
     try:
-        deadline = time.monotonic() + 40.0
-        while rec.counts()["/joint_states"] < n:
-            assert time.monotonic() < deadline, f"timed out waiting for {n} messages at {rate:.0f} Hz"
-            executor.spin_once(timeout_sec=0.01)
+        ros.spin_until(lambda: rec.counts()["/joint_states"] >= n, 40.0, f"{n} messages at {rate:.0f} Hz")
         out, _ = publisher.communicate(timeout=20)
-        stats = rec.stats()
     finally:
         if publisher.poll() is None:
             publisher.kill()
-        executor.remove_node(rec)
-        rec.close()
-        rec.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
+    stats = rec.stats()
+    rec.close()
     print(f"{out.strip()}; recorder cost {stats['cost_us']}")
     stamps = joint_stamps(bag)
     assert stamps == [k * 100_000 for k in range(n)]

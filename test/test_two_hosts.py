@@ -66,7 +66,13 @@ def test_sim_sec4_reaction_with_controller_and_robot_on_two_hosts(
         f"robot PC sent {sent / 1e6:.2f} MB over the veth; nodes {seen['nodes']}; exit codes {codes}"
     )
     assert {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"} <= set(seen["nodes"])
-    assert seen["controller_states"][:3] == ["HOLD", "REACTION", "POST_REACTION"], seen["controller_states"]
+    # The reaction's evidence is its latched /reaction/active record. The peer can match the controller's
+    # depth-1 /controller/state writer only after the reaction has ended (seen once: it got POST_REACTION
+    # alone), so the states it saw are the end of HOLD, REACTION, POST_REACTION, not always all of them.
+    sequence = ["HOLD", "REACTION", "POST_REACTION"]
+    controller_states = seen["controller_states"]
+    assert controller_states and controller_states == sequence[-len(controller_states) :], controller_states
+    assert len(seen["active"]) == 1, seen["active"]
     info = seen["active"][0]
     assert info["strategy"] == "projected_exact" and info["cause"] == "scheduled"
     assert info["time_s"] == pytest.approx(0.1, abs=1e-9)
