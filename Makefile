@@ -1,5 +1,6 @@
 # dcreact_ros: set-up, tests and the paper's demo, from nothing.
 #   make test   create .venv (pinned requirements + this package, editable), then lint and every test
+#   make test-unit  the unit layer only (no DDS, under a minute)
 #   make demo   create .venv, then run the paper's Sec. IV simulation study end to end
 #   make lint   ruff check + ruff format --check
 PYTHON ?= python3
@@ -8,7 +9,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
 
-.PHONY: venv test soak lint format demo clean
+.PHONY: venv test test-unit soak lint format demo clean
 
 venv: $(STAMP)
 
@@ -29,6 +30,10 @@ format: venv
 
 test: venv lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The unit layer alone (no DDS), for the edit loop: under a minute.
+test-unit: venv
+	$(BIN)/python -m pytest test/unit $(PYTEST_ARGS)
 
 # The long versions of the reliability tests (10 minutes of noisy free motion, every fault at length).
 soak: venv

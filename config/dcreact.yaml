@@ -1,114 +1,244 @@
 # Default parameters of the dcreact_ros nodes (standard ros__parameters form, one block per node).
+# Generated from the node schemas by `dcreact info --write-config`; do not edit by hand (a test
+# compares it with the schemas). Units in brackets.
 
-# PyBullet fake of the KUKA LWR IV+ in FRI joint-torque mode (sim_bridge/node.py documents every parameter).
+# PyBullet fake of the KUKA LWR IV+ in FRI joint-torque mode.
 lwr_sim:
   ros__parameters:
-    mode: lockstep              # lockstep (deterministic) | realtime
-    rate_hz: 1000.0             # [Hz], the time step is 1/rate_hz
-    q0: [-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6]   # [rad], the paper's q0 of Sec. IV
-    gravity_compensation: true  # the hardware adds g(q) to /torque_command, as FRI does
-    command_timeout_s: 0.1      # lockstep: wall time to wait for a step's command [s]
-    velocity_stop_factor: 1.2   # safety stop above 1.2 × the joint speed limits (0 = off)
-    min_subscribers: 0          # wait for this many /joint_states readers before starting (e.g. a recorder)
-    watchdog_timeout_s: 0.005   # simulated time without a valid command before the brakes-like hold [s]
-    pause_at_s: -1.0            # stop stepping at this simulated time and hold the last state [s]; negative = never
-    urdf_path: ''               # '' = the package's urdf/lwr4plus.urdf
+    # stepping: 'lockstep' = one step per command stamped with the last published state (deterministic);
+    # 'realtime' = a wall-clock timer at rate_hz with the newest command (read-only)
+    mode: 'lockstep'
+    # simulation rate: the time step is 1/rate_hz [Hz] (read-only)
+    rate_hz: 1000.0
+    # initial and ~/reset configuration, within the joint limits [rad]
+    q0: [-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6]
+    # add the hardware's gravity compensation g(q) to /torque_command, as the LWR's FRI torque mode does
+    gravity_compensation: true
+    # lockstep: wall time without the command for the newest state after which the commander counts as lost
+    # (an error: the simulator then runs at rate_hz without commands, the watchdog holding the arm, until one
+    # arrives); never a reason to step early [s]
+    command_timeout_s: 2.0
+    # safety stop (brakes, latched until ~/reset) when a joint speed exceeds this factor × its URDF velocity
+    # limit, like the LWR's own speed monitoring; 0 = off [1]
+    velocity_stop_factor: 1.2
+    # do not start before this many readers of /joint_states are matched (e.g. the suite plus a recorder)
+    # (read-only)
+    min_subscribers: 0
+    # simulated time without a valid command after which the robot is held, brakes-like [s]
+    watchdog_timeout_s: 0.005
+    # URDF of the simulated robot; '' = the package's urdf/lwr4plus.urdf (read-only)
+    urdf_path: ''
+    # open the PyBullet GUI instead of running headless (read-only)
     gui: false
-    obstacles: ''               # YAML list, e.g. "[{type: box, size: [0.2, 0.3, 0.3], position: [-0.9, 0.07, 0.46], mass: 0.3}]"
-    scenario_file: ''           # YAML file with 'obstacles' and 'push_schedule'
-    push_schedule: ''           # YAML list of {start_s, end_s, link, force, torque}
-    # Hardware imperfections, off by default (seeded):
-    model_error: 0.0            # relative inertial error of the simulated robot vs the URDF
-    friction_scale: 0.0         # fraction of the Jubien friction left on the link side; 0.05 is representative
-    noise_q_std: 0.0            # [rad]
-    noise_dq_std: 0.0           # [rad/s]
-    noise_tau_std: 0.0          # [Nm]
+    # YAML list of obstacles in world axes [m, rad, kg]: {type: box, size, position, rpy, mass (0 = fixed),
+    # friction}, {type: table, size: [x, y], height, position: [x, y]}, {type: floor, height} (read-only)
+    obstacles: ''
+    # YAML file with optional 'obstacles' and 'push_schedule' lists (same entries); '' = none (read-only)
+    scenario_file: ''
+    # YAML list of scripted pushes {start_s, end_s [s, sim time], link, force [N], torque [Nm]}, world axes,
+    # at the link origin (read-only)
+    push_schedule: ''
+    # relative difference of the simulated robot's link masses, inertias and COMs from the URDF (seeded); 0 =
+    # exact [1] (read-only)
+    model_error: 0.0
+    # residual link-side joint friction as a fraction of the Jubien 2014 Coulomb/viscous values; 0 = none,
+    # 0.05 is representative of the LWR's torque loop [1] (read-only)
+    friction_scale: 0.0
+    # std of Gaussian noise on the measured joint positions [rad]
+    noise_q_std: 0.0
+    # std of Gaussian noise on the measured joint velocities [rad/s]
+    noise_dq_std: 0.0
+    # std of Gaussian noise on the measured joint torques [Nm]
+    noise_tau_std: 0.0
+    # steps between a command's arrival and its effect [steps] (read-only)
     command_delay_steps: 0
+    # seed of the model error, the noise and the faults (independent streams) (read-only)
     seed: 0
-    # Fault injection on /joint_states, off by default:
+    # probability that a /joint_states sample is dropped [1]
     fault_drop_probability: 0.0
+    # /joint_states carries the state of this many steps earlier [steps]
     fault_delay_steps: 0
-    fault_stall_at_s: -1.0      # [s] of simulated time; negative = never
+    # simulated time at which the simulator stalls once; negative = never [s]
+    fault_stall_at_s: -1.0
+    # length of that stall (wall time) [ms]
     fault_stall_ms: 0.0
+    # probability that a burst of corrupted /joint_states samples starts [1]
     fault_corrupt_probability: 0.0
-    fault_corrupt_kind: 'nan'   # 'nan' | 'noise'
+    # corruption: 'nan' = one joint's values NaN, 'noise' = Gaussian noise of fault_corrupt_std
+    fault_corrupt_kind: 'nan'
+    # std of the 'noise' corruption [rad, rad/s, Nm]
     fault_corrupt_std: 0.1
+    # length of a corruption burst [samples]
     fault_corrupt_burst_steps: 1
+    # probability that a sample is held back and published after the next one [1]
     fault_reorder_probability: 0.0
-    realtime_priority: 0        # SCHED_FIFO priority of its threads (needs root); 0 = default scheduling
-    diagnostics_rate_hz: 1.0    # [Hz, wall time]
+    # simulated time at which the simulator stops stepping and holds its last published state, e.g. the end of
+    # a study, so that stopping the nodes afterwards changes nothing; negative = never [s]
+    pause_at_s: -1.0
+    # SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz loop
+    # pre-empts everything else on the machine; 0 = default scheduling (read-only)
+    realtime_priority: 0
+    # rate of the /diagnostics status (wall time) [Hz] (read-only)
+    diagnostics_rate_hz: 1.0
 
 # Momentum observer (paper eq. 2): r ≈ τ_ext, and the flange wrench.
 momentum_observer:
   ros__parameters:
-    gains: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0]   # K_o [1/s]: r follows τ_ext with time constant 20 ms
-    nominal_dt_s: 0.001         # [s]; K_o·dt must be < 1
-    reseed_gap_s: 0.005         # a longer gap between states re-seeds the observer [s] (≤ lwr_sim's watchdog)
-    wrench_damping: 0.01        # λ of the damped pseudo-inverse of Jᵀ
+    # observer gains K_o per joint: r follows τ_ext with time constant 1/K_o (20 ms at 50) [1/s]
+    gains: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0]
+    # nominal sample period; K_o·dt must be < 1 (the actual dt comes from the stamps) [s] (read-only)
+    nominal_dt_s: 0.001
+    # a gap between states longer than this re-seeds the observer: keep it at most the hardware's command
+    # watchdog (lwr_sim watchdog_timeout_s, 5 ms), since in a longer gap the arm may have been braked and the
+    # torque applied in the gap is unknown (integrating it as the last sample's torque gives a false residual)
+    # [s]
+    reseed_gap_s: 0.005
+    # damping λ of the pseudo-inverse of Jᵀ for the flange wrench [m or rad, as J]
+    wrench_damping: 0.01
+    # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 
 # Collision monitor: |r_j| > r_limit,j → latched /collision/detected and one /collision/event.
 collision_monitor:
   ros__parameters:
-    thresholds: [9.0, 9.0, 4.0, 4.0, 1.5, 1.5, 1.5]    # [Nm], the paper's τ_limit (Sec. V)
-    debounce_samples: 1         # consecutive samples over the limit
-    proposal_factor: 3.0        # ~/propose_thresholds: factor × collision-free max |r_j|
-    proposal_minimum: 0.1       # [Nm]
+    # per-joint limits r_limit,j on |r_j| (the paper's 9, 9, 4, 4, 1.5, 1.5, 1.5) [Nm]
+    thresholds: [9.0, 9.0, 4.0, 4.0, 1.5, 1.5, 1.5]
+    # consecutive samples a joint must stay over its limit before a collision is declared
+    debounce_samples: 1
+    # ~/propose_thresholds: factor × max |r_j| of the collision-free run [1]
+    proposal_factor: 3.0
+    # smallest threshold the proposal gives [Nm]
+    proposal_minimum: 0.1
+    # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 
 # Switching reaction controller: hold / impedance → reaction → post-reaction.
 reaction_controller:
   ros__parameters:
+    # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
-    strategy: projected         # projected | unprojected | reflex | zero_gravity | stop | projected_exact
-    a_des0: 30.0                # a_des,0 [m/s²] (paper Sec. IV)
-    direction: [0.0, 0.0, 0.0]  # in direction_frame axes; [0, 0, 0] = away from the estimated contact force
-    direction_frame: lwr_flange # lwr_flange = "x at the end effector", lwr_link_0 = base
-    retreat_distance: 0.2       # [m]
-    max_speed: 0.4              # [m/s] along the direction
-    braking: 5.0                # [m/s²] braking curve of the retreat
-    torque_fraction: 0.0        # > 0: scale a_des0 to this fraction of the torque limits
-    k_reflex: [4.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]      # K_reflex (paper Exp. 2)
-    reaction_timeout_s: 3.0     # [s]
-    post_reaction: hold         # hold | zero_gravity
-    drift_frequency_hz: 15.0    # projected_exact drift feedback [Hz]
+    # reaction law (takes effect at the next reaction)
+    strategy: 'projected'
+    # initial (largest) desired acceleration a_des,0 along the direction [m/s²]
+    a_des0: 30.0
+    # reaction direction in direction_frame axes; [0, 0, 0] = not set (then away from the estimated contact
+    # force)
+    direction: [0.0, 0.0, 0.0]
+    # URDF frame of the direction parameter, taken at the switch ('lwr_flange' = x at the end effector,
+    # 'lwr_link_0' = base); must be a frame of the URDF
+    direction_frame: 'lwr_flange'
+    # distance to retreat along the direction before coming to rest [m]
+    retreat_distance: 0.2
+    # speed cap of the retreat along the direction [m/s]
+    max_speed: 0.4
+    # deceleration of the retreat's braking curve [m/s²]
+    braking: 5.0
+    # if > 0: scale a_des0 at the switch so the largest |τ_j|/τ_max,j reaches this fraction (paper Sec. III);
+    # 0 = use a_des0 [1]
+    torque_fraction: 0.0
+    # reflex gains K_reflex per joint (eq. 10, τ = K_reflex r) [1]
+    k_reflex: [4.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]
+    # longest reaction; the length of a reflex, stop or zero_gravity reaction (time of the state stamps) [s]
+    reaction_timeout_s: 3.0
+    # after the reaction: 'hold' the final pose or 'zero_gravity'
+    post_reaction: 'hold'
+    # projected_exact: frequency of the feedback on the drift of the five constrained directions [Hz]
+    drift_frequency_hz: 15.0
+    # projected_exact: damping ratio of that feedback [1]
     drift_damping_ratio: 1.0
-    nullspace_damping: 20.0     # projected_exact null-space damping [1/s]
-    stop_frequency_hz: 8.0      # stop: hold frequency [Hz]
+    # projected_exact: damping rate of the null-space motion [1/s]
+    nullspace_damping: 20.0
+    # stop: closed-loop frequency of the hold [Hz]
+    stop_frequency_hz: 8.0
+    # start a reaction on a rising edge of /collision/detected
     trigger_on_collision: true
-    trigger_at_s: -1.0          # scripted trigger time [s]; negative = off
-    initial_mode: hold          # hold | impedance
-    hold_frequency_hz: 5.0      # PD+ hold, gains scaled by M(q) [Hz]
+    # scripted trigger: start a reaction at the first state stamped at or after this time (once; the paper's
+    # 'triggered automatically at t = 0.1 s'); negative = off [s]
+    trigger_at_s: -1.0
+    # before a reaction: 'hold' (PD+ at the configuration) or 'impedance' (Cartesian impedance of the flange);
+    # applies at start and after ~/reset
+    initial_mode: 'hold'
+    # PD+ hold (before and after a reaction): closed-loop frequency, gains scaled by M(q) [Hz]
+    hold_frequency_hz: 5.0
+    # PD+ hold: damping ratio [1]
     hold_damping_ratio: 1.0
-    impedance_translational_stiffness: [800.0, 800.0, 800.0]   # [N/m]
-    impedance_rotational_stiffness: [10.0, 10.0, 10.0]         # [Nm/rad]
+    # Cartesian stiffness along x, y, z [N/m]
+    impedance_translational_stiffness: [800.0, 800.0, 800.0]
+    # rotational stiffness about x, y, z [Nm/rad]
+    impedance_rotational_stiffness: [10.0, 10.0, 10.0]
+    # Cartesian damping ratio (factorisation design) [1]
     impedance_damping_ratio: 0.9
+    # null-space hold frequency [Hz]
     impedance_nullspace_frequency_hz: 2.0
-    trajectory_velocity: [0.0, 0.0, 0.0]   # scripted motion of the impedance set-point [m/s], base axes
-    trajectory_start_s: 0.0     # [s]
-    trajectory_duration_s: 0.0  # [s]; 0 = none
-    rate_limit: 50000.0         # [Nm/s]
-    limit_fraction: 1.0         # of the URDF effort limits
-    speed_guard_fraction: 1.1   # a reaction ends (hold) above this fraction of the joint speed limits; 0 = off
-    plausible_position_margin: 0.2  # states further outside the joint limits are rejected [rad]
-    plausible_speed_factor: 3.0 # states faster than this × the speed limits are rejected
-    state_timeout_s: 0.5        # FAULT without valid states [s, wall]
-    startup_state_timeout_s: 3.0  # ... while every state so far has one stamp (source not started) [s, wall]
-    observer_timeout_s: 0.5     # FAULT without residuals, once seen [s, wall]
+    # scripted motion: velocity of the impedance set-point from the start pose, base axes (the run's start:
+    # not a run-time setting) [m/s] (read-only)
+    trajectory_velocity: [0.0, 0.0, 0.0]
+    # scripted motion: start (time of the state stamps) [s] (read-only)
+    trajectory_start_s: 0.0
+    # scripted motion: duration; 0 = no scripted motion [s] (read-only)
+    trajectory_duration_s: 0.0
+    # largest torque change [Nm/s]
+    rate_limit: 50000.0
+    # commands stay within this fraction of the URDF effort limits [1]
+    limit_fraction: 1.0
+    # a reaction ends, and the arm is held, when a joint speed exceeds this fraction of its URDF limit (before
+    # the hardware's own speed monitoring stops it); 0 = off [1]
+    speed_guard_fraction: 1.1
+    # a joint state more than this far outside the URDF position limits is implausible: rejected, counted
+    # [rad]
+    plausible_position_margin: 0.2
+    # a joint state faster than this factor × the URDF speed limits is implausible: rejected, counted [1]
+    plausible_speed_factor: 3.0
+    # FAULT after this long without a valid joint state, once the states' stamps have advanced (wall time) [s]
+    state_timeout_s: 0.5
+    # FAULT after this long without a valid joint state while the source has not started (every state so far
+    # has one stamp, e.g. lwr_sim re-publishing its first state while it waits for its readers); the larger of
+    # this and state_timeout_s applies (wall time) [s]
+    startup_state_timeout_s: 3.0
+    # FAULT when, once the observer was seen, its residuals lag the states without progress for this long
+    # (wall time) [s]
+    observer_timeout_s: 0.5
+    # FAULT when the observer's residuals stop
     require_observer: true
+    # FAULT when the collision monitor's liveliness is lost
     require_monitor: true
-    realtime_priority: 0        # SCHED_FIFO priority of its threads (needs root); 0 = default scheduling
+    # SCHED_FIFO priority of the node's threads (1-99; needs root or an rtprio limit), so that the 1 kHz loop
+    # pre-empts everything else on the machine; 0 = default scheduling (read-only)
+    realtime_priority: 0
+    # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 
 # rosbag2 recorder (MCAP storage, raw serialized subscriptions).
 bag_recorder:
   ros__parameters:
-    output: ''                  # bag directory; '' = bags/dcreact_<UTC time>; never overwritten
-    discover_topics: false      # also record topics that appear later
-    queue_depth: 2000           # KEEP_LAST depth of every subscription [messages]
-    chunk_size_bytes: 786432    # MCAP chunk size [bytes]
-    max_chunk_interval_s: 0.5   # a chunk is on disk at most this long after its first message [s]
-    max_bag_size_bytes: 0       # split at this size [bytes]; 0 = never
-    max_bag_duration_s: 0.0     # split after this long [s]; 0 = never
-    compression: zstd           # zstd | lz4 | none
+    # bag directory to create (relative to the working directory); empty = bags/dcreact_<UTC time>. Must not
+    # exist or be empty: bags are never overwritten (read-only)
+    output: ''
+    # topics to record (names before remapping) (read-only)
+    topics: ['/joint_states', '/torque_command', '/observer/external_torque', '/observer/external_wrench', '/collision/detected', '/collision/event', '/reaction/trigger', '/reaction/direction', '/reaction/active', '/impedance/target', '/controller/state', '/sim/apply_wrench', '/sim/external_torque', '/sim/contact_force', '/clock', '/diagnostics']
+    # message types of requested topics outside the suite, as 'TOPIC=pkg/msg/Type' (empty entries ignored);
+    # topics without one take their type from the ROS graph (read-only)
+    types: ['']
+    # also record every topic that appears later (type from the graph) (read-only)
+    discover_topics: false
+    # topics that discover_topics never records (read-only)
+    exclude_topics: ['/rosout', '/parameter_events']
+    # period of the graph scan: topics still without a type, discovered topics, QoS re-matching [s] (read-
+    # only)
+    discovery_period_s: 0.5
+    # KEEP_LAST depth of every subscription: what DDS buffers while the recorder is busy [messages] (read-
+    # only)
+    queue_depth: 2000
+    # MCAP chunk size, uncompressed [bytes] (read-only)
+    chunk_size_bytes: 786432
+    # a chunk is written at the latest this long after its first message: the most a SIGKILL loses [s] (read-
+    # only)
+    max_chunk_interval_s: 0.5
+    # start a new MCAP file at this size; 0 = never split, else >= 16384 [bytes] (read-only)
+    max_bag_size_bytes: 0
+    # start a new MCAP file after this much receive time per file; 0 = never split [s] (read-only)
+    max_bag_duration_s: 0.0
+    # MCAP chunk compression (read-only)
+    compression: 'zstd'

@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 
 from dcreact_ros.bag.reader import iter_messages
-from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.core.model import RobotModel
+from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.scenarios.runner import RunOptions, execute_run, plan_runs
@@ -121,9 +121,9 @@ def trivial_controller_step_rate(duration_s: float, priority: int = 0) -> float:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from dcreact_ros.domains import claim_domain
-    from dcreact_ros.executor import WaitSetExecutor
-    from dcreact_ros.ros_io import CONTROL_QOS, JointStateWriter
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.ros.executor import WaitSetExecutor
+    from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter
     from dcreact_ros.scenarios.runner import find_executable
 
     names = [f"lwr_joint_{i}" for i in range(1, 8)]
@@ -172,9 +172,9 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     """``lockstep_rtf`` of the full suite (default scheduling) with each executor the nodes can spin in.
 
     Every node process takes its executor from ``DCREACT_EXECUTOR`` (see
-    :func:`dcreact_ros.node_runner.make_executor`); a run that fails or stalls is reported with its reason.
+    :func:`dcreact_ros.ros.node_runner.make_executor`); a run that fails or stalls is reported with its reason.
     """
-    from dcreact_ros.node_runner import EXECUTORS
+    from dcreact_ros.ros.node_runner import EXECUTORS
     from dcreact_ros.scenarios.runner import RunError
 
     figures: dict[str, Any] = {}

@@ -67,8 +67,10 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from dcreact_ros.core.friction import JUBIEN_COULOMB_NM, JUBIEN_VISCOUS_NMS
 from dcreact_ros.core.model import ModelError, RobotModel
 from dcreact_ros.resources import urdf_path as package_urdf_path
+from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
 from sim_bridge.scenario import ObstacleSpec, PushSpec, ScenarioError, check_wrench
 
 __all__ = [
@@ -83,15 +85,7 @@ __all__ = [
     "write_perturbed_urdf",
 ]
 
-#: The paper's q0 of the simulation study (Sec. IV) [rad].
-DEFAULT_Q0: tuple[float, ...] = (-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6)
 GRAVITY = 9.81
-#: Jubien 2014 identified friction (fact sheet §3.4), motor side: Coulomb Fs [Nm] and viscous Fv [Nm·s/rad].
-JUBIEN_COULOMB_NM: tuple[float, ...] = (11.9, 11.5, 8.98, 8.35, 8.31, 4.72, 6.04)
-JUBIEN_VISCOUS_NMS: tuple[float, ...] = (14.4, 15.3, 6.55, 11.0, 4.29, 2.26, 1.6)
-#: A representative ``friction_scale``: the LWR's joint-torque loop removes most of the drive
-#: friction; about 5 % of the identified values (0.6 Nm Coulomb on joint 1) is left on the link side.
-TYPICAL_FRICTION_SCALE = 0.05
 #: Length scale of the centre-of-mass perturbation of ``model_error`` [m] (about half a link).
 MODEL_ERROR_COM_LENGTH_M = 0.1
 # PyBullet position-motor gains of the watchdog hold (its defaults: stiff, no overshoot at 1 ms).

@@ -1,15 +1,31 @@
-"""Shared fixtures: the robot model, its URDF, the paper's configurations and a seeded RNG."""
+"""Shared fixtures (the robot model, its URDF, a seeded RNG, a ROS domain per test) and the layer markers.
+
+Every test is marked with its layer from its directory: ``unit`` (test/unit: no DDS), ``integration``
+(test/integration: nodes over real DDS) or ``system`` (test/system: whole-suite scenarios).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_support import RosHarness, claim_domain
+from helpers.ros import RosHarness, claim_domain
 
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.resources import urdf_path
+
+LAYERS = ("unit", "integration", "system")
+_TEST_ROOT = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        layer = Path(item.fspath).resolve().relative_to(_TEST_ROOT).parts[0]
+        if layer not in LAYERS:
+            raise pytest.UsageError(f"{item.nodeid}: every test lives in one of test/{{{','.join(LAYERS)}}}")
+        item.add_marker(getattr(pytest.mark, layer))
 
 
 @pytest.fixture(scope="session")
@@ -47,7 +63,7 @@ def ros(ros_domain: int) -> Iterator[RosHarness]:
 @pytest.fixture
 def lab(tmp_path):
     """Two network namespaces joined by veth, like two hosts (skipped, with the reason, where they cannot be made)."""
-    from reliability_support import NetnsLab, netns_unavailable_reason
+    from helpers.reliability import NetnsLab, netns_unavailable_reason
 
     reason = netns_unavailable_reason()
     if reason is not None:

@@ -15,12 +15,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("info", help="show the URDF, the config file and the robot model's limits")
     parser.add_argument("--q", help="also print M(q), g(q) and the flange pose at Q1,...,Q7 [rad]")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+    parser.add_argument(
+        "--write-config",
+        metavar="FILE",
+        help="write the default parameter file generated from the node schemas (config/dcreact.yaml) to FILE "
+        "('-' = standard output) and exit",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from dcreact_ros.cli.main import CliError
 
+    if args.write_config:
+        from dcreact_ros.nodes.schemas import node_schemas
+        from dcreact_ros.schema import defaults_yaml
+
+        text = defaults_yaml(node_schemas())
+        if args.write_config == "-":
+            print(text, end="")
+        else:
+            with open(args.write_config, "w") as handle:
+                handle.write(text)
+        return 0
     model = RobotModel.from_urdf(urdf_path())
     info: dict[str, object] = {
         "urdf": str(urdf_path()),

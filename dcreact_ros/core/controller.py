@@ -17,6 +17,27 @@ States::
 
 Every torque leaves through one :class:`~dcreact_ros.core.limits.TorqueLimiter`,
 so it is finite, within the effort limits and within the rate limit.
+
+Configuration
+-------------
+:class:`ControllerConfig` (with its :class:`ReactionConfig` and
+:class:`~dcreact_ros.core.impedance.ImpedanceGains`) is frozen, built once from the validated
+parameters, and checked against the robot by :func:`check_config`.
+:meth:`SwitchingController.reconfigure` applies a new one between two cycles, the way
+ros2_controllers' ``AdmittanceRule::apply_parameters_update()`` refreshes every derived member in
+one place: the holds keep their set-points and get the new gains, the impedance keeps its
+set-point and null-space target, the limiter keeps its last command; the state, a running
+reaction and a pending request are kept. Reaction settings apply to the next reaction.
+
+Requests
+--------
+A reaction is asked for once, with its cause (:meth:`SwitchingController.request_reaction`, or a
+rising edge of the collision state, :meth:`SwitchingController.observe_collision`, or
+``trigger_at_s``), optionally with a direction in a frame of the URDF. The direction is resolved at
+the switch, in this order: the request's own, the last one given to
+:meth:`SwitchingController.set_direction` (e.g. ``/reaction/direction``), the configured one, else
+away from the contact force estimated from the residual. :meth:`ReactionSession.describe` says what
+the reaction does (what ``/reaction/active`` publishes).
 """
 
 from __future__ import annotations
@@ -28,13 +49,15 @@ from enum import Enum
 import numpy as np
 import pinocchio as pin
 
-from dcreact_ros.core.impedance import CartesianImpedance, JointHold, TargetRamp
+from dcreact_ros.core.impedance import CartesianImpedance, ImpedanceGains, JointHold, TargetRamp
 from dcreact_ros.core.limits import TorqueLimiter
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
+from dcreact_ros.core.observer import flange_wrench
 from dcreact_ros.core.profiles import RetreatProfile, scale_a_des0
 from dcreact_ros.core.reaction import (
     STRATEGIES,
     TASK_STRATEGIES,
+    basis_axis_names,
     direction_basis,
     projected_exact_torque,
     projected_torque,
@@ -50,7 +73,7 @@ __all__ = [
     "ReactionConfig",
     "ReactionSession",
     "SwitchingController",
-    "estimate_wrench",
+    "check_config",
     "resolve_direction",
 ]
 
@@ -61,26 +84,6 @@ class ControllerState(str, Enum):
     REACTION = "REACTION"
     POST_REACTION = "POST_REACTION"
     FAULT = "FAULT"
-
-
-def estimate_wrench(J: np.ndarray, residual: np.ndarray, damping: float = 1e-2) -> np.ndarray:
-    """Flange wrench from the residual: F = (J Jᵀ + λ² I)⁻¹ J r, the damped pseudo-inverse of Jᵀ.
-
-    Parameters
-    ----------
-    J : (6, n) array
-        Flange Jacobian [v; ω], base-aligned axes.
-    residual : (n,) array
-        Observer residual r ≈ τ_ext [Nm].
-    damping : float
-        λ; keeps F bounded near singularities.
-
-    Returns
-    -------
-    (6,) array
-        [force (N); torque (Nm)] at the flange, base axes.
-    """
-    return np.linalg.solve(J @ J.T + damping**2 * np.eye(6), J @ residual)
 
 
 def resolve_direction(
@@ -113,9 +116,9 @@ def resolve_direction(
     return basis[0].copy(), basis
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class ReactionConfig:
-    """Parameters of a reaction.
+    """Parameters of a reaction (frozen; a new one applies to the next reaction).
 
     Attributes
     ----------
@@ -130,19 +133,25 @@ class ReactionConfig:
     torque_fraction : float
         If > 0, a_des,0 is scaled at the switch so that the largest |τ_j|/τ_max,j
         of the first command equals it (paper Sec. III); 0 keeps ``a_des0``.
-    k_reflex : float or (n,) array
-        K_reflex of eq. (10).
+    k_reflex : float or (n,) tuple
+        K_reflex of eq. (10) [1].
     reaction_timeout_s : float
         Longest reaction; the time a reflex, stop or zero-gravity reaction lasts [s].
     drift_frequency_hz, drift_damping_ratio : float
         Task-space feedback of ``projected_exact`` on the drift of the five
-        constrained directions since the switch.
+        constrained directions since the switch [Hz], [1].
     nullspace_damping : float
         Damping rate of the null-space motion under ``projected_exact`` [1/s].
     stop_frequency_hz : float
         Closed-loop frequency of the ``stop`` hold [Hz].
     post_reaction : str
         ``hold`` (hold the final configuration) or ``zero_gravity``.
+    direction : (3,) tuple
+        Default direction, in ``direction_frame`` axes; all zero = not set (then the request's, the
+        last one set, or away from the estimated contact force).
+    direction_frame : str
+        URDF frame of ``direction`` (taken at the switch); checked against the robot by
+        :func:`check_config`.
     """
 
     strategy: str = "projected"
@@ -151,13 +160,15 @@ class ReactionConfig:
     max_speed: float = 0.4
     braking: float = 5.0
     torque_fraction: float = 0.0
-    k_reflex: float | np.ndarray = 4.0
+    k_reflex: float | tuple[float, ...] = 4.0
     reaction_timeout_s: float = 3.0
     drift_frequency_hz: float = 15.0
     drift_damping_ratio: float = 1.0
     nullspace_damping: float = 20.0
     stop_frequency_hz: float = 8.0
     post_reaction: str = "hold"
+    direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    direction_frame: str = "lwr_flange"
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -166,12 +177,31 @@ class ReactionConfig:
             raise ValueError(f"post_reaction must be 'hold' or 'zero_gravity', got {self.post_reaction!r}")
         if not 0.0 <= self.torque_fraction <= 1.0:
             raise ValueError(f"torque_fraction must be in [0, 1], got {self.torque_fraction}")
-        for name in ("a_des0", "reaction_timeout_s", "drift_frequency_hz", "drift_damping_ratio"):
+        for name in ("a_des0", "reaction_timeout_s", "drift_frequency_hz", "drift_damping_ratio", "stop_frequency_hz"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value}")
+        if not (math.isfinite(self.nullspace_damping) and self.nullspace_damping >= 0):
+            raise ValueError(f"nullspace_damping must be >= 0, got {self.nullspace_damping}")
+        k_reflex = np.asarray(self.k_reflex, dtype=float)
+        if not np.isfinite(k_reflex).all() or np.any(k_reflex < 0):
+            raise ValueError(f"k_reflex must be finite and >= 0, got {k_reflex.tolist()}")
+        object.__setattr__(self, "k_reflex", float(k_reflex) if k_reflex.ndim == 0 else tuple(k_reflex.tolist()))
+        direction = np.asarray(self.direction, dtype=float)
+        if direction.shape != (3,) or not np.isfinite(direction).all():
+            raise ValueError(f"direction must be 3 finite values, got {direction.tolist()}")
+        if np.any(direction):
+            unit_direction(direction)  # raises when it is too short to normalise
+        object.__setattr__(self, "direction", tuple(direction.tolist()))
+        # The reaction's a_des profile, built once per configuration.
+        object.__setattr__(self, "_profile", self.profile())
+
+    @property
+    def has_direction(self) -> bool:
+        return any(self.direction)
 
     def profile(self, a_des0: float | None = None) -> RetreatProfile:
+        """The a_des profile (with a scaled a_des,0 when given)."""
         return RetreatProfile(
             a_des0=self.a_des0 if a_des0 is None else a_des0,
             retreat_distance=self.retreat_distance,
@@ -180,62 +210,113 @@ class ReactionConfig:
         )
 
 
+@dataclass(frozen=True)
+class ResolvedDirection:
+    """A reaction direction in base axes, with its task basis and where it came from.
+
+    Attributes
+    ----------
+    direction : (3,) array
+        Unit direction in base axes.
+    basis : (3, 3) array
+        Rows [d̂, u, w] in base axes.
+    frame : str
+        The frame whose axes the basis rows are (at the switch), e.g. ``lwr_flange``.
+    axes : (3,) tuple of str
+        Which axes of ``frame`` the rows are, e.g. ("x", "y", "z").
+    source : str
+        ``given`` (request, set or configured) or ``contact_force``.
+    """
+
+    direction: np.ndarray
+    basis: np.ndarray
+    frame: str
+    axes: tuple[str, str, str]
+    source: str
+
+
 class ReactionSession:
     """One reaction, from the switch to its end.
 
     Parameters
     ----------
     config : ReactionConfig
-        The reaction's parameters (copied).
+        The reaction's parameters (frozen: kept for the whole reaction).
     terms : DynamicsTerms
         Dynamics at the switch.
-    direction : (3,) array or None
-        Unit direction in base axes (task strategies).
-    basis : (3, 3) array or None
-        Task basis rows [d̂, u, w] in base axes; default :func:`direction_basis`.
+    direction : (3,) array, ResolvedDirection or None
+        Direction in base axes (task strategies); a bare vector gets :func:`direction_basis`.
     time : float
         Switch time [s].
     effort_limit : (n,) array
         For ``torque_fraction`` scaling.
+    cause : str
+        Why it started (``trigger``, ``collision``, ``scheduled``, ...).
     """
 
     def __init__(
         self,
         config: ReactionConfig,
         terms: DynamicsTerms,
-        direction: np.ndarray | None,
-        basis: np.ndarray | None,
+        direction: np.ndarray | ResolvedDirection | None,
         time: float,
         effort_limit: np.ndarray,
+        cause: str = "trigger",
     ) -> None:
-        self.config = replace(config)
+        self.config = config
         self.strategy = config.strategy
         self.start_time = float(time)
         self.q_switch = terms.q.copy()
         self.position_switch = terms.position.copy()
         self.rotation_switch = terms.rotation.copy()
-        self.direction = None if direction is None else unit_direction(direction)
-        if self.direction is not None and basis is None:
-            basis = direction_basis(self.direction)
-        self.basis = None if basis is None else np.array(basis, dtype=float)
+        if direction is not None and not isinstance(direction, ResolvedDirection):
+            unit = unit_direction(direction)
+            direction = ResolvedDirection(unit, direction_basis(unit), "", basis_axis_names(unit), "given")
+        self.resolved = direction
+        self.direction = None if direction is None else direction.direction.copy()
+        self.basis = None if direction is None else np.array(direction.basis, dtype=float)
         self.a_des0 = float(config.a_des0)
         if self.strategy in TASK_STRATEGIES:
             if self.direction is None:
                 raise ValueError(f"strategy {self.strategy!r} needs a direction")
             if config.torque_fraction > 0:
                 self.a_des0 = self._scaled_a_des0(terms, effort_limit)
-            self.profile: RetreatProfile | None = config.profile(self.a_des0)
+                self.profile: RetreatProfile | None = config.profile(self.a_des0)
+            else:
+                self.profile = config._profile
         else:
             self.profile = None
         self.travel = 0.0
         self.speed = 0.0
         self.a_des = 0.0
         self.min_eigenvalue_R = math.inf
-        self.cause = "trigger"
-        self.direction_source = "given"
+        self.cause = cause
+        self.direction_source = "none" if direction is None else direction.source
         self.end_reason = ""
+        self._k_reflex = np.asarray(config.k_reflex, dtype=float)
         self._hold = JointHold(config.stop_frequency_hz, 1.0)
         self._hold.start(self.q_switch, terms.M)
+
+    def describe(self, base_frame: str) -> dict[str, object]:
+        """What this reaction does, as ``/reaction/active`` publishes it (JSON-ready).
+
+        Keys: strategy, a_des0 (task strategies), direction_base and basis_base (base axes),
+        direction_source, cause, time_s, retreat_distance, and the frame and axes the basis rows are.
+        """
+        resolved = self.resolved
+        task = self.strategy in TASK_STRATEGIES
+        return {
+            "strategy": self.strategy,
+            "a_des0": self.a_des0 if task else None,
+            "direction_base": None if resolved is None else resolved.direction.tolist(),
+            "basis_base": None if resolved is None else resolved.basis.tolist(),
+            "direction_source": self.direction_source,
+            "cause": self.cause,
+            "time_s": self.start_time,
+            "retreat_distance": self.config.retreat_distance,
+            "frame": (resolved.frame or base_frame) if resolved is not None else base_frame,
+            "axes": list(resolved.axes) if resolved is not None else ["x", "y", "z"],
+        }
 
     def _scaled_a_des0(self, terms: DynamicsTerms, effort_limit: np.ndarray) -> float:
         split = split_task(terms, self.direction, self.basis)
@@ -256,9 +337,7 @@ class ReactionSession:
                 return self._hold.torque(terms)
             if strategy == "reflex" and residual is None:
                 raise ValueError("reflex needs the observer residual")
-            return reaction_torque_from_terms(
-                terms, None, 0.0, strategy, residual=residual, k_reflex=self.config.k_reflex
-            )
+            return reaction_torque_from_terms(terms, None, 0.0, strategy, residual=residual, k_reflex=self._k_reflex)
         displacement = terms.position - self.position_switch
         flange_velocity = terms.J[:3] @ terms.dq
         self.travel = float(self.direction @ displacement)
@@ -302,23 +381,24 @@ class ReactionSession:
         return self.profile is not None and self.profile.finished(self.travel, self.speed)
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class ControllerConfig:
-    """Parameters of the switching controller.
+    """Parameters of the switching controller (frozen; see :meth:`SwitchingController.reconfigure`).
 
     Attributes
     ----------
     initial_mode : str
-        ``hold`` or ``impedance``: the state before a reaction.
+        ``hold`` or ``impedance``: the state before a reaction (at start and after a reset).
     hold_frequency_hz, hold_damping_ratio : float
-        PD+ hold gains (inertia-scaled, see :class:`JointHold`).
-    impedance : CartesianImpedance
-        The pre-collision impedance (its gains).
+        PD+ hold gains (inertia-scaled, see :class:`JointHold`) [Hz], [1]; also the post-reaction hold.
+    impedance : ImpedanceGains
+        The pre-collision impedance's gains.
     ramp : TargetRamp, optional
         In IMPEDANCE, move the set-point from the start pose with this ramp (the paper's moving
         experiments); a target given with :meth:`SwitchingController.set_impedance_target` replaces it.
+        It belongs to the run's start: it cannot change at run time.
     reaction : ReactionConfig
-        The reaction.
+        The next reaction.
     rate_limit : float
         Largest torque change [Nm/s].
     limit_fraction : float
@@ -326,21 +406,49 @@ class ControllerConfig:
     speed_guard : float
         A reaction ends (and the arm is held) when a joint speed exceeds this fraction of its URDF
         limit; 0 disables the guard.
+    trigger_on_collision : bool
+        A rising edge of the collision state starts a reaction.
+    trigger_at_s : float
+        A reaction starts at the first state stamped at or after this time (once) [s]; negative = off.
     """
 
     initial_mode: str = "hold"
     hold_frequency_hz: float = 5.0
     hold_damping_ratio: float = 1.0
-    impedance: CartesianImpedance = field(default_factory=CartesianImpedance)
+    impedance: ImpedanceGains = field(default_factory=ImpedanceGains)
     ramp: TargetRamp | None = None
     reaction: ReactionConfig = field(default_factory=ReactionConfig)
     rate_limit: float = 5.0e4
     limit_fraction: float = 1.0
     speed_guard: float = 1.1
+    trigger_on_collision: bool = True
+    trigger_at_s: float = -1.0
 
     def __post_init__(self) -> None:
         if self.initial_mode not in ("hold", "impedance"):
             raise ValueError(f"initial_mode must be 'hold' or 'impedance', got {self.initial_mode!r}")
+        for name in ("hold_frequency_hz", "hold_damping_ratio", "rate_limit"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
+        if not 0.0 < self.limit_fraction <= 1.0:
+            raise ValueError(f"limit_fraction must be in (0, 1], got {self.limit_fraction}")
+        if not (math.isfinite(self.speed_guard) and self.speed_guard >= 0):
+            raise ValueError(f"speed_guard must be >= 0, got {self.speed_guard}")
+        if not math.isfinite(self.trigger_at_s):
+            raise ValueError(f"trigger_at_s must be finite, got {self.trigger_at_s}")
+        if self.ramp is not None and not self.ramp.active:
+            object.__setattr__(self, "ramp", None)
+
+
+def check_config(model: RobotModel, config: ControllerConfig) -> None:
+    """The checks of a configuration that need the robot; raises ValueError with the reason.
+
+    The configured direction's frame must be a frame of the URDF (it is taken at the switch).
+    """
+    frame = config.reaction.direction_frame
+    if frame not in model.frame_names():
+        raise ValueError(f"direction_frame {frame!r} is not a frame of the URDF")
 
 
 class SwitchingController:
@@ -354,28 +462,47 @@ class SwitchingController:
     model : RobotModel
         The arm.
     config : ControllerConfig
-        Gains and reaction parameters.
+        Gains and reaction parameters (checked with :func:`check_config`).
+
+    Attributes
+    ----------
+    reactions : int
+        Reactions started so far (a new value means a new :attr:`session` to report).
+    ignored_requests : int
+        Requests refused because a reaction was running, pending or the controller was in FAULT.
+    unusable_states : int
+        States the law could not handle (e.g. a finite |q̇| ~ 1e308 that overflows it): each ends in FAULT.
     """
 
     def __init__(self, model: RobotModel, config: ControllerConfig | None = None) -> None:
         self.model = model
-        self.config = config or ControllerConfig()
+        config = config or ControllerConfig()
+        check_config(model, config)
+        self.config = config
         self.terms = DynamicsTerms(model.n)
         self.state = ControllerState.HOLD
         self.session: ReactionSession | None = None
         self.fault_reason = ""
         self.transitions: list[tuple[float, ControllerState]] = []
         self.limiter = TorqueLimiter(
-            model.effort_limit, self.config.rate_limit, self.config.limit_fraction, preserve_direction=True
+            model.effort_limit, config.rate_limit, config.limit_fraction, preserve_direction=True
         )
-        self._hold = JointHold(self.config.hold_frequency_hz, self.config.hold_damping_ratio)
-        self._post_hold = JointHold(self.config.hold_frequency_hz, self.config.hold_damping_ratio)
+        self._hold = JointHold(config.hold_frequency_hz, config.hold_damping_ratio)
+        self._post_hold = JointHold(config.hold_frequency_hz, config.hold_damping_ratio)
+        self.impedance = CartesianImpedance(config.impedance)
+        self._speed_guard_limit = config.speed_guard * model.velocity_limit
         self._started = False
-        self._pending: tuple[np.ndarray | None, np.ndarray | None, str] | None = None
+        self._pending: tuple[str, ResolvedDirection | None] | None = None
+        self._direction_set: tuple[np.ndarray, str] | None = None
         self._last_time: float | None = None
+        self._scheduled_done = False
+        self._collision = False
+        self._ramp_enabled = True
+        self.residual: np.ndarray | None = None
+        self.reactions = 0
+        self.ignored_requests = 0
+        self.unusable_states = 0
         self.speed_guard_stops = 0
-        self._speed_guard_fraction = math.nan  # ≠ any value: the limit is derived on first use
-        self._speed_guard_limit = np.zeros(model.n)
         #: Time [s] at which the speed guard last ended a reaction (None: never).
         self.speed_guard_stop_time: float | None = None
         self._explicit_target = False
@@ -383,22 +510,100 @@ class SwitchingController:
         self._anchor_rotation = np.eye(3)
         self.last_torque = np.zeros(model.n)
 
+    # ------------------------------------------------------------------ configuration
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Use ``config`` from the next cycle on, keeping the state (call it between two cycles).
+
+        Rebuilt: the gains of the joint holds (at their current set-points and inertia), the
+        impedance gains (at its current set-point and null-space target), the limiter's bounds (it
+        keeps its last command, so the next one joins it within the rate limit), the speed guard's
+        limit. Kept: the state, the set-points, a running reaction (which keeps its own settings), a
+        pending request, the collision latch, a direction set with :meth:`set_direction`.
+        ``initial_mode`` applies at the next :meth:`reset`; the reaction settings at the next reaction.
+
+        Raises
+        ------
+        ValueError
+            If ``config`` is invalid for this robot (:func:`check_config`) or changes the scripted ramp;
+            nothing changes then.
+        """
+        check_config(self.model, config)
+        old_ramp = self.config.ramp
+        same_ramp = config.ramp.same_as(old_ramp) if config.ramp is not None else old_ramp is None
+        if not same_ramp:
+            raise ValueError("the scripted impedance ramp (trajectory_*) cannot change at run time")
+        self.config = config
+        for hold in (self._hold, self._post_hold):
+            hold.set_gains(config.hold_frequency_hz, config.hold_damping_ratio)
+        self.impedance.gains = config.impedance
+        self.limiter.limit = self.model.effort_limit * config.limit_fraction
+        self.limiter.rate_limit = np.full(self.model.n, config.rate_limit)
+        self._speed_guard_limit = config.speed_guard * self.model.velocity_limit
+
     # ------------------------------------------------------------------ events
     def request_reaction(
-        self, direction: np.ndarray | None = None, basis: np.ndarray | None = None, cause: str = "trigger"
+        self, cause: str = "trigger", direction: np.ndarray | None = None, frame: str | None = None
     ) -> bool:
-        """Ask for a reaction at the next :meth:`update` (direction in base axes; ``None`` = automatic).
+        """Ask for a reaction at the next :meth:`update`.
 
-        Returns False (and does nothing) unless the controller is in HOLD or IMPEDANCE.
+        Parameters
+        ----------
+        cause : str
+            Why (reported in :meth:`ReactionSession.describe`).
+        direction : (3,) array, optional
+            Direction of this reaction, in ``frame`` axes (taken at the switch); by default the one
+            set with :meth:`set_direction`, else the configured one, else away from the contact force.
+        frame : str, optional
+            URDF frame of ``direction``; the base by default.
+
+        Returns
+        -------
+        bool
+            False (counted in :attr:`ignored_requests`) unless the controller is in HOLD or IMPEDANCE
+            with no request pending.
+
+        Raises
+        ------
+        ValueError
+            If ``direction`` is zero or not finite, or ``frame`` is not a frame of the URDF.
         """
+        given = None if direction is None else self._checked_direction(direction, frame or self.model.base_frame)
         if self.state not in (ControllerState.HOLD, ControllerState.IMPEDANCE) or self._pending is not None:
+            self.ignored_requests += 1
             return False
-        self._pending = (
-            None if direction is None else unit_direction(direction),
-            None if basis is None else np.asarray(basis, float),
-            cause,
-        )
+        self._pending = (cause, given)
         return True
+
+    def set_direction(self, direction: np.ndarray, frame: str | None = None) -> None:
+        """Direction of the next reactions (until set again), in ``frame`` axes, taken at the switch.
+
+        Raises
+        ------
+        ValueError
+            If it is zero or not finite, or ``frame`` is not a frame of the URDF; the last valid one stays.
+        """
+        self._direction_set = self._checked_direction(direction, frame or self.model.base_frame)
+
+    def _checked_direction(self, direction: np.ndarray, frame: str) -> tuple[np.ndarray, str]:
+        unit = unit_direction(direction)
+        if frame not in self.model.frame_names():
+            raise ValueError(f"unknown frame {frame!r}")
+        return unit, frame
+
+    def observe_collision(self, detected: bool) -> bool:
+        """The collision state changed; a rising edge asks for a reaction when ``trigger_on_collision``.
+
+        Returns whether a reaction was asked for.
+        """
+        rising = detected and not self._collision
+        self._collision = bool(detected)
+        if rising and self.config.trigger_on_collision:
+            return self.request_reaction("collision")
+        return False
+
+    def observe_residual(self, residual: np.ndarray) -> None:
+        """The latest observer residual r [Nm] (for ``reflex`` and the automatic direction)."""
+        self.residual = residual
 
     def fault(self, reason: str, time: float) -> None:
         """Enter FAULT (no torque until :meth:`reset`)."""
@@ -415,7 +620,7 @@ class SwitchingController:
         scripted ramp (which belongs to the run before the reaction) pulls the arm back.
         """
         self._explicit_target = False
-        self.config.ramp = None
+        self._ramp_enabled = False
         self.session = None
         self._pending = None
         self.fault_reason = ""
@@ -429,15 +634,14 @@ class SwitchingController:
             self.limiter.reset(self.last_torque)
         self._set_state(ControllerState.HOLD, time)
 
-    def set_reaction_config(self, reaction: ReactionConfig) -> None:
-        """Use new reaction parameters from the next reaction on (a running one keeps its own)."""
-        self.config.reaction = replace(reaction)
-
     def set_impedance_target(
         self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None
     ) -> None:
-        """New impedance set-point (base frame); it replaces any scripted ramp."""
-        self.config.impedance.set_target(position, rotation, velocity)
+        """New impedance set-point (base frame); it replaces any scripted ramp.
+
+        Raises ValueError (and keeps the last set-point) if it is not finite or not a rotation.
+        """
+        self.impedance.set_target(position, rotation, velocity)
         self._explicit_target = True
 
     # ------------------------------------------------------------------ cycle
@@ -461,29 +665,41 @@ class SwitchingController:
             validated here (invalid input raises ValueError and leaves the state unchanged);
             a caller that already validated them passes ``check=False``.
         residual : (n,) array, optional
-            Latest observer residual [Nm] (needed by ``reflex`` and the automatic direction).
+            Observer residual [Nm]; by default the last one given to :meth:`observe_residual`.
 
         Returns
         -------
         (n,) array or None
-            Limited torque command [Nm], or ``None`` in FAULT.
+            Limited torque command [Nm], or ``None`` in FAULT. A state that the law cannot handle
+            (its terms overflow) puts the controller in FAULT (counted in :attr:`unusable_states`).
         """
+        if check:
+            self.model.check_vector(q, "q")
+            self.model.check_vector(dq, "dq")
+        if residual is None:
+            residual = self.residual
+        trigger_at = self.config.trigger_at_s
+        if not self._scheduled_done and 0.0 <= trigger_at <= time + 1e-12:
+            self._scheduled_done = True
+            self.request_reaction("scheduled")
         if self.state is ControllerState.FAULT:
-            if check:
-                self.model.check_vector(q, "q")
-                self.model.check_vector(dq, "dq")
             return None
+        try:
+            return self._cycle(time, q, dq, residual)
+        except ValueError as exc:
+            self.unusable_states += 1
+            self.fault(f"control law failed at t = {time:.6f} s: {exc}", time)
+            return None
+
+    def _cycle(self, time: float, q: np.ndarray, dq: np.ndarray, residual: np.ndarray | None) -> np.ndarray:
         mass, velocity_terms = self._terms_needed()
-        terms = self.model.compute(q, dq, mass=mass, velocity_terms=velocity_terms, out=self.terms, check=check)
+        terms = self.model.compute(q, dq, mass=mass, velocity_terms=velocity_terms, out=self.terms, check=False)
         if not self._started:
             self._start(terms, time)
         if self._pending is not None:
             self._switch_to_reaction(terms, residual, time)
         if self.state is ControllerState.REACTION:
             guard = self.config.speed_guard
-            if guard != self._speed_guard_fraction:  # the config may be changed at run time
-                self._speed_guard_fraction = guard
-                self._speed_guard_limit = guard * self.model.velocity_limit
             if guard > 0.0 and np.any(np.abs(terms.dq) > self._speed_guard_limit):
                 # The reaction drives a joint past its speed limit (near a singularity, or an unstable
                 # reflex): end it here and hold, before the hardware's own speed monitoring stops the arm.
@@ -496,8 +712,8 @@ class SwitchingController:
                 self._enter_post_reaction(terms, time)
         tau = self._law(terms, residual, time)
         dt = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
-        self._last_time = time
         out = self.limiter.apply(tau, dt)
+        self._last_time = time
         self.last_torque = out
         return out
 
@@ -519,7 +735,7 @@ class SwitchingController:
         self._started = True
         self._hold.start(terms.q, terms.M)
         if self.config.initial_mode == "impedance":
-            imp = self.config.impedance
+            imp = self.impedance
             self._anchor_position = terms.position.copy()
             self._anchor_rotation = terms.rotation.copy()
             if not self._explicit_target:
@@ -529,22 +745,44 @@ class SwitchingController:
         else:
             self._set_state(ControllerState.HOLD, time)
 
+    def _resolve(self, terms: DynamicsTerms, given: tuple[np.ndarray, str] | None) -> ResolvedDirection | None:
+        """The reaction direction at the switch (see the module docstring), or None if none is set."""
+        if given is None:
+            given = self._direction_set
+        if given is None and self.config.reaction.has_direction:
+            given = (np.asarray(self.config.reaction.direction), self.config.reaction.direction_frame)
+        if given is None:
+            return None
+        vector, frame = given
+        direction, basis = resolve_direction(self.model, terms.q, vector, frame)
+        return ResolvedDirection(direction, basis, frame, basis_axis_names(vector), "given")
+
     def _switch_to_reaction(self, terms: DynamicsTerms, residual: np.ndarray | None, time: float) -> None:
-        direction, basis, cause = self._pending
+        cause, given = self._pending
         self._pending = None
         config = self.config.reaction
-        source = "given"
-        if config.strategy in TASK_STRATEGIES and direction is None:
-            try:
-                direction = self.automatic_direction(terms, residual)
-                source = "contact_force"
-            except ValueError:
-                # Nothing to move away from: the safe choice is to stop where we are.
-                config = replace(config, strategy="stop")
-                source = "none_stop"
-        self.session = ReactionSession(config, terms, direction, basis, time, self.model.effort_limit)
-        self.session.cause = cause
-        self.session.direction_source = source
+        resolved = None
+        stopped = False
+        if config.strategy in TASK_STRATEGIES:
+            resolved = self._resolve(terms, given)
+            if resolved is None:
+                try:
+                    direction = self.automatic_direction(terms, residual)
+                    resolved = ResolvedDirection(
+                        direction,
+                        direction_basis(direction),
+                        self.model.base_frame,
+                        basis_axis_names(direction),
+                        "contact_force",
+                    )
+                except ValueError:
+                    # Nothing to move away from: the safe choice is to stop where we are.
+                    config = replace(config, strategy="stop")
+                    stopped = True
+        self.session = ReactionSession(config, terms, resolved, time, self.model.effort_limit, cause)
+        if stopped:
+            self.session.direction_source = "none_stop"
+        self.reactions += 1
         self._set_state(ControllerState.REACTION, time)
 
     def automatic_direction(self, terms: DynamicsTerms, residual: np.ndarray | None) -> np.ndarray:
@@ -554,7 +792,7 @@ class SwitchingController:
         """
         if residual is None:
             raise ValueError("no reaction direction given and no residual to estimate the contact force from")
-        force = estimate_wrench(terms.J, np.asarray(residual, float))[:3]
+        force = flange_wrench(terms.J, np.asarray(residual, float))[:3]
         return unit_direction(force)
 
     def _enter_post_reaction(self, terms: DynamicsTerms, time: float) -> None:
@@ -567,10 +805,10 @@ class SwitchingController:
             return self._hold.torque(terms)
         if state is ControllerState.IMPEDANCE:
             ramp = self.config.ramp
-            if ramp is not None and ramp.active and not self._explicit_target:
+            if ramp is not None and self._ramp_enabled and not self._explicit_target:
                 position, twist = ramp.target(time, self._anchor_position)
-                self.config.impedance.set_target(position, self._anchor_rotation, twist)
-            return self.config.impedance.torque(terms)
+                self.impedance.set_target(position, self._anchor_rotation, twist)
+            return self.impedance.torque(terms)
         if state is ControllerState.REACTION:
             return self.session.torque(terms, residual, time)
         # POST_REACTION

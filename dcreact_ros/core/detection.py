@@ -12,10 +12,56 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PAPER_THRESHOLDS", "CollisionDetector", "CollisionEvent", "propose_thresholds"]
+__all__ = [
+    "PAPER_THRESHOLDS",
+    "PROPOSAL_MIN_SAMPLES",
+    "CollisionDetector",
+    "CollisionEvent",
+    "DetectorConfig",
+    "propose_thresholds",
+]
 
 #: The paper's limits τ_limit [Nm] (Sec. V, Exp. 2).
 PAPER_THRESHOLDS = np.array([9.0, 9.0, 4.0, 4.0, 1.5, 1.5, 1.5])
+#: Collision-free samples needed before :meth:`CollisionDetector.propose` answers.
+PROPOSAL_MIN_SAMPLES = 100
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Parameters of :class:`CollisionDetector`.
+
+    Attributes
+    ----------
+    thresholds : (n,) tuple
+        Limits r_limit,j > 0 [Nm].
+    debounce_samples : int
+        Consecutive samples a joint must stay over its limit (≥ 1; 1 = no debouncing).
+    proposal_factor : float
+        A proposed limit is this factor × the collision-free max |r_j| [1].
+    proposal_minimum : float
+        Smallest proposed limit [Nm].
+    """
+
+    thresholds: tuple[float, ...] = tuple(PAPER_THRESHOLDS.tolist())
+    debounce_samples: int = 1
+    proposal_factor: float = 3.0
+    proposal_minimum: float = 0.1
+
+    def __post_init__(self) -> None:
+        thresholds = np.asarray(self.thresholds, dtype=float)
+        if thresholds.ndim != 1 or thresholds.size == 0:
+            raise ValueError(f"thresholds must be a non-empty vector, got shape {thresholds.shape}")
+        if not np.isfinite(thresholds).all() or np.any(thresholds <= 0):
+            raise ValueError(f"thresholds must be positive and finite, got {thresholds.tolist()}")
+        if int(self.debounce_samples) != self.debounce_samples or self.debounce_samples < 1:
+            raise ValueError(f"debounce_samples must be an integer >= 1, got {self.debounce_samples}")
+        if not (np.isfinite(self.proposal_factor) and self.proposal_factor > 0):
+            raise ValueError(f"proposal_factor must be positive, got {self.proposal_factor}")
+        if not (np.isfinite(self.proposal_minimum) and self.proposal_minimum >= 0):
+            raise ValueError(f"proposal_minimum must be >= 0, got {self.proposal_minimum}")
+        object.__setattr__(self, "thresholds", tuple(thresholds.tolist()))
+        object.__setattr__(self, "debounce_samples", int(self.debounce_samples))
 
 
 @dataclass(frozen=True)
@@ -44,14 +90,18 @@ class CollisionEvent:
 
 
 class CollisionDetector:
-    """Per-joint threshold detector with latching and optional debouncing.
+    """Per-joint threshold detector with latching, optional debouncing and threshold proposals.
+
+    While no collision is latched it also keeps the largest |r_j| seen (the noise floor of a
+    collision-free run), from which :meth:`propose` derives limits.
 
     Parameters
     ----------
-    thresholds : (n,) array
-        Limits r_limit,j > 0 [Nm].
+    thresholds : (n,) array or DetectorConfig
+        Limits r_limit,j > 0 [Nm], or the whole configuration.
     debounce_samples : int
-        Consecutive samples a joint must stay over its limit (≥ 1; 1 = no debouncing).
+        Consecutive samples a joint must stay over its limit (≥ 1; 1 = no debouncing); ignored when
+        ``thresholds`` is a DetectorConfig.
 
     Attributes
     ----------
@@ -59,36 +109,65 @@ class CollisionDetector:
         Whether a collision has been declared since the last reset.
     event : CollisionEvent or None
         The detection that set the latch.
+    noise_floor : (n,) array
+        Largest |r_j| seen while no collision was latched, since the start or the last reset [Nm].
+    quiet_samples : int
+        How many samples that floor is taken from.
     """
 
-    def __init__(self, thresholds: np.ndarray, debounce_samples: int = 1) -> None:
-        thresholds = np.asarray(thresholds, dtype=float)
-        if thresholds.ndim != 1 or thresholds.size == 0:
-            raise ValueError(f"thresholds must be a non-empty vector, got shape {thresholds.shape}")
-        if not np.isfinite(thresholds).all() or np.any(thresholds <= 0):
-            raise ValueError(f"thresholds must be positive and finite, got {thresholds.tolist()}")
-        if int(debounce_samples) != debounce_samples or debounce_samples < 1:
-            raise ValueError(f"debounce_samples must be an integer >= 1, got {debounce_samples}")
-        self.thresholds = thresholds.copy()
-        self.debounce_samples = int(debounce_samples)
-        self._over_count = np.zeros(thresholds.size, dtype=int)
-        self._first_exceed = np.full(thresholds.size, np.nan)
+    def __init__(self, thresholds: np.ndarray | DetectorConfig, debounce_samples: int = 1) -> None:
+        config = (
+            thresholds
+            if isinstance(thresholds, DetectorConfig)
+            else DetectorConfig(tuple(np.asarray(thresholds, dtype=float).ravel().tolist()), debounce_samples)
+        )
+        n = len(config.thresholds)
+        self._over_count = np.zeros(n, dtype=int)
+        self._first_exceed = np.full(n, np.nan)
+        self.noise_floor = np.zeros(n)
+        self.quiet_samples = 0
         self.latched = False
         self.event: CollisionEvent | None = None
+        self.reconfigure(config)
+
+    def reconfigure(self, config: DetectorConfig) -> None:
+        """New limits, debouncing and proposal settings from the next sample on (keeps the latch)."""
+        if len(config.thresholds) != self._over_count.size:
+            raise ValueError(f"thresholds must have {self._over_count.size} values")
+        self.config = config
+        self.thresholds = np.array(config.thresholds, dtype=float)
+        self.debounce_samples = config.debounce_samples
 
     def set_thresholds(self, thresholds: np.ndarray) -> None:
         """Replace the limits (keeps the latch)."""
-        replacement = CollisionDetector(thresholds, self.debounce_samples)
-        if replacement.thresholds.size != self.thresholds.size:
-            raise ValueError(f"thresholds must have {self.thresholds.size} values")
-        self.thresholds = replacement.thresholds
+        limits = tuple(np.asarray(thresholds, dtype=float).ravel().tolist())
+        self.reconfigure(DetectorConfig(limits, self.config.debounce_samples, *self._proposal_settings()))
+
+    def _proposal_settings(self) -> tuple[float, float]:
+        return self.config.proposal_factor, self.config.proposal_minimum
 
     def reset(self) -> None:
-        """Clear the latch and the debounce counters."""
+        """Clear the latch, the debounce counters and the noise floor."""
         self.latched = False
         self.event = None
         self._over_count[:] = 0
         self._first_exceed[:] = np.nan
+        self.noise_floor[:] = 0.0
+        self.quiet_samples = 0
+
+    def propose(self) -> np.ndarray:
+        """Limits proposed from the noise floor: ``proposal_factor`` × it, never below ``proposal_minimum`` [Nm].
+
+        Raises
+        ------
+        ValueError
+            With fewer than :data:`PROPOSAL_MIN_SAMPLES` collision-free samples.
+        """
+        if self.quiet_samples < PROPOSAL_MIN_SAMPLES:
+            raise ValueError(
+                f"only {self.quiet_samples} collision-free residual samples so far (need {PROPOSAL_MIN_SAMPLES})"
+            )
+        return np.maximum(self.config.proposal_factor * self.noise_floor, self.config.proposal_minimum)
 
     def update(self, r: np.ndarray, time: float) -> CollisionEvent | None:
         """Check one residual sample.
@@ -110,7 +189,8 @@ class CollisionDetector:
             raise ValueError(f"residual must have shape {self.thresholds.shape}, got {r.shape}")
         if not np.isfinite(r).all():
             raise ValueError(f"residual is not finite: {r.tolist()}")
-        over = np.abs(r) > self.thresholds
+        magnitude = np.abs(r)
+        over = magnitude > self.thresholds
         newly = over & (self._over_count == 0)
         self._first_exceed[newly] = time
         self._over_count = np.where(over, self._over_count + 1, 0)
@@ -119,6 +199,8 @@ class CollisionDetector:
             return None
         confirmed = self._over_count >= self.debounce_samples
         if not confirmed.any():
+            np.maximum(self.noise_floor, magnitude, out=self.noise_floor)  # a collision-free sample
+            self.quiet_samples += 1
             return None
         joints = tuple(int(j) for j in np.flatnonzero(over))
         self.latched = True

@@ -18,13 +18,22 @@ a 1 ms step. Both controllers therefore shape their gains with the inertia:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
 from dcreact_ros.core.model import DynamicsTerms
 from dcreact_ros.core.reaction import SINGULARITY_EPSILON, damped_inverse_spd
 
-__all__ = ["CartesianImpedance", "JointHold", "TargetRamp", "max_discrete_frequency", "orientation_error"]
+__all__ = [
+    "CartesianImpedance",
+    "ImpedanceGains",
+    "JointHold",
+    "TargetRamp",
+    "max_discrete_frequency",
+    "orientation_error",
+]
 
 
 def max_discrete_frequency(M: np.ndarray, K: np.ndarray) -> float:
@@ -49,21 +58,32 @@ class JointHold:
     """
 
     def __init__(self, frequency_hz: float = 5.0, damping_ratio: float = 1.0) -> None:
+        self.q_desired: np.ndarray | None = None
+        self.M_desired: np.ndarray | None = None
+        self.K: np.ndarray | None = None
+        self.D: np.ndarray | None = None
+        self.set_gains(frequency_hz, damping_ratio)
+
+    def set_gains(self, frequency_hz: float, damping_ratio: float) -> None:
+        """New closed-loop frequency [Hz] and damping ratio; a running hold keeps its set-point and M(q_d)."""
         if not (np.isfinite(frequency_hz) and frequency_hz > 0):
             raise ValueError(f"hold frequency must be positive, got {frequency_hz}")
         if not (np.isfinite(damping_ratio) and damping_ratio > 0):
             raise ValueError(f"hold damping ratio must be positive, got {damping_ratio}")
         self.omega = 2.0 * np.pi * frequency_hz
         self.damping_ratio = damping_ratio
-        self.q_desired: np.ndarray | None = None
-        self.K: np.ndarray | None = None
-        self.D: np.ndarray | None = None
+        if self.M_desired is not None:
+            self._derive_gains()
 
     def start(self, q_desired: np.ndarray, M_desired: np.ndarray) -> None:
         """Hold ``q_desired`` [rad], with gains from the inertia ``M_desired`` = M(q_desired)."""
         self.q_desired = np.array(q_desired, dtype=float)
-        self.K = self.omega**2 * M_desired
-        self.D = 2.0 * self.damping_ratio * self.omega * M_desired
+        self.M_desired = np.array(M_desired, dtype=float)
+        self._derive_gains()
+
+    def _derive_gains(self) -> None:
+        self.K = self.omega**2 * self.M_desired
+        self.D = 2.0 * self.damping_ratio * self.omega * self.M_desired
 
     def torque(self, terms: DynamicsTerms) -> np.ndarray:
         """τ = −K (q − q_d) − D q̇ [Nm]."""
@@ -75,6 +95,50 @@ class JointHold:
 def orientation_error(R_desired: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Rotation vector (base axes) that takes R to R_desired: log(R_d Rᵀ) [rad]."""
     return pin.log3(R_desired @ R.T)
+
+
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """Gains of :class:`CartesianImpedance`.
+
+    Attributes
+    ----------
+    translational_stiffness : (3,) tuple
+        Stiffness along x, y, z of the base [N/m].
+    rotational_stiffness : (3,) tuple
+        Stiffness about x, y, z [Nm/rad]. The default 10 keeps the flange roll (joint 7, ≈ 1e-4 kg·m²)
+        at ω ≈ 290 rad/s, ω·dt ≈ 0.3 at 1 kHz; 30 would reach 0.5.
+    damping_ratio : float
+        ζ of the Cartesian axes.
+    nullspace_frequency_hz : float
+        ω_n/2π of the null-space hold [Hz].
+    nullspace_damping_ratio : float
+        ζ_n.
+    """
+
+    translational_stiffness: tuple[float, float, float] = (800.0, 800.0, 800.0)
+    rotational_stiffness: tuple[float, float, float] = (10.0, 10.0, 10.0)
+    damping_ratio: float = 0.9
+    nullspace_frequency_hz: float = 2.0
+    nullspace_damping_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        stiffness = np.concatenate(
+            [np.broadcast_to(self.translational_stiffness, (3,)), np.broadcast_to(self.rotational_stiffness, (3,))]
+        ).astype(float)
+        if not np.isfinite(stiffness).all() or np.any(stiffness <= 0):
+            raise ValueError(f"impedance stiffness must be positive, got {stiffness.tolist()}")
+        for name in ("damping_ratio", "nullspace_frequency_hz", "nullspace_damping_ratio"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"impedance {name} must be positive, got {value}")
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """K = diag of [translational; rotational] (6,)."""
+        return np.concatenate(
+            [np.broadcast_to(self.translational_stiffness, (3,)), np.broadcast_to(self.rotational_stiffness, (3,))]
+        ).astype(float)
 
 
 class CartesianImpedance:
@@ -89,48 +153,30 @@ class CartesianImpedance:
 
     Parameters
     ----------
-    translational_stiffness : float or (3,) array
-        [N/m].
-    rotational_stiffness : float or (3,) array
-        [Nm/rad]. The default 10 keeps the flange roll (joint 7, ≈ 1e-4 kg·m²) at
-        ω ≈ 290 rad/s, ω·dt ≈ 0.3 at 1 kHz; 30 would reach 0.5.
-    damping_ratio : float
-        ζ of the Cartesian axes.
-    nullspace_frequency_hz : float
-        ω_n/2π of the null-space hold [Hz].
-    nullspace_damping_ratio : float
-        ζ_n.
+    gains : ImpedanceGains, optional
+        Its gains (the defaults of :class:`ImpedanceGains`); :attr:`gains` may be reassigned while it
+        runs, which keeps the set-point and the null-space target.
     """
 
-    def __init__(
-        self,
-        translational_stiffness: float | np.ndarray = 800.0,
-        rotational_stiffness: float | np.ndarray = 10.0,
-        damping_ratio: float = 0.9,
-        nullspace_frequency_hz: float = 2.0,
-        nullspace_damping_ratio: float = 1.0,
-    ) -> None:
-        stiffness = np.concatenate(
-            [np.broadcast_to(translational_stiffness, (3,)), np.broadcast_to(rotational_stiffness, (3,))]
-        ).astype(float)
-        if not np.isfinite(stiffness).all() or np.any(stiffness <= 0):
-            raise ValueError(f"impedance stiffness must be positive, got {stiffness.tolist()}")
-        for name, value in [
-            ("damping_ratio", damping_ratio),
-            ("nullspace_frequency_hz", nullspace_frequency_hz),
-            ("nullspace_damping_ratio", nullspace_damping_ratio),
-        ]:
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"impedance {name} must be positive, got {value}")
-        self.stiffness = stiffness
-        self._sqrt_k = np.sqrt(stiffness)
-        self.damping_ratio = float(damping_ratio)
-        self.omega_null = 2.0 * np.pi * nullspace_frequency_hz
-        self.zeta_null = float(nullspace_damping_ratio)
+    def __init__(self, gains: ImpedanceGains | None = None) -> None:
+        self.gains = gains or ImpedanceGains()
         self.position_desired = np.zeros(3)
         self.rotation_desired = np.eye(3)
         self.velocity_desired = np.zeros(6)
         self.q_null = np.zeros(0)
+
+    @property
+    def gains(self) -> ImpedanceGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ImpedanceGains) -> None:
+        self._gains = gains
+        self.stiffness = gains.stiffness
+        self._sqrt_k = np.sqrt(self.stiffness)
+        self.damping_ratio = float(gains.damping_ratio)
+        self.omega_null = 2.0 * np.pi * gains.nullspace_frequency_hz
+        self.zeta_null = float(gains.nullspace_damping_ratio)
 
     def set_target(self, position: np.ndarray, rotation: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """Set the flange set-point: position [m], rotation (3×3), optional twist [v; ω] (base axes)."""
@@ -175,12 +221,13 @@ class CartesianImpedance:
         return tau
 
 
+@dataclass(frozen=True, eq=False)
 class TargetRamp:
     """A flange set-point moving at constant velocity for a while (the paper's moving experiments).
 
     p_d(t) = p_0 + v · clip(t − t_start, 0, T), with feed-forward velocity v inside the window.
 
-    Parameters
+    Attributes
     ----------
     velocity : (3,) array
         Target velocity v in base axes [m/s].
@@ -190,15 +237,27 @@ class TargetRamp:
         How long it moves, T [s]; 0 = it never moves.
     """
 
-    def __init__(self, velocity: np.ndarray, start_time: float, duration: float) -> None:
-        velocity = np.asarray(velocity, dtype=float)
+    velocity: np.ndarray
+    start_time: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        velocity = np.array(self.velocity, dtype=float)
         if velocity.shape != (3,) or not np.isfinite(velocity).all():
             raise ValueError(f"ramp velocity must be a finite 3-vector, got {velocity}")
-        if not (np.isfinite(start_time) and np.isfinite(duration) and duration >= 0):
-            raise ValueError(f"ramp start {start_time} / duration {duration} must be finite, duration >= 0")
-        self.velocity = velocity
-        self.start_time = float(start_time)
-        self.duration = float(duration)
+        if not (np.isfinite(self.start_time) and np.isfinite(self.duration) and self.duration >= 0):
+            raise ValueError(f"ramp start {self.start_time} / duration {self.duration} must be finite, duration >= 0")
+        velocity.setflags(write=False)
+        object.__setattr__(self, "velocity", velocity)
+        object.__setattr__(self, "start_time", float(self.start_time))
+        object.__setattr__(self, "duration", float(self.duration))
+
+    def same_as(self, other: TargetRamp | None) -> bool:
+        return (
+            other is not None
+            and np.array_equal(self.velocity, other.velocity)
+            and (self.start_time, self.duration) == (other.start_time, other.duration)
+        )
 
     @property
     def active(self) -> bool:

@@ -120,6 +120,8 @@ class RobotModel:
         Number of joints.
     ee_frame : str
         Name of the end-effector frame (default ``lwr_flange``).
+    base_frame : str
+        Name of the root link's frame (``lwr_link_0``): poses and Jacobians are in its axes.
     position_lower, position_upper : (n,) arrays
         Joint position limits [rad].
     velocity_limit : (n,) array
@@ -144,6 +146,10 @@ class RobotModel:
             getattr(self, name).setflags(write=False)
         self.ee_frame = ee_frame
         self.ee_frame_id = self.frame_id(ee_frame)
+        # The root link (the first body fixed to the universe): the frame whose axes "base axes" means.
+        self.base_frame = next(
+            (f.name for f in pin_model.frames if f.parentJoint == 0 and f.type == pin.FrameType.BODY), "universe"
+        )
         self._zeros = np.zeros(self.n)
         self._terms = DynamicsTerms(self.n)
 

@@ -35,13 +35,73 @@ the sampling can support.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from dcreact_ros.core.model import RobotModel
 
-__all__ = ["MomentumObserver"]
+__all__ = ["MomentumObserver", "ObserverConfig", "flange_wrench"]
+
+
+def flange_wrench(J: np.ndarray, residual: np.ndarray, damping: float = 1e-2) -> np.ndarray:
+    """Flange wrench from the residual: F = (J Jᵀ + λ² I)⁻¹ J r, the damped pseudo-inverse of Jᵀ.
+
+    Parameters
+    ----------
+    J : (6, n) array
+        Flange Jacobian [v; ω], base-aligned axes.
+    residual : (n,) array
+        Observer residual r ≈ τ_ext [Nm].
+    damping : float
+        λ [m or rad, as J]; keeps F bounded near singularities.
+
+    Returns
+    -------
+    (6,) array
+        [force (N); torque (Nm)] at the flange, base axes.
+    """
+    return np.linalg.solve(J @ J.T + damping**2 * np.eye(6), J @ residual)
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Parameters of the observer run on a stamped stream (:meth:`MomentumObserver.observe`).
+
+    Attributes
+    ----------
+    gains : (n,) tuple
+        K_o per joint [1/s]; r follows τ_ext with time constant 1/K_o.
+    nominal_dt_s : float
+        Nominal sample period [s]; K_o·dt must be < 1.
+    reseed_gap_s : float
+        A gap between samples longer than this re-seeds the observer [s]: the torque applied in the gap
+        is unknown (the hardware's watchdog may have braked the arm), so integrating the last sample's
+        torque over it would give a false residual. Keep it at most the hardware's command watchdog.
+    wrench_damping : float
+        λ of :func:`flange_wrench` [m or rad].
+    """
+
+    gains: tuple[float, ...]
+    nominal_dt_s: float = 0.001
+    reseed_gap_s: float = 0.005
+    wrench_damping: float = 0.01
+
+    def __post_init__(self) -> None:
+        gains = np.asarray(self.gains, dtype=float)
+        if not np.isfinite(gains).all() or np.any(gains <= 0):
+            raise ValueError(f"observer gains K_o must be positive and finite, got {gains.tolist()}")
+        for name in ("nominal_dt_s", "reseed_gap_s", "wrench_damping"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"observer {name} must be positive, got {value}")
+        if np.any(gains * self.nominal_dt_s >= 1.0):
+            raise ValueError(
+                f"observer gains too high for dt = {self.nominal_dt_s} s: K_o·dt must be < 1, "
+                f"got max {np.max(gains * self.nominal_dt_s):.3g}"
+            )
+        object.__setattr__(self, "gains", tuple(gains.ravel().tolist()))
 
 
 class MomentumObserver:
@@ -51,10 +111,15 @@ class MomentumObserver:
     ----------
     model : RobotModel
         Model of the arm (M, C, g).
-    gains : float or (n,) array
-        Observer gains K_o [1/s], all > 0.
+    gains : float, (n,) array or ObserverConfig
+        Observer gains K_o [1/s], all > 0; or the whole configuration (then ``dt`` is its nominal one).
     dt : float
         Nominal sample period [s]; ``update`` uses it when no ``dt`` is given.
+
+    Attributes
+    ----------
+    reseeds : int
+        Re-seeds of :meth:`observe` after gaps and unusable samples.
 
     Raises
     ------
@@ -62,8 +127,15 @@ class MomentumObserver:
         If a gain is not positive and finite, ``dt`` is not positive, or K_o·dt ≥ 1.
     """
 
-    def __init__(self, model: RobotModel, gains: float | np.ndarray, dt: float) -> None:
+    def __init__(self, model: RobotModel, gains: float | np.ndarray | ObserverConfig, dt: float | None = None) -> None:
         n = model.n
+        if isinstance(gains, ObserverConfig):
+            config = gains
+            gains, dt = np.array(config.gains), config.nominal_dt_s
+        else:
+            config = None
+        if dt is None:
+            raise ValueError("observer dt must be given")
         gains = np.asarray(gains, dtype=float)
         if gains.ndim == 0:
             gains = np.full(n, float(gains))
@@ -89,6 +161,21 @@ class MomentumObserver:
         self.updates = 0
         self._decay_dt = self.dt
         self._nominal_decay = np.exp(-self.gains * self.dt)
+        self.config = config or ObserverConfig(tuple(gains.tolist()), self.dt)
+        self.reseeds = 0
+        self._last_stamp_ns: int | None = None
+
+    def reconfigure(self, config: ObserverConfig) -> None:
+        """New gains, re-seed gap and wrench damping from the next sample on; p(0) and r are kept.
+
+        The nominal period cannot change (it is what the gains were checked against).
+        """
+        if config.nominal_dt_s != self.dt:
+            raise ValueError("the observer's nominal_dt_s cannot change at run time")
+        if len(config.gains) != self.model.n:
+            raise ValueError(f"observer gains must have {self.model.n} values")
+        self.config = config
+        self.gains = np.array(config.gains)
 
     def _decay(self, h: float) -> np.ndarray:
         return np.exp(-self.gains * h)
@@ -117,6 +204,41 @@ class MomentumObserver:
         """Forget the history: the next sample re-seeds p(0) and r restarts at 0."""
         self._seeded = False
         self._r[:] = 0.0
+        self._last_stamp_ns = None
+
+    def observe(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray, tau_applied: np.ndarray) -> np.ndarray:
+        """One sample of a stamped stream (stamps increasing; the gate drops the others).
+
+        The step length comes from the stamps. A gap longer than ``reseed_gap_s`` re-seeds the observer
+        (the torque applied in it is unknown). A finite state that the model cannot use (|q̇| ~ 1e200
+        overflows Cᵀq̇) or that makes r non-finite raises ValueError and re-seeds from the next sample,
+        so that one absurd sample cannot poison r for good. Both re-seeds are counted in :attr:`reseeds`.
+
+        Returns
+        -------
+        (n,) array
+            The residual r [Nm]; zero on a seeding sample.
+        """
+        last = self._last_stamp_ns
+        dt = None if last is None else (stamp_ns - last) * 1e-9
+        if dt is not None and dt > self.config.reseed_gap_s:
+            self.reset()
+            self.reseeds += 1
+            dt = None
+        try:
+            r = self.update(q, dq, tau_applied, dt, check=False)
+            if not (np.isfinite(r).all() and np.isfinite(self._p_prev).all() and np.isfinite(self._n_prev).all()):
+                raise ValueError("the residual is not finite")
+        except ValueError:
+            self.reset()
+            self.reseeds += 1
+            raise
+        self._last_stamp_ns = stamp_ns
+        return r
+
+    def wrench(self, J: np.ndarray, residual: np.ndarray) -> np.ndarray:
+        """The flange wrench of a residual (:func:`flange_wrench` with the configured damping)."""
+        return flange_wrench(J, residual, self.config.wrench_damping)
 
     def _momentum_and_n(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data = self._pin_model, self._data

@@ -24,7 +24,6 @@ SIGKILL run ``dcreact bag recover BAG_DIR``.
 from __future__ import annotations
 
 import importlib
-import math
 import sys
 import time
 from array import array
@@ -46,114 +45,20 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from dcreact_ros.bag.metadata import MetadataError, qos_profile
 from dcreact_ros.bag.schemas import normalize_type_name
-from dcreact_ros.bag.writer import MIN_SPLIT_SIZE, BackgroundWriter, BagError, BagSummary, BagWriter
-from dcreact_ros.cdr import header_stamp_ns
-from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterError, ParameterSet, destroyed_if_init_fails
-from dcreact_ros.ros_io import RejectCounter
+from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWriter
+from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
+from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
+from dcreact_ros.ros.node_runner import run_node
+from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 
-__all__ = ["LATCHED_TOPICS", "SPECS", "SUITE_TOPICS", "BagRecorder", "main"]
+__all__ = ["LATCHED_TOPICS", "SUITE_TOPICS", "BagRecorder", "main"]
 
-#: Every topic of the suite (../shared/interfaces.md) and its type.
-SUITE_TOPICS: dict[str, str] = {
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/torque_command": "sensor_msgs/msg/JointState",
-    "/observer/external_torque": "sensor_msgs/msg/JointState",
-    "/observer/external_wrench": "geometry_msgs/msg/WrenchStamped",
-    "/collision/detected": "std_msgs/msg/Bool",
-    "/collision/event": "sensor_msgs/msg/JointState",
-    "/reaction/trigger": "std_msgs/msg/Empty",
-    "/reaction/direction": "geometry_msgs/msg/Vector3Stamped",
-    "/reaction/active": "std_msgs/msg/String",
-    "/impedance/target": "geometry_msgs/msg/PoseStamped",
-    "/controller/state": "std_msgs/msg/String",
-    "/sim/apply_wrench": "geometry_msgs/msg/WrenchStamped",
-    "/sim/external_torque": "sensor_msgs/msg/JointState",
-    "/sim/contact_force": "geometry_msgs/msg/WrenchStamped",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
-#: Topics published RELIABLE + TRANSIENT_LOCAL (depth 1) by the suite.
-LATCHED_TOPICS = frozenset({"/collision/detected", "/controller/state", "/reaction/active"})
 
 # Messages taken per callback on top of the one the executor delivered (a burst, bounded
 # so that one busy topic cannot starve the others).
 DRAIN_LIMIT = 256
 # Per-message cost samples kept for the statistics (the rest only enter mean and max).
 _COST_SAMPLES = 200_000
-
-SPECS = [
-    Param(
-        "output",
-        "",
-        "bag directory to create (relative to the working directory); empty = bags/dcreact_<UTC time>. "
-        "Must not exist or be empty: bags are never overwritten",
-        read_only=True,
-    ),
-    Param("topics", list(SUITE_TOPICS), "topics to record (names before remapping)", min_length=1, read_only=True),
-    Param(
-        "types",
-        [""],
-        "message types of requested topics outside the suite, as 'TOPIC=pkg/msg/Type' (empty entries ignored); "
-        "topics without one take their type from the ROS graph",
-        read_only=True,
-    ),
-    Param("discover_topics", False, "also record every topic that appears later (type from the graph)", read_only=True),
-    Param(
-        "exclude_topics",
-        ["/rosout", "/parameter_events"],
-        "topics that discover_topics never records",
-        read_only=True,
-    ),
-    Param(
-        "discovery_period_s",
-        0.5,
-        "period of the graph scan: topics still without a type, discovered topics, QoS re-matching [s]",
-        min=0.05,
-        max=60.0,
-        read_only=True,
-    ),
-    Param(
-        "queue_depth",
-        2000,
-        "KEEP_LAST depth of every subscription [messages]: what DDS buffers while the recorder is busy",
-        min=1,
-        max=1_000_000,
-        read_only=True,
-    ),
-    Param("chunk_size_bytes", 786432, "MCAP chunk size, uncompressed [bytes]", min=1024, max=2**31 - 1, read_only=True),
-    Param(
-        "max_chunk_interval_s",
-        0.5,
-        "a chunk is written at the latest this long after its first message [s]: the most a SIGKILL loses",
-        min=0.01,
-        max=3600.0,
-        read_only=True,
-    ),
-    Param(
-        "max_bag_size_bytes",
-        0,
-        f"start a new MCAP file at this size [bytes]; 0 = never split, else >= {MIN_SPLIT_SIZE}",
-        min=0,
-        read_only=True,
-    ),
-    Param(
-        "max_bag_duration_s",
-        0.0,
-        "start a new MCAP file after this much receive time per file [s]; 0 = never split",
-        min=0.0,
-        read_only=True,
-    ),
-    Param("compression", "zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none"), read_only=True),
-]
-
-
-def _cross_check(values: Mapping[str, Any]) -> None:
-    size = values["max_bag_size_bytes"]
-    if size != 0 and size < MIN_SPLIT_SIZE:
-        raise ParameterError(f"parameter 'max_bag_size_bytes' must be 0 or >= {MIN_SPLIT_SIZE}, got {size}")
-    if not math.isfinite(values["max_bag_duration_s"]):
-        raise ParameterError("parameter 'max_bag_duration_s' must be finite")
 
 
 def parse_type_overrides(entries: Sequence[str]) -> dict[str, str]:
@@ -299,7 +204,7 @@ def default_output(now: datetime | None = None) -> Path:
 
 
 class BagRecorder(Node):
-    """The ``bag_recorder`` node; parameters in :data:`SPECS`.
+    """The ``bag_recorder`` node; parameters in :mod:`dcreact_ros.nodes.bag_recorder_params`.
 
     Raises
     ------
@@ -324,7 +229,7 @@ class BagRecorder(Node):
             raise
 
     def _setup(self) -> None:
-        self.params = ParameterSet(self, SPECS, cross_check=_cross_check)
+        self.params = ParameterSet(self, SCHEMA)
         p = self.params
         self.rejects = RejectCounter()
         self._cost = _Cost()

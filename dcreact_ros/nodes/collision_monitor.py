@@ -10,6 +10,10 @@
 * ``~/propose_thresholds`` (std_srvs/Trigger) answers, as JSON in the message, per-joint limits
   proposed from the residuals seen since start-up or the last reset while no collision was
   latched: ``proposal_factor`` × max |r_j| (never below ``proposal_minimum``).
+
+A thin node over :class:`dcreact_ros.core.detection.CollisionDetector` (schema in
+:mod:`dcreact_ros.nodes.collision_monitor_params`); the state gate drops invalid residuals, older
+stamps and repeats.
 """
 
 from __future__ import annotations
@@ -27,47 +31,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector
-from dcreact_ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.node_runner import run_node
-from dcreact_ros.params import Param, ParameterSet, destroyed_if_init_fails
-from dcreact_ros.ros_io import (
-    CONTROL_QOS,
-    LATCHED_QOS,
-    JointStateReader,
-    JointStateWriter,
-    RejectCounter,
-    heartbeat_qos,
-    stamp_to_ns,
-)
+from dcreact_ros.core.detection import CollisionDetector
+from dcreact_ros.gate import StateGate
+from dcreact_ros.joint_state import RejectCounter
+from dcreact_ros.nodes.collision_monitor_params import SCHEMA, detector_config
+from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
+from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_QOS, JointStateWriter, heartbeat_qos
+from dcreact_ros.ros.node_runner import run_node
+from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails
 
-__all__ = ["JOINT_NAMES", "PARAMETERS", "CollisionMonitorNode", "main"]
+__all__ = ["JOINT_NAMES", "NODE_NAME", "CollisionMonitorNode", "main"]
 
 NODE_NAME = "collision_monitor"
 #: Period of the liveliness assertions on /collision/detected [s, wall time]; the lease is HEARTBEAT_LEASE_S.
 LIVELINESS_ASSERT_S = 0.05
 JOINT_NAMES = tuple(f"lwr_joint_{i}" for i in range(1, 8))
-
-PARAMETERS = [
-    Param(
-        "thresholds",
-        PAPER_THRESHOLDS.tolist(),
-        "per-joint limits r_limit,j on |r_j| [Nm] (the paper's 9, 9, 4, 4, 1.5, 1.5, 1.5)",
-        length=7,
-        min=0.0,
-        exclusive_min=True,
-    ),
-    Param(
-        "debounce_samples",
-        1,
-        "consecutive samples a joint must stay over its limit before a collision is declared",
-        min=1,
-        max=1000,
-    ),
-    Param("proposal_factor", 3.0, "threshold proposal = factor × max |r_j| of the collision-free run", min=1.0),
-    Param("proposal_minimum", 0.1, "smallest threshold the proposal gives [Nm]", min=0.0),
-    Param("diagnostics_rate_hz", 2.0, "rate of the /diagnostics status [Hz, wall time]", min=0.1, max=100.0),
-]
 
 
 class CollisionMonitorNode(Node):
@@ -76,15 +54,11 @@ class CollisionMonitorNode(Node):
     @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.params = ParameterSet(self, PARAMETERS)
-        self.detector = CollisionDetector(self.params["thresholds"], self.params["debounce_samples"])
+        self.params = ParameterSet(self, SCHEMA)
+        self.detector = CollisionDetector(detector_config(self.params.as_dict()))
         self.params.on_change(self._on_params)
-        self.reader = JointStateReader(JOINT_NAMES, required=("effort",))
-        self.rejects: RejectCounter = self.reader.rejects
+        self.gate = StateGate(JOINT_NAMES, ("effort",))
         self.events = 0
-        self._quiet_max = np.zeros(len(JOINT_NAMES))
-        self._quiet_samples = 0
-        self._event_writer = JointStateWriter(())
         # MANUAL_BY_TOPIC, asserted by a timer of this node: with AUTOMATIC liveliness Fast DDS lets the lease of
         # a reader in the same process (one participant: composed nodes, in-process tests) expire although the
         # writer lives, and the controller faults for nothing; a manual assertion also tells a hung executor.
@@ -95,44 +69,36 @@ class CollisionMonitorNode(Node):
             LIVELINESS_ASSERT_S, self._pub_detected.assert_liveliness, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._pub_event = self.create_publisher(JointState, "collision/event", CONTROL_QOS)
-        self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS)
+        self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/propose_thresholds", self._on_propose)
         self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
         self._pub_detected.publish(Bool(data=False))
         self.get_logger().info(f"thresholds {np.asarray(self.params['thresholds']).tolist()} Nm")
 
-    def _on_params(self, changes: dict[str, Any]) -> None:
-        if "thresholds" in changes:
-            self.detector.set_thresholds(changes["thresholds"])
-        if "debounce_samples" in changes:
-            self.detector.debounce_samples = int(changes["debounce_samples"])
+    @property
+    def rejects(self) -> RejectCounter:
+        return self.gate.rejects
 
-    def _on_residual(self, msg: JointState) -> None:
-        arrays = self.reader.read(msg)
-        if arrays is None:
+    def _on_params(self, changes: dict[str, Any], values: dict[str, Any]) -> None:
+        self.detector.reconfigure(detector_config(values))
+
+    def _on_residual(self, data: bytes) -> None:
+        sample = self.gate.admit(data)
+        if sample is None:
             self.get_logger().warning(
-                f"rejected a residual ({self.reader.last_reason}); rejected so far: {self.rejects.summary()}",
+                f"rejected a residual ({self.gate.last_reason}); rejected so far: {self.rejects.summary()}",
                 throttle_duration_sec=1.0,
             )
             return
-        r = arrays["effort"]
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        event = self.detector.update(r, stamp_ns * 1e-9)
-        if not self.detector.latched:
-            np.maximum(self._quiet_max, np.abs(r), out=self._quiet_max)
-            self._quiet_samples += 1
+        if sample.repeat:
+            return
+        event = self.detector.update(sample.fields["effort"], sample.stamp_ns * 1e-9)
         if event is None:
             return
         self.events += 1
         names = [JOINT_NAMES[j] for j in event.joints]
-        out = self._event_writer.msg
-        out.header.stamp = msg.header.stamp
-        out.name = names
-        out.effort = event.residuals.tolist()
-        out.position = []
-        out.velocity = []
-        self._pub_event.publish(out)
+        self._pub_event.publish(JointStateWriter(names).serialize(sample.stamp_ns, effort=event.residuals))
         self._pub_detected.publish(Bool(data=True))
         self.get_logger().warning(
             f"collision at t = {event.time:.4f} s: "
@@ -145,8 +111,7 @@ class CollisionMonitorNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was_latched = self.detector.latched
         self.detector.reset()
-        self._quiet_max[:] = 0.0
-        self._quiet_samples = 0
+        self.gate.forget_stamp()
         self._pub_detected.publish(Bool(data=False))
         response.success = True
         response.message = "collision latch cleared" if was_latched else "no collision was latched"
@@ -154,18 +119,20 @@ class CollisionMonitorNode(Node):
         return response
 
     def _on_propose(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self._quiet_samples < 100:
+        detector = self.detector
+        try:
+            proposal = detector.propose()
+        except ValueError as exc:
             response.success = False
-            response.message = f"only {self._quiet_samples} collision-free residual samples so far (need 100)"
+            response.message = str(exc)
             return response
-        proposal = np.maximum(self.params["proposal_factor"] * self._quiet_max, self.params["proposal_minimum"])
         response.success = True
         response.message = json.dumps(
             {
                 "thresholds": [round(float(v), 4) for v in proposal],
-                "noise_floor": [round(float(v), 5) for v in self._quiet_max],
-                "factor": self.params["proposal_factor"],
-                "samples": self._quiet_samples,
+                "noise_floor": [round(float(v), 5) for v in detector.noise_floor],
+                "factor": detector.config.proposal_factor,
+                "samples": detector.quiet_samples,
             }
         )
         return response

@@ -26,12 +26,12 @@ import numpy as np
 import yaml
 
 from dcreact_ros.bag.recover import recover_bag
-from dcreact_ros.cdr import header_stamp_ns
 from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import STRATEGIES, split_task
-from dcreact_ros.domains import claim_domain
+from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.resources import config_path, urdf_path
+from dcreact_ros.ros.domains import claim_domain
 from dcreact_ros.scenarios.catalog import SCENARIOS, RunSpec, Scenario
 
 __all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executable", "plan_runs"]
@@ -290,7 +290,7 @@ class _Follower:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Empty, String
 
-        from dcreact_ros.ros_io import CONTROL_QOS, LATCHED_LOG_QOS
+        from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_LOG_QOS
 
         self._rclpy = rclpy
         self.context = Context()

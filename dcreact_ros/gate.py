@@ -1,0 +1,281 @@
+"""The state gate, ROS-free: what every node does with an incoming JointState before its core sees it.
+
+One :class:`StateGate` per input stream decodes the message (CDR bytes or a message object),
+validates it (every joint named once, lengths, finite values: :class:`~dcreact_ros.joint_state.
+JointStateReader`), optionally checks that it is plausible for the robot (:class:`PlausibleBounds`),
+and orders it by stamp:
+
+* a stamp newer than the last accepted one is **new**: the core gets it;
+* the same stamp again is a **repeat** (lwr_sim re-publishes a state while it waits to start or while
+  paused; the observer re-publishes its residual then): the source is alive, nothing is new;
+* an older stamp is **out of order**: rejected and counted (``stamp_not_increasing``).
+
+It also keeps what a supervisor needs to judge the stream's **staleness**: the wall time of the last
+accepted sample, and whether the source has *started* (a second, newer stamp has arrived; until then
+a simulator waiting for its readers re-publishes one state, and under load its copies may come far
+apart).
+
+Used by the observer, the collision monitor, the reaction controller and lwr_sim (its commands).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dcreact_ros.joint_state import JointStateReader, RejectCounter
+
+__all__ = ["Admitted", "PlausibleBounds", "StateGate", "StreamSupervisor", "SupervisionConfig"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlausibleBounds:
+    """Joint positions and speeds beyond which a finite state is still not believable (a sensor glitch).
+
+    Attributes
+    ----------
+    position_lower, position_upper : (n,) arrays
+        Lowest and highest plausible joint position [rad].
+    speed : (n,) array
+        Largest plausible |q̇| [rad/s].
+    """
+
+    position_lower: np.ndarray
+    position_upper: np.ndarray
+    speed: np.ndarray
+
+    @classmethod
+    def from_limits(
+        cls,
+        position_lower: np.ndarray,
+        position_upper: np.ndarray,
+        velocity_limit: np.ndarray,
+        position_margin: float,
+        speed_factor: float,
+    ) -> PlausibleBounds:
+        """``position_margin`` [rad] outside the joint limits, ``speed_factor`` × the speed limits."""
+        return cls(
+            np.asarray(position_lower, float) - position_margin,
+            np.asarray(position_upper, float) + position_margin,
+            np.asarray(velocity_limit, float) * speed_factor,
+        )
+
+    def admits(self, position: np.ndarray, velocity: np.ndarray) -> bool:
+        return bool(
+            np.all(position >= self.position_lower)
+            and np.all(position <= self.position_upper)
+            and np.all(np.abs(velocity) <= self.speed)
+        )
+
+
+@dataclass
+class Admitted:
+    """A sample the gate let through.
+
+    Attributes
+    ----------
+    stamp_ns : int
+        Its header stamp [ns].
+    fields : dict of str to (n,) array
+        The fields read, in model joint order.
+    repeat : bool
+        The same stamp as the last accepted sample (nothing new; the source is alive).
+    """
+
+    stamp_ns: int
+    fields: dict[str, np.ndarray]
+    repeat: bool
+
+
+class StateGate:
+    """Decode, validate, check plausibility and order one stream of JointStates (see the module docstring).
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        The robot's joints in model order.
+    required, optional : sequences of {"position", "velocity", "effort"}
+        Fields that must be present, and fields read when present (see JointStateReader).
+    allow_extra : bool
+        Accept messages that name more joints than the robot's.
+    bounds : PlausibleBounds, optional
+        Reject states outside them (``implausible_state``); needs position and velocity.
+    ordered : bool
+        Judge stamps (new / repeat / out of order). Without it every valid sample is new, and the
+        caller judges its stamp (lwr_sim matches commands to the state it waits for).
+
+    Attributes
+    ----------
+    rejects : RejectCounter
+        Rejected samples by reason.
+    repeats : int
+        Repeated samples let through as repeats.
+    last_stamp_ns : int or None
+        Stamp of the newest accepted sample.
+    last_accept_s : float or None
+        Wall time [s] at which the last sample (new or repeat) was accepted, as given to :meth:`admit`.
+    started : bool
+        A second, newer stamp has arrived.
+    """
+
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        required: Sequence[str],
+        *,
+        optional: Sequence[str] = (),
+        allow_extra: bool = True,
+        bounds: PlausibleBounds | None = None,
+        ordered: bool = True,
+    ) -> None:
+        self.reader = JointStateReader(joint_names, required=required, allow_extra=allow_extra, optional=optional)
+        if bounds is not None and not {"position", "velocity"} <= set(self.reader.required):
+            raise ValueError("plausibility bounds need position and velocity")
+        self.bounds = bounds
+        self.ordered = ordered
+        self.repeats = 0
+        self.last_stamp_ns: int | None = None
+        self.last_accept_s: float | None = None
+        self.started = False
+        self.last_reason = ""
+
+    @property
+    def rejects(self) -> RejectCounter:
+        return self.reader.rejects
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.reader.joint_names
+
+    def admit(self, data: bytes, now_s: float | None = None) -> Admitted | None:
+        """Gate one serialized JointState; ``None`` when it is rejected (counted, reason in :attr:`last_reason`).
+
+        ``now_s`` (wall time [s], e.g. ``time.monotonic()``) dates the acceptance for staleness checks.
+        """
+        decoded = self.reader.read_raw(data)
+        if decoded is None:
+            self.last_reason = self.reader.last_reason
+            return None
+        return self._judge(decoded[0], decoded[1], now_s)
+
+    def admit_message(self, msg: object, stamp_ns: int, now_s: float | None = None) -> Admitted | None:
+        """Gate one message object (``name``, ``position``, ... attributes) stamped ``stamp_ns``."""
+        fields = self.reader.read(msg)
+        if fields is None:
+            self.last_reason = self.reader.last_reason
+            return None
+        return self._judge(stamp_ns, fields, now_s)
+
+    def _judge(self, stamp_ns: int, fields: dict[str, np.ndarray], now_s: float | None) -> Admitted | None:
+        if self.bounds is not None and not self.bounds.admits(fields["position"], fields["velocity"]):
+            return self._reject("implausible_state")
+        last = self.last_stamp_ns
+        repeat = False
+        if self.ordered and last is not None:
+            if stamp_ns < last:
+                return self._reject("stamp_not_increasing")
+            repeat = stamp_ns == last
+        if repeat:
+            self.repeats += 1
+        else:
+            self.started = self.started or last is not None
+            self.last_stamp_ns = stamp_ns
+        self.last_accept_s = now_s
+        return Admitted(stamp_ns, fields, repeat)
+
+    def _reject(self, reason: str) -> None:
+        self.reader.rejects[reason] += 1
+        self.last_reason = reason
+        return None
+
+    def forget_stamp(self) -> None:
+        """Take the next sample as new whatever its stamp (after a reset of the source or of the reader)."""
+        self.last_stamp_ns = None
+
+    def age_s(self, now_s: float) -> float | None:
+        """Wall time [s] since the last accepted sample, or None before the first."""
+        return None if self.last_accept_s is None else now_s - self.last_accept_s
+
+
+@dataclass(frozen=True)
+class SupervisionConfig:
+    """When the streams a controller depends on count as lost (all wall time).
+
+    Attributes
+    ----------
+    state_timeout_s : float
+        No valid state for this long, once the source has started [s].
+    startup_state_timeout_s : float
+        The same before the source has started (the larger of the two applies) [s].
+    observer_timeout_s : float
+        The residuals lag the states without progress for this long, once seen [s].
+    require_observer : bool
+        Whether a lagging observer is a fault.
+    self_stall_s : float
+        A gap this long between two checks means this process itself was not running: that check
+        is skipped, since inputs may be waiting in its queues [s].
+    """
+
+    state_timeout_s: float = 0.5
+    startup_state_timeout_s: float = 3.0
+    observer_timeout_s: float = 0.5
+    require_observer: bool = True
+    self_stall_s: float = 0.1
+
+
+class StreamSupervisor:
+    """Judges, from the gates of the states and of the residuals, whether the inputs are stale.
+
+    Call :meth:`after_state` and :meth:`after_residual` when the gates let a new sample through, and
+    :meth:`check` periodically; it returns the reason for a fault, or None.
+
+    Attributes
+    ----------
+    self_stalls : int
+        Checks skipped because this process had not been running (see SupervisionConfig).
+    """
+
+    def __init__(self, states: StateGate, residuals: StateGate, config: SupervisionConfig) -> None:
+        self.states = states
+        self.residuals = residuals
+        self.config = config
+        self.self_stalls = 0
+        self._last_check_s: float | None = None
+        # Wall time since which the residual stream has lagged the states without progress.
+        self._lag_since_s: float | None = None
+
+    def after_state(self, now_s: float) -> None:
+        residual = self.residuals.last_stamp_ns
+        if residual is not None and self._lag_since_s is None and self.states.last_stamp_ns > residual:
+            self._lag_since_s = now_s
+
+    def after_residual(self, now_s: float) -> None:
+        # Progress: caught up with the states, or still behind but moving (restart the clock).
+        state = self.states.last_stamp_ns
+        caught_up = state is None or self.residuals.last_stamp_ns >= state
+        self._lag_since_s = None if caught_up else now_s
+
+    def forget_lag(self) -> None:
+        """Start judging the residuals afresh (after a reset)."""
+        self._lag_since_s = None
+
+    def check(self, now_s: float) -> str | None:
+        """The reason the inputs count as lost at ``now_s`` [s, wall], or None."""
+        last, self._last_check_s = self._last_check_s, now_s
+        if last is not None and now_s - last > self.config.self_stall_s:
+            self.self_stalls += 1
+            return None
+        config = self.config
+        timeout = config.state_timeout_s
+        if not self.states.started:
+            timeout = max(timeout, config.startup_state_timeout_s)
+        age = self.states.age_s(now_s)
+        if age is not None and age > timeout:
+            started = "" if self.states.started else " (the source had not started)"
+            return f"no valid joint state for {age:.3f} s{started}"
+        lag = self._lag_since_s
+        if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
+            return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress"
+        return None

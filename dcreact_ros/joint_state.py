@@ -1,0 +1,384 @@
+"""``sensor_msgs/JointState`` without ROS: a fast CDR codec, and the reader that validates and orders it.
+
+Every 1 kHz stream of the suite is a JointState (states, commands, residuals), and the analysis reads
+the same messages back from bags, so the codec and the validation live here once, ROS-free.
+
+Codec
+-----
+
+rclpy turns each received message into Python objects (a list of strings, three arrays, a
+header) and back, which costs more than the control law. The suite's nodes instead take and
+publish the serialized bytes (raw subscriptions, ``publish(bytes)``) and convert them here
+with ``struct`` and ``numpy`` directly: ROS 2's XCDR1 little-endian layout, alignment
+relative to the payload after the 4-byte encapsulation header.
+
+Layout of a JointState::
+
+    encapsulation  00 01 00 00          (CDR, little endian)
+    header.stamp   int32 sec, uint32 nanosec
+    header.frame_id  uint32 length (with NUL), bytes, NUL
+    name           uint32 count, then per string: uint32 length (with NUL), bytes, NUL (4-aligned)
+    position, velocity, effort   uint32 count, then doubles (8-aligned)
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CdrError",
+    "DecodedJointState",
+    "JointStateCodec",
+    "JointStateReader",
+    "RejectCounter",
+    "decode_joint_state",
+    "header_stamp_ns",
+]
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_STAMP_LE = struct.Struct("<iI").unpack_from
+_STAMP_BE = struct.Struct(">iI").unpack_from
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The stamp at the start of a CDR message whose first field is a Header or a Time [ns].
+
+    Both begin with ``int32 sec, uint32 nanosec`` right after the 4-byte encapsulation
+    header; its second byte's low bit gives the byte order. ``None`` for a negative or
+    malformed stamp.
+    """
+    if len(data) < 12:
+        return None
+    sec, nanosec = (_STAMP_LE if data[1] & 1 else _STAMP_BE)(data, 4)
+    if sec < 0 or nanosec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nanosec
+
+
+#: Longest string or sequence accepted (a corrupted length must not make us allocate gigabytes).
+_MAX_COUNT = 1 << 16
+
+
+class CdrError(ValueError):
+    """The bytes are not a well-formed serialized JointState."""
+
+
+@dataclass
+class DecodedJointState:
+    """A JointState as arrays (views into the received bytes where possible).
+
+    Attributes
+    ----------
+    stamp_ns : int
+        header.stamp in nanoseconds.
+    names : tuple of str
+        The joint names.
+    position, velocity, effort : (k,) float64 arrays
+        The three sequences (possibly empty).
+    name_block : bytes
+        The serialized ``name`` field, to recognise a repeated name list without decoding it.
+    """
+
+    stamp_ns: int
+    names: tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    name_block: bytes
+
+
+def _align(offset: int, size: int) -> int:
+    return (offset + size - 1) & ~(size - 1)
+
+
+def _read_u32(buf: memoryview, pos: int) -> int:
+    if pos + 4 > len(buf):
+        raise CdrError("truncated")
+    return _U32.unpack_from(buf, pos)[0]
+
+
+def _read_string(buf: memoryview, pos: int, base: int) -> tuple[str, int]:
+    pos = base + _align(pos - base, 4)
+    length = _read_u32(buf, pos)
+    pos += 4
+    if length == 0 or length > _MAX_COUNT or pos + length > len(buf):
+        raise CdrError("bad string length")
+    raw = bytes(buf[pos : pos + length - 1])
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CdrError("string is not UTF-8") from exc
+    return text, pos + length
+
+
+def _read_doubles(buf: memoryview, pos: int, base: int) -> tuple[np.ndarray, int]:
+    pos = base + _align(pos - base, 4)
+    count = _read_u32(buf, pos)
+    pos += 4
+    if count > _MAX_COUNT:
+        raise CdrError("bad sequence length")
+    if count == 0:
+        return np.empty(0), pos
+    pos = base + _align(pos - base, 8)
+    end = pos + 8 * count
+    if end > len(buf):
+        raise CdrError("truncated")
+    return np.frombuffer(buf, dtype="<f8", count=count, offset=pos), end
+
+
+def decode_joint_state(
+    data: bytes | memoryview, known_names: tuple[bytes, tuple[str, ...]] | None = None
+) -> DecodedJointState:
+    """Decode a serialized JointState.
+
+    Parameters
+    ----------
+    data : bytes
+        The serialized message (with its encapsulation header).
+    known_names : (bytes, tuple of str), optional
+        A name block and its decoded names from an earlier message: when the new message
+        carries the same block, its names are not decoded again.
+
+    Raises
+    ------
+    CdrError
+        On anything but a well-formed little-endian CDR JointState.
+    """
+    buf = memoryview(data)
+    if len(buf) < 24 or bytes(buf[:4]) != _ENCAPSULATION:
+        raise CdrError("not a little-endian CDR message")
+    base = 4
+    sec, nanosec = _STAMP.unpack_from(buf, base)
+    if nanosec >= 1_000_000_000:
+        raise CdrError("nanosec out of range")
+    _, pos = _read_string(buf, base + 8, base)  # frame_id
+    pos = base + _align(pos - base, 4)
+    count = _read_u32(buf, pos)
+    if count > _MAX_COUNT:
+        raise CdrError("bad name count")
+    start = pos
+    pos += 4
+    names: tuple[str, ...] | None = None
+    if known_names is not None:
+        block, decoded = known_names
+        if bytes(buf[start : start + len(block)]) == block:
+            names, pos = decoded, start + len(block)
+    if names is None:
+        out = []
+        for _ in range(count):
+            text, pos = _read_string(buf, pos, base)
+            out.append(text)
+        names = tuple(out)
+    name_block = bytes(buf[start:pos])
+    position, pos = _read_doubles(buf, pos, base)
+    velocity, pos = _read_doubles(buf, pos, base)
+    effort, pos = _read_doubles(buf, pos, base)
+    return DecodedJointState(sec * 1_000_000_000 + nanosec, names, position, velocity, effort, name_block)
+
+
+class JointStateCodec:
+    """Encodes JointStates with a fixed frame_id and name list (the prefix is serialized once).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names of every message.
+    frame_id : str
+        header.frame_id.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = "") -> None:
+        self.names = tuple(names)
+        body = bytearray()
+
+        def put_string(text: str) -> None:
+            raw = text.encode("utf-8") + b"\x00"
+            body.extend(b"\x00" * (_align(len(body), 4) - len(body)))
+            body.extend(_U32.pack(len(raw)))
+            body.extend(raw)
+
+        # Payload offsets start after the encapsulation; the stamp occupies payload bytes 0-7.
+        body.extend(b"\x00" * 8)
+        put_string(frame_id)
+        body.extend(b"\x00" * (_align(len(body), 4) - len(body)))
+        name_start = len(body)
+        body.extend(_U32.pack(len(self.names)))
+        for name in self.names:
+            put_string(name)
+        self.name_block = bytes(body[name_start:])
+        self._prefix = bytes(body[8:])  # frame_id and names, after the stamp
+        self._prefix_end = len(body)
+
+    def encode(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> bytes:
+        """Serialized JointState with these arrays (``None`` = empty sequence)."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        parts = [_ENCAPSULATION, _STAMP.pack(sec, nanosec), self._prefix]
+        offset = self._prefix_end
+        for values in (position, velocity, effort):
+            pad = _align(offset, 4) - offset
+            if pad:
+                parts.append(b"\x00" * pad)
+                offset += pad
+            count = 0 if values is None else len(values)
+            parts.append(_U32.pack(count))
+            offset += 4
+            if count:
+                pad = _align(offset, 8) - offset
+                if pad:
+                    parts.append(b"\x00" * pad)
+                    offset += pad
+                parts.append(np.ascontiguousarray(values, dtype="<f8").tobytes())
+                offset += 8 * count
+        return b"".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------- validation
+class RejectCounter(Counter):
+    """Counts rejected inputs by reason; ``total`` is their sum."""
+
+    @property
+    def total(self) -> int:
+        return sum(self.values())
+
+    def summary(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in sorted(self.items())) or "none"
+
+
+class JointStateReader:
+    """Validates a JointState and returns its arrays in model joint order.
+
+    A message is accepted when it names every robot joint exactly once (in any order, extra
+    joints ignored unless ``allow_extra`` is False), its ``required`` arrays have one entry per
+    name and every used value is finite. An ``optional`` array may also be empty (it is then
+    NaN-filled). Anything else is rejected with a reason, counted in :attr:`rejects`.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        The robot's joints, in model order.
+    required : iterable of {"position", "velocity", "effort"}
+        Fields that must be present.
+    optional : iterable of {"position", "velocity", "effort"}
+        Fields read when present (one entry per name, finite), NaN when empty.
+    allow_extra : bool
+        Accept (and ignore) joints that are not the robot's; when False, a message must
+        name exactly the robot's joints (a command to the hardware must).
+    """
+
+    FIELDS = ("position", "velocity", "effort")
+
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        required: Sequence[str] = FIELDS,
+        allow_extra: bool = True,
+        optional: Sequence[str] = (),
+    ) -> None:
+        self.joint_names = tuple(joint_names)
+        self.allow_extra = allow_extra
+        self.n = len(self.joint_names)
+        unknown = (set(required) | set(optional)) - set(self.FIELDS)
+        if unknown:
+            raise ValueError(f"unknown JointState fields {sorted(unknown)}")
+        self.required = tuple(f for f in self.FIELDS if f in required)
+        self.optional = tuple(f for f in self.FIELDS if f in optional and f not in required)
+        self.rejects = RejectCounter()
+        self.last_reason = ""
+        self._cached_names: tuple[str, ...] | None = None
+        self._known_names: tuple[bytes, tuple[str, ...]] | None = None
+        self._cached_order: np.ndarray | object | None = _INVALID
+
+    def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
+        """Message index of each model joint; ``None`` when already in model order; ``_INVALID``."""
+        key = tuple(names)
+        if key != self._cached_names:
+            self._cached_names = key
+            self._cached_order = _message_order(key, self.joint_names)
+        return self._cached_order
+
+    def read(self, msg: object) -> dict[str, np.ndarray] | None:
+        """The fields of a message object (``name``, ``position``, ... attributes: an rclpy or a rosbags
+        JointState) as float arrays in model order, or ``None`` (counted) if invalid."""
+        return self._validate(msg.name, lambda name: np.asarray(getattr(msg, name), dtype=float))
+
+    @property
+    def last_names(self) -> tuple[str, ...]:
+        """Joint names of the last serialized message decoded by :meth:`read_raw` (for logs)."""
+        return self._known_names[1] if self._known_names else ()
+
+    def read_raw(self, data: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
+        """Like :meth:`read`, for a serialized JointState (a raw subscription's bytes, a bag's record).
+
+        Returns
+        -------
+        (stamp_ns, fields) or None
+            The header stamp [ns] and the fields in model order; ``None`` (counted) when the
+            bytes are malformed or the message invalid.
+        """
+        try:
+            msg = decode_joint_state(data, self._known_names)
+        except CdrError:
+            return self._reject("malformed")
+        if self._known_names is None or msg.name_block != self._known_names[0]:
+            self._known_names = (msg.name_block, msg.names)
+        fields = self._validate(msg.names, lambda name: getattr(msg, name))
+        return None if fields is None else (msg.stamp_ns, fields)
+
+    def _validate(self, names: Sequence[str], field: Callable[[str], np.ndarray]) -> dict[str, np.ndarray] | None:
+        """The checks both readers share: names, lengths, finiteness; the fields in model order."""
+        if len(names) < self.n:
+            return self._reject("missing_joints")
+        if not self.allow_extra and len(names) > self.n:
+            return self._reject("extra_joints")
+        order = self._order(names)
+        if order is _INVALID:
+            return self._reject("unknown_or_duplicate_names")
+        out: dict[str, np.ndarray] = {}
+        for name in self.required + self.optional:
+            values = field(name)
+            if len(values) == 0 and name in self.optional:
+                out[name] = np.full(self.n, np.nan)
+                continue
+            if len(values) != len(names):
+                return self._reject(f"{name}_length")
+            if order is not None:
+                values = values[order]
+            # One dot product is non-finite iff an entry is (or beyond 1e154, which no joint value is).
+            if not math.isfinite(float(values @ values)):
+                return self._reject(f"{name}_not_finite")
+            out[name] = values
+        return out
+
+    def _reject(self, reason: str) -> None:
+        self.rejects[reason] += 1
+        self.last_reason = reason
+        return None
+
+
+_INVALID = object()
+
+
+def _message_order(names: tuple[str, ...], joint_names: tuple[str, ...]) -> np.ndarray | object | None:
+    if len(set(names)) != len(names):
+        return _INVALID
+    position = {name: i for i, name in enumerate(names)}
+    if any(name not in position for name in joint_names):
+        return _INVALID
+    order = np.array([position[name] for name in joint_names], dtype=np.intp)
+    if len(names) == len(joint_names) and np.array_equal(order, np.arange(len(names))):
+        return None
+    return order

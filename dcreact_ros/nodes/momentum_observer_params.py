@@ -1,0 +1,88 @@
+"""The parameter schema of ``momentum_observer`` and the core configuration built from it (ROS-free)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from dcreact_ros.core.observer import ObserverConfig
+from dcreact_ros.schema import Param, ParameterError, Schema, urdf_path_param
+
+__all__ = ["SCHEMA", "observer_config"]
+
+
+def observer_config(values: Mapping[str, Any]) -> ObserverConfig:
+    """The core's configuration from validated parameter values (raises ValueError naming the problem)."""
+    return ObserverConfig(
+        gains=tuple(values["gains"]),
+        nominal_dt_s=values["nominal_dt_s"],
+        reseed_gap_s=values["reseed_gap_s"],
+        wrench_damping=values["wrench_damping"],
+    )
+
+
+def _check(values: Mapping[str, Any], model: Any) -> None:
+    try:
+        config = observer_config(values)
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'gains': {exc}") from exc
+    if model is not None and len(config.gains) != model.n:
+        raise ParameterError(f"parameter 'gains' must have {model.n} values, one per joint, got {len(config.gains)}")
+
+
+SCHEMA = Schema(
+    "momentum_observer",
+    [
+        Param(
+            "gains",
+            [50.0] * 7,
+            "observer gains K_o per joint: r follows τ_ext with time constant 1/K_o (20 ms at 50)",
+            unit="1/s",
+            length=7,
+            min=0.0,
+            exclusive_min=True,
+            max=1.0e5,
+        ),
+        Param(
+            "nominal_dt_s",
+            0.001,
+            "nominal sample period; K_o·dt must be < 1 (the actual dt comes from the stamps)",
+            unit="s",
+            min=1e-5,
+            max=0.1,
+            read_only=True,
+        ),
+        Param(
+            "reseed_gap_s",
+            0.005,
+            "a gap between states longer than this re-seeds the observer: keep it at most the hardware's command "
+            "watchdog (lwr_sim watchdog_timeout_s, 5 ms), since in a longer gap the arm may have been braked and the "
+            "torque applied in the gap is unknown (integrating it as the last sample's torque gives a false residual)",
+            unit="s",
+            min=0.0,
+            exclusive_min=True,
+            max=10.0,
+        ),
+        Param(
+            "wrench_damping",
+            0.01,
+            "damping λ of the pseudo-inverse of Jᵀ for the flange wrench",
+            unit="m or rad, as J",
+            min=0.0,
+            exclusive_min=True,
+            max=1.0,
+        ),
+        urdf_path_param(),
+        Param(
+            "diagnostics_rate_hz",
+            2.0,
+            "rate of the /diagnostics status (wall time)",
+            unit="Hz",
+            min=0.1,
+            max=100.0,
+            read_only=True,
+        ),
+    ],
+    _check,
+    title="Momentum observer (paper eq. 2): r ≈ τ_ext, and the flange wrench.",
+)

@@ -1,0 +1,392 @@
+"""The parameter schema of ``reaction_controller`` and the core configuration built from it (ROS-free)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from dcreact_ros.core.controller import ControllerConfig, ReactionConfig, check_config
+from dcreact_ros.core.impedance import ImpedanceGains, TargetRamp
+from dcreact_ros.core.reaction import STRATEGIES
+from dcreact_ros.gate import PlausibleBounds, SupervisionConfig
+from dcreact_ros.schema import Param, ParameterError, Schema, realtime_priority_param, urdf_path_param
+
+__all__ = ["SCHEMA", "SUPERVISION_PERIOD_S", "controller_config", "plausible_bounds", "supervision_config"]
+
+#: Period of the checks of the input streams [s, wall time].
+SUPERVISION_PERIOD_S = 0.02
+
+_REACTION = [
+    Param("strategy", "projected", "reaction law (takes effect at the next reaction)", choices=STRATEGIES),
+    Param(
+        "a_des0",
+        30.0,
+        "initial (largest) desired acceleration a_des,0 along the direction",
+        unit="m/s²",
+        min=0.0,
+        exclusive_min=True,
+        max=1000.0,
+    ),
+    Param(
+        "direction",
+        [0.0, 0.0, 0.0],
+        "reaction direction in direction_frame axes; [0, 0, 0] = not set (then away from the estimated contact force)",
+        length=3,
+    ),
+    Param(
+        "direction_frame",
+        "lwr_flange",
+        "URDF frame of the direction parameter, taken at the switch ('lwr_flange' = x at the end effector, "
+        "'lwr_link_0' = base); must be a frame of the URDF",
+    ),
+    Param(
+        "retreat_distance",
+        0.2,
+        "distance to retreat along the direction before coming to rest",
+        unit="m",
+        min=0.0,
+        exclusive_min=True,
+        max=2.0,
+    ),
+    Param(
+        "max_speed",
+        0.4,
+        "speed cap of the retreat along the direction",
+        unit="m/s",
+        min=0.0,
+        exclusive_min=True,
+        max=5.0,
+    ),
+    Param(
+        "braking",
+        5.0,
+        "deceleration of the retreat's braking curve",
+        unit="m/s²",
+        min=0.0,
+        exclusive_min=True,
+        max=1000.0,
+    ),
+    Param(
+        "torque_fraction",
+        0.0,
+        "if > 0: scale a_des0 at the switch so the largest |τ_j|/τ_max,j reaches this fraction (paper Sec. III); "
+        "0 = use a_des0",
+        unit="1",
+        min=0.0,
+        max=1.0,
+    ),
+    Param(
+        "k_reflex",
+        [4.0] * 7,
+        "reflex gains K_reflex per joint (eq. 10, τ = K_reflex r)",
+        unit="1",
+        length=7,
+        min=0.0,
+        max=100.0,
+    ),
+    Param(
+        "reaction_timeout_s",
+        3.0,
+        "longest reaction; the length of a reflex, stop or zero_gravity reaction (time of the state stamps)",
+        unit="s",
+        min=0.0,
+        exclusive_min=True,
+        max=1.0e6,
+    ),
+    Param(
+        "post_reaction",
+        "hold",
+        "after the reaction: 'hold' the final pose or 'zero_gravity'",
+        choices=("hold", "zero_gravity"),
+    ),
+    Param(
+        "drift_frequency_hz",
+        15.0,
+        "projected_exact: frequency of the feedback on the drift of the five constrained directions",
+        unit="Hz",
+        min=0.0,
+        exclusive_min=True,
+        max=100.0,
+    ),
+    Param(
+        "drift_damping_ratio",
+        1.0,
+        "projected_exact: damping ratio of that feedback",
+        unit="1",
+        min=0.0,
+        exclusive_min=True,
+        max=10.0,
+    ),
+    Param(
+        "nullspace_damping",
+        20.0,
+        "projected_exact: damping rate of the null-space motion",
+        unit="1/s",
+        min=0.0,
+        max=500.0,
+    ),
+    Param(
+        "stop_frequency_hz",
+        8.0,
+        "stop: closed-loop frequency of the hold",
+        unit="Hz",
+        min=0.0,
+        exclusive_min=True,
+        max=50.0,
+    ),
+    Param("trigger_on_collision", True, "start a reaction on a rising edge of /collision/detected"),
+    Param(
+        "trigger_at_s",
+        -1.0,
+        "scripted trigger: start a reaction at the first state stamped at or after this time (once; the paper's "
+        "'triggered automatically at t = 0.1 s'); negative = off",
+        unit="s",
+        min=-1.0e6,
+        max=1.0e6,
+    ),
+]
+
+_BEFORE = [
+    Param(
+        "initial_mode",
+        "hold",
+        "before a reaction: 'hold' (PD+ at the configuration) or 'impedance' (Cartesian impedance of the "
+        "flange); applies at start and after ~/reset",
+        choices=("hold", "impedance"),
+    ),
+    Param(
+        "hold_frequency_hz",
+        5.0,
+        "PD+ hold (before and after a reaction): closed-loop frequency, gains scaled by M(q)",
+        unit="Hz",
+        min=0.0,
+        exclusive_min=True,
+        max=50.0,
+    ),
+    Param("hold_damping_ratio", 1.0, "PD+ hold: damping ratio", unit="1", min=0.0, exclusive_min=True, max=10.0),
+    Param(
+        "impedance_translational_stiffness",
+        [800.0] * 3,
+        "Cartesian stiffness along x, y, z",
+        unit="N/m",
+        length=3,
+        min=0.0,
+        exclusive_min=True,
+        max=20000.0,
+    ),
+    Param(
+        "impedance_rotational_stiffness",
+        [10.0] * 3,
+        "rotational stiffness about x, y, z",
+        unit="Nm/rad",
+        length=3,
+        min=0.0,
+        exclusive_min=True,
+        max=300.0,
+    ),
+    Param(
+        "impedance_damping_ratio",
+        0.9,
+        "Cartesian damping ratio (factorisation design)",
+        unit="1",
+        min=0.0,
+        exclusive_min=True,
+        max=10.0,
+    ),
+    Param(
+        "impedance_nullspace_frequency_hz",
+        2.0,
+        "null-space hold frequency",
+        unit="Hz",
+        min=0.0,
+        exclusive_min=True,
+        max=20.0,
+    ),
+    Param(
+        "trajectory_velocity",
+        [0.0, 0.0, 0.0],
+        "scripted motion: velocity of the impedance set-point from the start pose, base axes (the run's start: "
+        "not a run-time setting)",
+        unit="m/s",
+        length=3,
+        min=-2.0,
+        max=2.0,
+        read_only=True,
+    ),
+    Param(
+        "trajectory_start_s",
+        0.0,
+        "scripted motion: start (time of the state stamps)",
+        unit="s",
+        min=0.0,
+        max=1.0e6,
+        read_only=True,
+    ),
+    Param(
+        "trajectory_duration_s",
+        0.0,
+        "scripted motion: duration; 0 = no scripted motion",
+        unit="s",
+        min=0.0,
+        max=1.0e6,
+        read_only=True,
+    ),
+]
+
+_SUPERVISION = [
+    Param("rate_limit", 5.0e4, "largest torque change", unit="Nm/s", min=0.0, exclusive_min=True, max=1.0e9),
+    Param(
+        "limit_fraction",
+        1.0,
+        "commands stay within this fraction of the URDF effort limits",
+        unit="1",
+        min=0.0,
+        exclusive_min=True,
+        max=1.0,
+    ),
+    Param(
+        "speed_guard_fraction",
+        1.1,
+        "a reaction ends, and the arm is held, when a joint speed exceeds this fraction of its URDF limit "
+        "(before the hardware's own speed monitoring stops it); 0 = off",
+        unit="1",
+        min=0.0,
+        max=10.0,
+    ),
+    Param(
+        "plausible_position_margin",
+        0.2,
+        "a joint state more than this far outside the URDF position limits is implausible: rejected, counted",
+        unit="rad",
+        min=0.0,
+        max=10.0,
+    ),
+    Param(
+        "plausible_speed_factor",
+        3.0,
+        "a joint state faster than this factor × the URDF speed limits is implausible: rejected, counted",
+        unit="1",
+        min=1.0,
+        max=100.0,
+    ),
+    Param(
+        "state_timeout_s",
+        0.5,
+        "FAULT after this long without a valid joint state, once the states' stamps have advanced (wall time)",
+        unit="s",
+        min=0.001,
+        max=1.0e4,
+    ),
+    Param(
+        "startup_state_timeout_s",
+        3.0,
+        "FAULT after this long without a valid joint state while the source has not started (every state so far "
+        "has one stamp, e.g. lwr_sim re-publishing its first state while it waits for its readers); the larger "
+        "of this and state_timeout_s applies (wall time)",
+        unit="s",
+        min=0.001,
+        max=1.0e4,
+    ),
+    Param(
+        "observer_timeout_s",
+        0.5,
+        "FAULT when, once the observer was seen, its residuals lag the states without progress for this long "
+        "(wall time)",
+        unit="s",
+        min=0.001,
+        max=1.0e4,
+    ),
+    Param("require_observer", True, "FAULT when the observer's residuals stop"),
+    Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
+    realtime_priority_param(),
+    Param(
+        "diagnostics_rate_hz",
+        2.0,
+        "rate of the /diagnostics status (wall time)",
+        unit="Hz",
+        min=0.1,
+        max=100.0,
+        read_only=True,
+    ),
+]
+
+
+def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
+    """The core's configuration from validated parameter values (raises ValueError naming the problem)."""
+    v = values
+    ramp = TargetRamp(np.array(v["trajectory_velocity"]), v["trajectory_start_s"], v["trajectory_duration_s"])
+    return ControllerConfig(
+        initial_mode=v["initial_mode"],
+        hold_frequency_hz=v["hold_frequency_hz"],
+        hold_damping_ratio=v["hold_damping_ratio"],
+        impedance=ImpedanceGains(
+            translational_stiffness=tuple(v["impedance_translational_stiffness"]),
+            rotational_stiffness=tuple(v["impedance_rotational_stiffness"]),
+            damping_ratio=v["impedance_damping_ratio"],
+            nullspace_frequency_hz=v["impedance_nullspace_frequency_hz"],
+        ),
+        ramp=ramp if ramp.active else None,
+        reaction=ReactionConfig(
+            strategy=v["strategy"],
+            a_des0=v["a_des0"],
+            retreat_distance=v["retreat_distance"],
+            max_speed=v["max_speed"],
+            braking=v["braking"],
+            torque_fraction=v["torque_fraction"],
+            k_reflex=tuple(v["k_reflex"]),
+            reaction_timeout_s=v["reaction_timeout_s"],
+            drift_frequency_hz=v["drift_frequency_hz"],
+            drift_damping_ratio=v["drift_damping_ratio"],
+            nullspace_damping=v["nullspace_damping"],
+            stop_frequency_hz=v["stop_frequency_hz"],
+            post_reaction=v["post_reaction"],
+            direction=tuple(v["direction"]),
+            direction_frame=v["direction_frame"],
+        ),
+        rate_limit=v["rate_limit"],
+        limit_fraction=v["limit_fraction"],
+        speed_guard=v["speed_guard_fraction"],
+        trigger_on_collision=v["trigger_on_collision"],
+        trigger_at_s=v["trigger_at_s"],
+    )
+
+
+def supervision_config(values: Mapping[str, Any]) -> SupervisionConfig:
+    return SupervisionConfig(
+        state_timeout_s=values["state_timeout_s"],
+        startup_state_timeout_s=values["startup_state_timeout_s"],
+        observer_timeout_s=values["observer_timeout_s"],
+        require_observer=values["require_observer"],
+        self_stall_s=5 * SUPERVISION_PERIOD_S,
+    )
+
+
+def plausible_bounds(values: Mapping[str, Any], model: Any) -> PlausibleBounds:
+    return PlausibleBounds.from_limits(
+        model.position_lower,
+        model.position_upper,
+        model.velocity_limit,
+        values["plausible_position_margin"],
+        values["plausible_speed_factor"],
+    )
+
+
+def _check(values: Mapping[str, Any], model: Any) -> None:
+    # Builds the core's configuration, so that its own checks name what is wrong; with the model, the
+    # checks that need the robot (the direction's frame) too.
+    try:
+        config = controller_config(values)
+        if model is not None:
+            check_config(model, config)
+    except ValueError as exc:
+        raise ParameterError(f"reaction_controller parameters: {exc}") from exc
+
+
+SCHEMA = Schema(
+    "reaction_controller",
+    [urdf_path_param(), *_REACTION, *_BEFORE, *_SUPERVISION],
+    _check,
+    title="Switching reaction controller: hold / impedance → reaction → post-reaction.",
+)

@@ -1,0 +1,51 @@
+"""Low-rate status of a node on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from dcreact_ros.ros.io import CONTROL_QOS
+
+__all__ = ["DiagnosticsPublisher"]
+
+HARDWARE_ID = "lwr4plus"
+
+
+class DiagnosticsPublisher:
+    """Publishes one status (name = the node's name) at ``rate_hz`` of wall time.
+
+    Parameters
+    ----------
+    node : Node
+        The publishing node.
+    values : callable
+        Returns ``(level, message, key/values)``; level is a DiagnosticStatus level byte.
+    rate_hz : float
+        Publication rate [Hz, wall clock]; the timer runs even while simulated time stands still.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        values: Callable[[], tuple[bytes, str, Mapping[str, object]]],
+        rate_hz: float,
+    ) -> None:
+        self._node = node
+        self._values = values
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
+        self._timer = node.create_timer(1.0 / rate_hz, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        level, message, values = self._values()
+        params = getattr(self._node, "params", None)
+        if params is not None and hasattr(params, "refused"):
+            values = {**values, "refused_parameter_changes": params.refused}
+        status = DiagnosticStatus(level=level, name=self._node.get_name(), message=message, hardware_id=HARDWARE_ID)
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(array)

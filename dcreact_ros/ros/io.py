@@ -1,0 +1,139 @@
+"""Message plumbing shared by the nodes: QoS, stamps, and JointState <-> arrays.
+
+Nodes stay thin: they turn messages into numpy arrays here, call the core and
+publish. Every rejection of an input message is counted by reason so that nodes
+can report it (log, diagnostics) instead of crashing.
+"""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from dcreact_ros.joint_state import JointStateCodec
+
+__all__ = [
+    "CONTROL_QOS",
+    "HEARTBEAT_LEASE_S",
+    "LATCHED_LOG_QOS",
+    "LATCHED_QOS",
+    "JointStateWriter",
+    "heartbeat_qos",
+    "ns_to_stamp",
+    "stamp_to_ns",
+    "to_double_array",
+]
+
+#: Control streams (states, commands, residuals): the newest sample matters; reliable so
+#: that lockstep never loses the one command it waits for.
+CONTROL_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Latched states (collision state, controller state): a late joiner gets the current value.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+#: For a reader that must see every change of a latched topic, not only the newest (a monitor, a test
+#: probe): offered LATCHED_QOS matches it, and a busy reader keeps up to 100 unread changes instead of
+#: one (with depth 1 a REACTION that ended before the reader took it was replaced by POST_REACTION).
+LATCHED_LOG_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+#: Liveliness lease that a suite node offers on its heartbeat topic [s]. DDS declares the
+#: writer dead this long after its process stops (even after SIGKILL).
+HEARTBEAT_LEASE_S = 0.25
+
+
+def heartbeat_qos(base: QoSProfile, lease_s: float = HEARTBEAT_LEASE_S) -> QoSProfile:
+    """``base`` with AUTOMATIC liveliness and a finite lease, so that a subscriber notices a dead writer.
+
+    A subscriber asking for a lease must ask for one at least as long as the writer offers
+    (DDS QoS matching); the suite's readers ask for twice :data:`HEARTBEAT_LEASE_S`.
+    """
+    return QoSProfile(
+        history=base.history,
+        depth=base.depth,
+        reliability=base.reliability,
+        durability=base.durability,
+        liveliness=LivelinessPolicy.AUTOMATIC,
+        liveliness_lease_duration=Duration(seconds=lease_s),
+    )
+
+
+def stamp_to_ns(stamp: TimeMsg) -> int:
+    """``builtin_interfaces/Time`` → integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, out: TimeMsg | None = None) -> TimeMsg:
+    """Integer nanoseconds → ``builtin_interfaces/Time`` (filled in place when ``out`` is given)."""
+    msg = TimeMsg() if out is None else out
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    msg.sec = sec
+    msg.nanosec = nanosec
+    return msg
+
+
+def to_double_array(values: np.ndarray | Sequence[float]) -> array.array:
+    """numpy vector → ``array.array('d')``, the cheapest thing to assign to a message field."""
+    return array.array("d", np.ascontiguousarray(values, dtype=float).tobytes())
+
+
+class JointStateWriter:
+    """Fills one reusable ``JointState`` with the robot's joint names and arrays, or serializes one.
+
+    :meth:`serialize` gives the CDR bytes directly (for ``publisher.publish(bytes)``), which
+    skips building a Python message on the 1 kHz paths.
+    """
+
+    def __init__(self, joint_names: Sequence[str], frame_id: str = "") -> None:
+        self.msg = JointState()
+        self.msg.name = list(joint_names)
+        self.msg.header.frame_id = frame_id
+        self.codec = JointStateCodec(joint_names, frame_id)
+
+    def serialize(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> bytes:
+        """The serialized JointState [CDR], for a raw publish."""
+        return self.codec.encode(stamp_ns, position, velocity, effort)
+
+    def fill(
+        self,
+        stamp_ns: int,
+        position: np.ndarray | None = None,
+        velocity: np.ndarray | None = None,
+        effort: np.ndarray | None = None,
+    ) -> JointState:
+        msg = self.msg
+        ns_to_stamp(stamp_ns, msg.header.stamp)
+        if position is not None:
+            msg.position = to_double_array(position)
+        if velocity is not None:
+            msg.velocity = to_double_array(velocity)
+        if effort is not None:
+            msg.effort = to_double_array(effort)
+        return msg

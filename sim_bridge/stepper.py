@@ -1,0 +1,486 @@
+"""lwr_sim's stepping policy, ROS-free: when the simulated robot steps, with which command, and what it publishes.
+
+The node hands every valid ``/torque_command`` and every tick of its timers to a :class:`Stepper`,
+and publishes the :class:`Sample` lists it returns on ``/joint_states``. Everything that decides
+the simulation's course is here, testable without DDS: lockstep or real-time stepping, the stamp
+a lockstep command must carry, the command deadline, the watchdog, the pause, the joint-speed
+safety stop, fault injection on the published states, and the loop-latency record.
+
+Lockstep (deterministic, whatever the machine's load)
+-----------------------------------------------------
+After publishing state k the simulator waits for the command stamped with state k's time and steps
+as soon as it arrives. It never steps without that command because a wall-clock timer ran out,
+with two exceptions that do not depend on timing:
+
+* a state that no valid controller can answer was not delivered: it was dropped, held back for
+  reordering, or corrupted with NaN by the fault injection. The simulator knows it, so it steps on at
+  once without a command (a *missed* step: the watchdog counts it in simulated time);
+* the commander is lost: no command for ``command_timeout_s`` of wall time (a generous deadline,
+  2 s by default, far beyond any scheduling stall). That is an error, logged and counted: from then on
+  the simulator runs at ``rate_hz`` of wall time without commands (every such step *late* and
+  missed; the watchdog holds the arm, as the hardware's would) until a command for its newest state
+  arrives, and lockstep resumes. A study whose run shows a late step is not a reproduction.
+
+Real time
+---------
+A wall-clock tick at ``rate_hz`` steps with the newest valid command; a command whose stamp is not
+the newest published state's is late, a tick without a new command missed and late.
+
+Both modes: nothing moves before the first valid command arrives and at least ``min_subscribers``
+readers of ``/joint_states`` are matched; until then state 0 is published again every
+``REPUBLISH_S``. The watchdog holds the robot (brakes-like) after ``watchdog_timeout_s`` of
+simulated time without a valid command; the next valid command releases it. Above
+``velocity_stop_factor`` × a joint's speed limit the brakes engage until :meth:`Stepper.reset`.
+At ``pause_at_s`` the simulator stops and publishes its last state again every ``REPUBLISH_S``.
+
+Latency
+-------
+For every published state the wall time until its command arrives is recorded, late arrivals
+included. A state whose command never arrives (a missed step in real time, a lost commander) counts
+as :data:`NEVER`, i.e. more than any period, in the statistics and the histogram.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim_bridge.faults import FaultInjector, Sample
+
+if TYPE_CHECKING:  # the world imports PyBullet; the policy only calls it
+    from sim_bridge.world import LwrWorld, SimState
+
+__all__ = [
+    "LATENCY_BINS_US",
+    "NEVER",
+    "REPUBLISH_S",
+    "LatencyRecord",
+    "Output",
+    "Stepper",
+    "StepperConfig",
+]
+
+#: While waiting to start or paused, the last state is published again this often [s, wall time].
+REPUBLISH_S = 0.05
+#: The latency of a state whose command never arrived.
+NEVER = math.inf
+#: Upper edges of the latency histogram's bins [µs]; the last bin holds everything above, NEVER included.
+LATENCY_BINS_US = (100, 200, 300, 400, 500, 750, 1000, 2000, 5000, 10000)
+
+
+@dataclass(frozen=True)
+class StepperConfig:
+    """How the simulator steps (see the module docstring).
+
+    Attributes
+    ----------
+    lockstep : bool
+        Lockstep (True) or real time.
+    rate_hz : float
+        Simulation rate [Hz]; the real-time tick, and the free-run rate of a lockstep without commander.
+    command_timeout_s : float
+        Lockstep: wall time without the command for the newest state after which the commander counts
+        as lost [s].
+    watchdog_timeout_s : float
+        Simulated time without a valid command after which the robot is held [s].
+    velocity_stop_factor : float
+        Safety stop above this × the joint speed limits; 0 = off.
+    pause_at_s : float
+        Simulated time at which to stop stepping [s]; negative = never.
+    min_subscribers : int
+        Readers of /joint_states to wait for before the first step.
+    """
+
+    lockstep: bool = True
+    rate_hz: float = 1000.0
+    command_timeout_s: float = 2.0
+    watchdog_timeout_s: float = 0.005
+    velocity_stop_factor: float = 1.2
+    pause_at_s: float = -1.0
+    min_subscribers: int = 0
+
+
+@dataclass
+class Output:
+    """What the node publishes after a step or a re-publication.
+
+    Attributes
+    ----------
+    state : SimState
+        The robot (ground truth: /sim/external_torque, /sim/contact_force, /clock).
+    samples : list of Sample
+        The /joint_states to publish, in order (after fault injection; possibly none).
+    stepped : bool
+        A new step (False: the last state published again while waiting to start or paused).
+    """
+
+    state: SimState
+    samples: list[Sample]
+    stepped: bool
+
+
+class LatencyRecord:
+    """Wall time from the publication of each state to the arrival of its command, for every state.
+
+    Parameters
+    ----------
+    capacity : int
+        Latencies kept for the statistics (the newest).
+    pending_limit : int
+        States awaiting their command (a late command still counts while its state is among them); an
+        older one is recorded as :data:`NEVER`.
+    """
+
+    def __init__(self, capacity: int = 1 << 17, pending_limit: int = 64) -> None:
+        self._values_ns = np.zeros(capacity, dtype=np.float64)
+        self.count = 0
+        self._pending: OrderedDict[int, int] = OrderedDict()
+        self._pending_limit = pending_limit
+
+    def published(self, stamp_ns: int, now_ns: int) -> None:
+        if stamp_ns in self._pending:
+            return  # a re-publication: the first publication starts the clock
+        self._pending[stamp_ns] = now_ns
+        while len(self._pending) > self._pending_limit:
+            self._pending.popitem(last=False)
+            self._add(NEVER)
+
+    def arrived(self, stamp_ns: int, now_ns: int) -> None:
+        sent = self._pending.pop(stamp_ns, None)
+        if sent is not None:
+            self._add(float(now_ns - sent))
+
+    def forget(self) -> None:
+        """Drop the pending states without recording them (a reset, a pause)."""
+        self._pending.clear()
+
+    def _add(self, value_ns: float) -> None:
+        self._values_ns[self.count % self._values_ns.size] = value_ns
+        self.count += 1
+
+    def samples_us(self) -> np.ndarray:
+        """The recorded latencies [µs] (NEVER as inf)."""
+        return self._values_ns[: min(self.count, self._values_ns.size)] * 1e-3
+
+    def summary(self, period_s: float) -> dict[str, object]:
+        """Statistics: samples, median and p99 [µs] (inf when the command never came), the fraction
+        longer than ``period_s``, the fraction that never came, and the histogram over LATENCY_BINS_US."""
+        samples = self.samples_us()
+        if samples.size == 0:
+            return {"samples": 0}
+        edges = np.array((*LATENCY_BINS_US, np.inf))
+        counts = np.histogram(np.minimum(samples, 1e300), bins=np.concatenate(([0.0], edges[:-1], [1e301])))[0]
+        return {
+            "samples": int(self.count),
+            "median_us": float(np.median(samples)),
+            "p99_us": float(np.percentile(samples, 99)),
+            "over_period_fraction": float(np.mean(samples > period_s * 1e6)),
+            "never_fraction": float(np.mean(np.isinf(samples))),
+            "histogram_us": {
+                f"<={edge}" if np.isfinite(edge) else f">{LATENCY_BINS_US[-1]}": int(c)
+                for edge, c in zip(edges, counts, strict=True)
+            },
+        }
+
+
+class Stepper:
+    """The stepping policy around one :class:`~sim_bridge.world.LwrWorld` (see the module docstring).
+
+    Parameters
+    ----------
+    world : LwrWorld
+        The simulated robot (stepped, braked and reset here).
+    config : StepperConfig
+        The policy; may be replaced with :meth:`reconfigure` while it runs.
+    faults : FaultInjector
+        What happens to the published states.
+    log : callable, optional
+        ``log(level, text)`` for the events an operator must see (levels "info", "warning", "error").
+    clock_ns : callable
+        Wall clock [ns] (monotonic).
+
+    Attributes
+    ----------
+    steps, late, missed, watchdog_trips, safety_stops, numerical_resets, commander_losses : int
+        Counters: steps taken; steps without their command for a timing reason (real time, or a lost
+        commander in lockstep); steps without a command; watchdog holds; speed stops; restarts after a
+        non-finite state; lockstep deadlines passed.
+    """
+
+    def __init__(
+        self,
+        world: LwrWorld,
+        config: StepperConfig,
+        faults: FaultInjector,
+        log: Callable[[str, str], None] | None = None,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.world = world
+        self.faults = faults
+        self._log = log or (lambda level, text: None)
+        self._clock_ns = clock_ns
+        self.latency = LatencyRecord()
+        self.steps = 0
+        self.late = 0
+        self.missed = 0
+        self.watchdog_trips = 0
+        self.safety_stops = 0
+        self.numerical_resets = 0
+        self.commander_losses = 0
+        self.started = False
+        self.paused = False
+        self.free_running = False
+        self.safety_stop_ns: int | None = None
+        self.hold_since_ns: int | None = None
+        self.last_valid_ns: int | None = None
+        self.expected_ns: int | None = None
+        self.last_published_ns = -1
+        self._last_cmd = np.zeros(world.n)
+        self._steps_without_cmd = 0
+        self._pending: tuple[int, np.ndarray] | None = None
+        self._waiting_since_ns = 0
+        self._last_republish_ns = 0
+        self._next_tick_ns = 0
+        self.wall_start_ns = clock_ns()
+        self.paused_wall_ns: int | None = None
+        self.sim_start_ns = 0
+        #: Where a diverged simulation restarts [rad] (the node keeps it at its q0 parameter).
+        self.q0 = np.array(world.q0)
+        self.reconfigure(config)
+
+    def reconfigure(self, config: StepperConfig) -> None:
+        """Use ``config`` from now on (the mode itself cannot change while running)."""
+        if getattr(self, "config", None) is not None and config.lockstep != self.config.lockstep:
+            raise ValueError("the stepping mode cannot change at run time")
+        self.config = config
+        self._dt_ns = round(1e9 / config.rate_hz)
+        self._watchdog_steps = max(1, math.ceil(config.watchdog_timeout_s * config.rate_hz - 1e-9))
+        self._speed_limit = config.velocity_stop_factor * np.asarray(self.world.model.velocity_limit)
+        self._pause_ns = round(config.pause_at_s * 1e9) if config.pause_at_s >= 0.0 else None
+
+    # ------------------------------------------------------------------ what the node calls
+    def first_output(self) -> Output:
+        """State 0, to publish once the node is up."""
+        return self._publish(self.world.state, stepped=True)
+
+    def on_command(self, stamp_ns: int, tau: np.ndarray, readers: int) -> tuple[list[Output], str | None]:
+        """A valid command arrived (``readers``: matched readers of /joint_states).
+
+        Returns
+        -------
+        (outputs, refusal)
+            What to publish now (possibly nothing), and why the command was not used (``stale``:
+            stamped for another state than the one lockstep waits for), else None.
+        """
+        now = self._clock_ns()
+        self.latency.arrived(stamp_ns, now)
+        if self.config.lockstep:
+            if self.expected_ns is None or stamp_ns != self.expected_ns:
+                return [], "stale"
+            if not self._begin(readers, now):
+                return [], None
+            if self.free_running:
+                self.free_running = False
+                self._log("info", "a command for the newest state arrived: lockstep again")
+            return self._advance_answering(tau, stamp_ns, now), None
+        self._pending = (stamp_ns, tau)
+        self._begin(readers, now)
+        return [], None
+
+    def on_timer(self) -> list[Output]:
+        """A tick of the node's timer (at least every REPUBLISH_S, and at rate_hz in real time or free run)."""
+        now = self._clock_ns()
+        if not self.started:
+            return self._republish(now)
+        if self.paused:
+            return self._republish(now)
+        if not self.config.lockstep:
+            return self._realtime_ticks(now)
+        if self.free_running:
+            return self._free_run(now)
+        if self.expected_ns is None:
+            return self._advance_answering(None, None, now)  # still nothing answerable published
+        if now - self._waiting_since_ns > self.config.command_timeout_s * 1e9:
+            self.commander_losses += 1
+            self.free_running = True
+            self._next_tick_ns = now
+            self._log(
+                "error",
+                f"lockstep: no command for the state at t = {self.world.t:.4f} s within "
+                f"{self.config.command_timeout_s:g} s of wall time: the commander is lost; running at rate_hz without "
+                "commands (the watchdog holds) until one arrives",
+            )
+            return self._free_run(now)
+        return []
+
+    def needs_fast_timer(self) -> bool:
+        """Whether the node's timer must tick at rate_hz now (real time or a lockstep free run)."""
+        return self.started and not self.paused and (not self.config.lockstep or self.free_running)
+
+    def reset(self, q0: np.ndarray) -> Output:
+        """The robot back at rest at ``q0``; releases holds and the safety stop. Returns the state to publish."""
+        self.safety_stop_ns = None
+        state = self.world.reset(q0, keep_time=self.started)
+        self._last_cmd = np.zeros(self.world.n)
+        self._pending = None
+        self._steps_without_cmd = 0
+        self.hold_since_ns = None
+        self.latency.forget()
+        self._waiting_since_ns = self._clock_ns()
+        return self._publish(state, stepped=True)
+
+    # ------------------------------------------------------------------ stepping
+    def _begin(self, readers: int, now: int) -> bool:
+        """Start on the first valid command, once enough readers of /joint_states are matched."""
+        if self.started:
+            return True
+        if readers < self.config.min_subscribers:
+            return False
+        self.started = True
+        self.wall_start_ns = now
+        self.sim_start_ns = self.world.t_ns
+        self._log("info", "first valid command: running")
+        return True
+
+    def _republish(self, now: int) -> list[Output]:
+        if now - self._last_republish_ns < REPUBLISH_S * 1e9:
+            return []
+        self._last_republish_ns = now
+        return [self._publish(self.world.state, stepped=False)]
+
+    def _realtime_ticks(self, now: int) -> list[Output]:
+        out: list[Output] = []
+        if now < self._next_tick_ns:
+            return out
+        pending, self._pending = self._pending, None
+        if pending is None:
+            out = self._advance(None, None, late=True)
+        else:
+            stamp, tau = pending
+            out = self._advance(tau, stamp, late=stamp != self.last_published_ns)
+        # One step per tick: a starved process catches up in simulated time only as fast as it steps.
+        self._next_tick_ns = max(self._next_tick_ns + self._dt_ns, now - self._dt_ns)
+        return out
+
+    def _free_run(self, now: int) -> list[Output]:
+        out: list[Output] = []
+        while now >= self._next_tick_ns and self.free_running and not self.paused:
+            out += self._advance(None, None, late=True)
+            self._next_tick_ns += self._dt_ns
+        return out
+
+    def _advance_answering(self, tau: np.ndarray | None, stamp: int | None, now: int) -> list[Output]:
+        """Step with ``tau``, then on without a command while nothing answerable was published.
+
+        At most one second of simulated time per call: with every state dropped the timer goes on from here.
+        """
+        out = self._advance(tau, stamp, late=False) if tau is not None else []
+        for _ in range(round(self.config.rate_hz)):
+            if self.expected_ns is not None or self.paused:
+                break
+            out += self._advance(None, None, late=False)
+        self._waiting_since_ns = now
+        return out
+
+    def _pause_ns_reached(self) -> bool:
+        return self._pause_ns is not None and self.world.t_ns >= self._pause_ns
+
+    def _advance(self, tau: np.ndarray | None, stamp: int | None, late: bool) -> list[Output]:
+        """One step with a valid command ``tau`` (stamped ``stamp``), or without one (``None``)."""
+        world = self.world
+        if self._pause_ns_reached():
+            if not self.paused:
+                self.paused = True
+                self.paused_wall_ns = self._clock_ns()
+                self.latency.forget()
+                self._log("info", f"paused at t = {world.t:.4f} s (pause_at_s)")
+            return []
+        self.paused = False
+        self.paused_wall_ns = None
+        if tau is not None:
+            self._last_cmd = tau
+            self.last_valid_ns = stamp
+            self._steps_without_cmd = 0
+            if world.braked and self.safety_stop_ns is None:
+                world.brake(False)
+                held = (world.t_ns - self.hold_since_ns) * 1e-9 if self.hold_since_ns is not None else 0.0
+                self.hold_since_ns = None
+                self._log("info", f"valid commands are back after {held:.3f} s of hold: torque mode")
+        else:
+            self.missed += 1
+            self._steps_without_cmd += 1
+            if not world.braked and self._steps_without_cmd >= self._watchdog_steps:
+                world.brake(True)
+                self.watchdog_trips += 1
+                self.hold_since_ns = world.t_ns
+                self._log(
+                    "warning",
+                    f"watchdog: no valid /torque_command for {self._steps_without_cmd * self._dt_ns * 1e-9:.4f} s "
+                    f"of simulated time; holding the robot at t = {world.t:.4f} s",
+                )
+        if late:
+            self.late += 1
+        state = world.step(self._last_cmd)
+        self.steps += 1
+        self._check_speed(state)
+        if not (np.isfinite(state.q_true).all() and np.isfinite(state.dq_true).all()):
+            # Should never happen; if PyBullet ever diverges, start over instead of publishing garbage.
+            self.numerical_resets += 1
+            self._log("error", "the simulation diverged (non-finite state); resetting the robot to q0")
+            state = world.reset(self.q0, keep_time=True)
+            self._last_cmd = np.zeros(world.n)
+        stall = self.faults.stall_seconds(state.t_ns) if self.faults.config.stall_ms > 0.0 else 0.0
+        if stall > 0.0:
+            self._log("warning", f"fault injection: stalling {stall * 1e3:.0f} ms at t = {state.t:.4f} s")
+            time.sleep(stall)
+        return [self._publish(state, stepped=True)]
+
+    def _check_speed(self, state: SimState) -> None:
+        if self.config.velocity_stop_factor <= 0.0 or self.safety_stop_ns is not None:
+            return
+        if np.any(np.abs(state.dq_true) > self._speed_limit):
+            ratio = np.abs(state.dq_true) / np.asarray(self.world.model.velocity_limit)
+            joint = int(np.argmax(ratio))
+            self.safety_stop_ns = state.t_ns
+            self.safety_stops += 1
+            self.world.brake(True)
+            self._log(
+                "error",
+                f"safety stop at t = {state.t:.4f} s: {self.world.joint_names[joint]} at {state.dq_true[joint]:+.2f} "
+                f"rad/s, {ratio[joint]:.2f} × its limit; brakes on until ~/reset",
+            )
+
+    def _publish(self, state: SimState, stepped: bool) -> Output:
+        """What to publish for ``state``; sets the stamp lockstep waits for (None: nothing answerable)."""
+        sample = Sample(state.t_ns, state.q, state.dq, state.tau_measured)
+        samples = self.faults.process(sample) if stepped and self.faults.enabled else [sample]
+        now = self._clock_ns()
+        answerable = None
+        for s in samples:
+            self.last_published_ns = max(self.last_published_ns, s.t_ns)
+            if _answerable(s):
+                answerable = s.t_ns if answerable is None else max(answerable, s.t_ns)
+        self.expected_ns = answerable
+        if answerable is not None and stepped:
+            self.latency.published(answerable, now)  # re-publications are not loop cycles
+        return Output(state, samples, stepped)
+
+    # ------------------------------------------------------------------ reporting
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second since the start (the wall clock stops while paused)."""
+        if not self.started:
+            return 0.0
+        wall = ((self.paused_wall_ns or self._clock_ns()) - self.wall_start_ns) * 1e-9
+        sim = (self.world.t_ns - self.sim_start_ns) * 1e-9
+        return sim / wall if wall > 0 else 0.0
+
+
+def _answerable(sample: Sample) -> bool:
+    """Whether a valid controller can answer this state (the NaN corruption makes it unreadable)."""
+    return bool(np.isfinite(sample.position).all() and np.isfinite(sample.velocity).all())

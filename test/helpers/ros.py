@@ -1,0 +1,157 @@
+"""ROS test plumbing: one ROS domain per test, in-process executors and node subprocesses.
+
+Every test that touches DDS gets its own ``ROS_DOMAIN_ID`` (:func:`dcreact_ros.ros.domains.claim_domain`:
+a file lock, so that concurrent pytest runs on one machine never share a domain), and discovery
+is limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from dcreact_ros.ros.domains import claim_domain
+
+__all__ = ["BIN", "CONFIG", "RECORD_QOS", "ROOT", "NodeProcess", "RosHarness", "claim_domain"]
+
+BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "dcreact.yaml"
+
+#: For a test's reader of a 1 kHz stream that it must record whole: reliable and volatile like the
+#: suite's CONTROL_QOS writers, but with 1 s of backlog, since lockstep does not wait for a recorder
+#: that a loaded machine makes fall behind (at depth 10 it would lose samples).
+RECORD_QOS = QoSProfile(depth=1000)
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+class RosHarness:
+    """An rclpy context of its own, on a given domain, with one executor for test nodes."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Node] = []
+
+    def node(self, name: str, **kwargs: Any) -> Node:
+        """A plain helper node in this context."""
+        return self.add(Node(name, context=self.context, **kwargs))
+
+    def add(self, node: Node) -> Node:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def use_node_executor(self) -> None:
+        """Spin with the executor the suite's executables use (WaitSetExecutor) from now on.
+
+        For a test that measures a node's own throughput rather than the harness's; call it before
+        adding any node.
+        """
+        from dcreact_ros.ros.executor import WaitSetExecutor
+
+        assert not self.nodes, "use_node_executor() must come before the first node"
+        self.executor.shutdown(timeout_sec=1.0)
+        self.executor = WaitSetExecutor(context=self.context)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float, what: str = "condition") -> None:
+        """Spin until ``predicate()`` holds; fail the test with ``what`` after ``timeout_s`` of wall time."""
+        end = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def shutdown(self) -> None:
+        for node in reversed(self.nodes):
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+
+class LoggedProcess:
+    """A subprocess whose output goes to a log file; stopped by a signal, then SIGKILL."""
+
+    def __init__(
+        self, cmd: Sequence[str], log_path: Path, env: Mapping[str, str] | None = None, cwd: Path | None = None
+    ) -> None:
+        self.log_path = log_path
+        self._log: IO[str] = open(log_path, "w")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            list(cmd), stdout=self._log, stderr=subprocess.STDOUT, env=dict(env or os.environ), text=True, cwd=cwd
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def log(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def send_signal(self, sig: int) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
+        """Stop with ``sig`` (then SIGKILL after ``timeout_s``); returns the exit code."""
+        if self.alive():
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        if not self._log.closed:
+            self._log.close()
+        return self.proc.returncode
+
+    def wait(self, timeout_s: float) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+
+class NodeProcess(LoggedProcess):
+    """A node started from its installed executable, the way ``ros2 run`` starts it."""
+
+    def __init__(
+        self,
+        executable: str,
+        ros_args: Sequence[str] = (),
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+        args: Sequence[str] = (),
+        executable_dir: Path = BIN,
+        cwd: Path | None = None,
+    ) -> None:
+        self.executable = executable
+        log_dir = log_dir or Path(tempfile.mkdtemp(prefix="dcreact_logs_"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        cmd = [str(executable_dir / executable), *args]
+        if ros_args:
+            cmd += ["--ros-args", *ros_args]
+        super().__init__(cmd, log_dir / f"{executable}.log", env, cwd)

@@ -1,0 +1,292 @@
+"""Reliability matrix, faults (issue 9): lost and reordered states, dead nodes, a stalled simulator.
+
+Every run here is the whole suite, closed loop over DDS, with lwr_sim's hardware-like imperfections
+(5 % model error, friction, sensor noise; ``HARDWARE_LIKE``) and the arm moving under Cartesian
+impedance at the paper's Exp. 3 speed (0.2 m/s in x and in −z), so that a fault hits a moving arm and
+an observer whose residual carries real model error and noise. Each test states its pass criterion;
+all of them also apply :func:`helpers.reliability.check_commands` (finite, within the limits, within
+the rate limit) to every command published.
+
+The faults come from lwr_sim's seeded fault injection (reordering, stall) or, where an exact count
+is needed (N consecutive states lost), from a relay between lwr_sim and the suite that drops exactly
+those states. Killed nodes are installed executables (``NodeProcess``), killed with SIGKILL.
+"""
+
+from __future__ import annotations
+
+import itertools
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers.reliability import SUITE, ReliabilityProbe, call_service, check_commands
+from helpers.ros import NodeProcess, RosHarness
+from helpers.suite import ros_args_for, start_inprocess
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from dcreact_ros.core.detection import PAPER_THRESHOLDS
+from dcreact_ros.core.model import RobotModel
+from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
+from dcreact_ros.ros.io import CONTROL_QOS, stamp_to_ns
+from dcreact_ros.scenarios.catalog import HARDWARE_LIKE, Q0_EXP
+from sim_bridge.node import LwrSimNode
+
+MS = 1_000_000
+#: Exp. 3's motion (0.2 m/s in x and −z) under the Cartesian impedance, from t = 0.1 s for 1.5 s.
+MOTION = {
+    "initial_mode": "impedance",
+    "trajectory_velocity": [0.2, 0.0, -0.2],
+    "trajectory_start_s": 0.1,
+    "trajectory_duration_s": 1.5,
+}
+#: Residuals must stay below this fraction of the paper's thresholds after a fault: with the imperfections
+#: the collision-free residual peaks at ~0.15 of a threshold (joint 2: ~1.4 of 9 Nm), so a fault that
+#: winds the observer up, or a false re-seed transient, shows as a multiple of that.
+RESIDUAL_MARGIN = 0.5
+
+
+def _sim_params(**extra) -> dict:
+    return {"q0": list(Q0_EXP), **HARDWARE_LIKE, **extra}
+
+
+class DropRelay:
+    """Forwards lwr_sim's states (remapped to /raw_joint_states) to /joint_states, except exact windows."""
+
+    def __init__(self, node: Node, windows: list[tuple[int, int]]) -> None:
+        self.windows = windows  # (first stamp [ns], number of consecutive states)
+        self.dropped: list[int] = []
+        self.forwarded = 0
+        self.pub = node.create_publisher(JointState, "/joint_states", CONTROL_QOS)
+        node.create_subscription(JointState, "/raw_joint_states", self._on_state, CONTROL_QOS)
+
+    def _on_state(self, msg: JointState) -> None:
+        t = stamp_to_ns(msg.header.stamp)
+        if any(start <= t < start + n * MS for start, n in self.windows):
+            if t not in self.dropped:
+                self.dropped.append(t)
+            return
+        self.pub.publish(msg)
+        self.forwarded += 1
+
+
+def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: RobotModel) -> None:
+    """1, then 5, then 20 consecutive /joint_states lost while the arm moves.
+
+    Pass, for each burst: the controller does not fault and the suite runs on; no collision is
+    detected; the observer integrates across the 2 ms gap and re-seeds after the 6 and 21 ms ones (longer
+    than reseed_gap_s = 5 ms, lwr_sim's watchdog timeout: the arm may have been braked in them), and
+    its residual in the 0.1 s after the gap stays below RESIDUAL_MARGIN of the thresholds (no wind-up of
+    its integral); the rate limit holds across the gap (judged on the gap's Δt). lwr_sim's watchdog holds
+    the arm in the 5- and 20-state gaps (its 5 ms timeout) and releases it: two trips.
+    """
+    bursts = {1: 300 * MS, 5: 600 * MS, 20: 900 * MS}
+    probe = ReliabilityProbe(ros.node("probe"))
+    relay = DropRelay(ros.node("relay"), [(start, n) for n, start in bursts.items()])
+    # A lost state costs lockstep one command timeout of wall time: 10 ms keeps 20 of them (~0.2 s) well
+    # inside the controller's state timeout (raised to 2 s: a stall of a busy machine on top must not
+    # fault it either), which is not what this test is about.
+    sim = ros.add(
+        LwrSimNode(
+            context=ros.context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in _sim_params(command_timeout_s=0.01).items()],
+            cli_args=["--ros-args", "-r", "joint_states:=raw_joint_states"],
+        )
+    )
+    nodes = start_inprocess(
+        ros,
+        {"reaction_controller": {**MOTION, "state_timeout_s": 2.0}},
+        ["momentum_observer", "collision_monitor", "reaction_controller"],
+    )
+    observer = nodes["momentum_observer"]
+    ros.spin_until(lambda: probe.sim_time >= 1.1, 180.0, "1.1 s of simulated time")
+    stamps = sorted(probe.commands)
+    print(f"relay dropped {len(relay.dropped)} states; sim late {sim.late}, watchdog trips {sim.watchdog_trips}")
+    assert len(relay.dropped) == sum(bursts)
+    for n, start in bursts.items():
+        lost = [t for t in relay.dropped if start <= t < start + n * MS]
+        assert lost == [start + k * MS for k in range(n)], (n, lost)
+        before, after = start - MS, start + n * MS
+        assert before in probe.commands and after in probe.commands, f"no command around the {n}-state gap"
+        assert not any(before < s < after for s in stamps)  # nothing was answered in the gap
+        step = np.abs(probe.commands[after] - probe.commands[before])
+        ratio = probe.residual_ratio(PAPER_THRESHOLDS, after_ns=start, before_ns=after + 100 * MS)
+        print(f"{n:2d} lost: |Δτ| across the gap {step.max():.3f} Nm; residual ratio after it {ratio:.3f}")
+        assert ratio < RESIDUAL_MARGIN
+    assert sim.watchdog_trips == 2  # the 5- and the 20-state gaps
+    # Re-seeded after the 6 and 21 ms gaps (longer than the 5 ms in which the hardware's watchdog may have
+    # braked the arm: the torque of the gap is unknown), not after the 2 ms one.
+    assert observer.reseeds == 2
+    assert not probe.events and not any(probe.detected)
+    assert "FAULT" not in probe.controller_states
+    stats = check_commands(probe.commands, model)
+    print(f"dropped states: {stats}")
+
+
+def test_out_of_order_stamps(ros: RosHarness, model: RobotModel) -> None:
+    """lwr_sim's reorder fault: a state now and then is published after the next one (seeded, 3 %).
+
+    Pass: the observer and the controller each drop every late (older) state, counted as
+    stamp_not_increasing, as many as lwr_sim reordered; no collision is detected, the controller does
+    not fault, the residual stays below RESIDUAL_MARGIN of the thresholds; every command is safe.
+    """
+    params = {
+        "lwr_sim": _sim_params(fault_reorder_probability=0.03, command_timeout_s=0.01, min_subscribers=3),
+        "reaction_controller": MOTION,
+    }
+    nodes = start_inprocess(ros, params, SUITE)
+    probe = ReliabilityProbe(ros.node("probe"))
+    sim, observer, controller = nodes["lwr_sim"], nodes["momentum_observer"], nodes["reaction_controller"]
+    ros.spin_until(lambda: probe.sim_time >= 0.8, 180.0, "0.8 s of simulated time")
+    sim.set_parameters([Parameter("fault_reorder_probability", value=0.0)])
+
+    # The last late state is published with the next step, then taken by both nodes.
+    def taken() -> bool:
+        return sim._faults._held is None and all(
+            n.rejects["stamp_not_increasing"] >= sim._faults.counts["reordered"] for n in (observer, controller)
+        )
+
+    ros.spin_until(taken, 10.0, "the nodes to take the last late state")
+    reordered = sim._faults.counts["reordered"]
+    print(
+        f"reordered {reordered}; dropped as old: observer {observer.rejects['stamp_not_increasing']}, "
+        f"controller {controller.rejects['stamp_not_increasing']}"
+    )
+    assert reordered >= 10
+    assert observer.rejects["stamp_not_increasing"] == reordered
+    assert controller.rejects["stamp_not_increasing"] == reordered
+    assert not probe.events and "FAULT" not in probe.controller_states
+    assert probe.residual_ratio(PAPER_THRESHOLDS) < RESIDUAL_MARGIN
+    check_commands(probe.commands, model)
+
+
+@pytest.mark.parametrize("victim", ["momentum_observer", "collision_monitor"])
+def test_killed_node_faults_the_controller_and_a_restart_recovers(
+    ros: RosHarness, model: RobotModel, tmp_path: Path, victim: str
+) -> None:
+    """SIGKILL of the observer (heartbeat: residual progress) or of the monitor (DDS liveliness) mid-run.
+
+    Pass: the controller enters FAULT within its timeout (observer_timeout_s = 0.5 s; the monitor's
+    lease, 0.5 s requested) plus 0.25 s of scheduling slack (one supervision period is 20 ms; lockstep
+    steps take ~5 ms here); from then on no command is published; lwr_sim's watchdog holds the arm
+    (WATCHDOG_HOLD) and it comes to rest. After the node is restarted and the controller reset, commands
+    resume, the restarted node starts afresh (the observer re-seeds: its first residual is 0) and no
+    collision is detected (residual below RESIDUAL_MARGIN of the thresholds) for 0.3 s of motion.
+    """
+    params = {
+        "lwr_sim": _sim_params(command_timeout_s=0.02),
+        "reaction_controller": MOTION,
+    }
+    in_process = [n for n in SUITE if n != victim]
+    probe = ReliabilityProbe(ros.node("probe"))
+    process = NodeProcess(victim, ros_args_for({}), log_dir=tmp_path / "first")
+    try:
+        ros.spin_until(
+            lambda: probe.node.count_publishers("/collision/detected") >= 1 or victim != "collision_monitor",
+            30.0,
+            "the monitor",
+        )
+        if victim == "momentum_observer":
+            ros.spin_until(lambda: probe.node.count_publishers("/observer/external_torque") >= 1, 30.0, "the observer")
+        nodes = start_inprocess(ros, params, in_process)
+        sim, controller = nodes["lwr_sim"], nodes["reaction_controller"]
+        ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
+        process.proc.kill()
+        killed = time.monotonic()
+        process.wait(10.0)
+        ros.spin_until(lambda: any(s == "FAULT" for _, s in probe.controller_state_wall), 10.0, "FAULT")
+        fault_wall = next(t for t, s in probe.controller_state_wall if s == "FAULT")
+        delay = fault_wall - killed
+        print(f"{victim} killed: FAULT after {delay:.3f} s ({controller.controller.fault_reason})")
+        assert delay <= 0.5 + 0.5  # the 0.5 s timeout; supervision and a stall of a busy machine on top
+        fault_stamp = probe.states[-1].stamp_ns
+        # The watchdog holds the arm: 5 ms of simulated time without commands, then brakes.
+        ros.spin_until(lambda: sim.world.braked, 30.0, "lwr_sim's watchdog hold")
+        hold_from = probe.sim_time
+        ros.spin_until(lambda: probe.sim_time >= hold_from + 0.05, 30.0, "50 ms of hold")
+        assert sim.diagnostics_values()["state"] == "WATCHDOG_HOLD"
+        assert np.abs(probe.states[-1].velocity).max() < 0.05  # at rest (sensor noise is 2e-3 rad/s)
+        late_commands = [s for s in probe.commands if s > fault_stamp + 2 * MS]
+        assert late_commands == [], f"commands published in FAULT: {late_commands[:5]}"
+        # Restart, reset, and run on.
+        process = NodeProcess(victim, ros_args_for({}), log_dir=tmp_path / "restart")
+        restart_stamp = probe.states[-1].stamp_ns
+        if victim == "momentum_observer":
+            ros.spin_until(
+                lambda: any(s > restart_stamp for s in probe.residuals), 60.0, "residuals from the restarted observer"
+            )
+            first = min(s for s in probe.residuals if s > restart_stamp)
+            # Re-seeded: r starts from 0 (the seeding sample itself can precede the probe's match with the
+            # new publisher and never reach it), so the first residuals seen are a small fraction of the
+            # thresholds, not the momentum of a stale seed.
+            assert np.all(np.abs(probe.residuals[first]) <= 0.15 * PAPER_THRESHOLDS), probe.residuals[first]
+        else:
+            ros.spin_until(
+                lambda: probe.detected[-1:] == [False] and len(probe.detected) >= 2,
+                60.0,
+                "the restarted monitor's latched state",
+            )
+            ros.spin_for(0.5)
+        assert call_service(ros, "reaction_controller", "reset").success
+        reset_stamp = probe.states[-1].stamp_ns
+        ros.spin_until(lambda: probe.sim_time >= reset_stamp * 1e-9 + 0.3, 120.0, "0.3 s after the reset")
+        ratio = probe.residual_ratio(PAPER_THRESHOLDS, after_ns=reset_stamp)
+        print(f"after the restart: residual ratio {ratio:.3f}; controller {probe.controller_states[-3:]}")
+        # ~/reset: back to the initial mode (HOLD in between is latched depth 1: a late reader may miss it).
+        after_fault = probe.controller_states[probe.controller_states.index("FAULT") :]
+        assert after_fault[-1] == "IMPEDANCE" and "REACTION" not in after_fault, after_fault
+        assert not sim.world.braked
+        assert any(s > reset_stamp for s in probe.commands)
+        assert not probe.events and not any(probe.detected)
+        assert ratio < RESIDUAL_MARGIN
+        restart = min(s for s in probe.commands if s > fault_stamp)
+        check_commands(probe.commands, model, restarts=[restart])
+    finally:
+        process.stop(signal.SIGINT)
+
+
+def test_simulator_stall_of_200_ms(ros: RosHarness, model: RobotModel, tmp_path: Path) -> None:
+    """lwr_sim freezes for 200 ms of wall time at t = 0.5 s (its stall fault), in a process of its own.
+
+    Pass: the stall happened (one gap of ≥ 0.19 s between two states at the controller's side); the
+    controller does not fault (0.2 s < state_timeout_s); the observer does not re-seed (simulated time
+    did not jump) and its residual stays below RESIDUAL_MARGIN of the thresholds; no collision is
+    detected; no wind-up: the first command after the stall differs from the last one before it by no
+    more than the largest change between two commands in the 0.1 s before the stall, plus 0.1 Nm.
+    """
+    sim = NodeProcess(
+        "lwr_sim",
+        ros_args_for(_sim_params(fault_stall_at_s=0.5, fault_stall_ms=200.0, min_subscribers=3)),
+        log_dir=tmp_path,
+    )
+    try:
+        probe = ReliabilityProbe(ros.node("probe"))
+        nodes = start_inprocess(
+            ros, {"reaction_controller": MOTION}, ["momentum_observer", "collision_monitor", "reaction_controller"]
+        )
+        observer: MomentumObserverNode = nodes["momentum_observer"]
+        ros.spin_until(lambda: probe.sim_time >= 0.8, 180.0, "0.8 s of simulated time")
+        assert sim.alive(), sim.log()
+    finally:
+        sim.stop(signal.SIGINT)
+    # (State 0 is left out: lwr_sim re-publishes it while it waits for its readers.)
+    stamps = sorted(t for t in probe.state_wall if t > 0)
+    gaps = {t: probe.state_wall[t] - probe.state_wall[p] for p, t in itertools.pairwise(stamps)}
+    after = max(gaps, key=gaps.__getitem__)
+    others = sorted(g for t, g in gaps.items() if t != after)
+    print(f"stall: longest gap {gaps[after]:.3f} s before the state at {after * 1e-9:.3f} s; next {others[-1]:.3f} s")
+    # The injected stall is the longest gap (a stall of a busy CI machine may add a shorter one).
+    assert abs(after * 1e-9 - 0.5) <= 0.002 and gaps[after] >= 0.19
+    before = max(s for s in probe.commands if s < after)
+    jump = np.abs(probe.commands[after] - probe.commands[before]).max()
+    window = [s for s in sorted(probe.commands) if before - 100 * MS <= s <= before]
+    normal = max(np.abs(probe.commands[b] - probe.commands[a]).max() for a, b in itertools.pairwise(window))
+    print(f"command change across the stall {jump:.4f} Nm; largest in the 0.1 s before {normal:.4f} Nm")
+    assert jump <= normal + 0.1
+    assert observer.reseeds == 0
+    assert probe.residual_ratio(PAPER_THRESHOLDS, after_ns=after) < RESIDUAL_MARGIN
+    assert not probe.events and "FAULT" not in probe.controller_states
+    check_commands(probe.commands, model)

@@ -1,0 +1,71 @@
+"""`dcreact bench` runs from the installed command and writes every figure (a smoke run, no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+from helpers.ros import BIN
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    result = subprocess.run(
+        [str(BIN / "dcreact"), "bench", "--quick", "--out", str(out), "--work-dir", str(tmp_path / "work")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert "cores" in doc["machine"]
+    for strategy in ("projected", "unprojected", "projected_exact"):
+        entry = doc["control_law_us"][strategy]
+        assert all(_number(entry[k]) and entry[k] > 0 for k in ("median", "p99", "floor_us", "ratio"))
+        assert entry["ratio"] == entry["median"] / entry["floor_us"]
+        assert entry["p99"] >= entry["median"]
+    assert _number(doc["observer_us"]["median"])
+    assert _number(doc["lockstep_rtf"]) and doc["lockstep_rtf"] > 0
+    realtime = doc["realtime"]
+    assert realtime["rate_hz"] == 1000 and realtime["duration_s"] == 2.0
+    assert 0.0 <= realtime["late_fraction"] <= 1.0
+    assert realtime["steps"] > 100
+    assert realtime["latency_us"]["samples"] > 0 and _number(realtime["latency_us"]["median"])
+    assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
+    counts = doc["bag_counts"]
+    assert counts["states"] > 100 and counts["commands"] > 100
+    assert counts["states_published"] >= counts["states"] - 1 and counts["commands_published"] > 100
+    assert doc["bag_dropped"] == counts["missing_states"] + counts["missing_commands"]
+    assert doc["realtime_default_scheduling"]["steps"] > 100
+    assert _number(doc["lockstep_rtf_default_scheduling"])
+    by_executor = doc["lockstep_rtf_by_executor"]
+    assert set(by_executor) == {"waitset", "single", "events"}
+    assert _number(by_executor["waitset"]["rtf"]) and _number(by_executor["single"]["rtf"])
+    assert all(_number(e["rtf"]) or e["error"] for e in by_executor.values())
+    assert (
+        _number(doc["lockstep_trivial_controller_steps_per_s"]) and doc["lockstep_trivial_controller_steps_per_s"] > 10
+    )
+    assert set(doc["rss_growth_mb"]) == {
+        "lwr_sim",
+        "momentum_observer",
+        "collision_monitor",
+        "reaction_controller",
+        "bag_recorder",
+    }
+    assert all(_number(v) for v in doc["rss_growth_mb"].values())
+    # The runs it measured left their bags and logs where asked.
+    assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()
+
+
+def test_bench_refuses_bad_lengths(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [str(BIN / "dcreact"), "bench", "--realtime-s", "0"], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2
+    assert "--realtime-s must be positive" in result.stderr

@@ -1,0 +1,224 @@
+"""`dcreact run`: the paper's scenarios through the whole suite, shortened, with their metrics checked.
+
+Each test runs some of a scenario's runs (every node a subprocess from its installed executable,
+each run in a ROS domain of its own), then reads the metrics.json the runner wrote. The full
+runs (all variants, full durations) are `make demo` and the reports of the README.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers.ros import BIN
+
+from dcreact_ros.scenarios.report import run_and_report
+from dcreact_ros.scenarios.runner import RunError, RunOptions, plan_runs
+
+
+def _run(name: str, out: Path, labels: list[str] | None = None, **options: object) -> dict[str, dict]:
+    planned = plan_runs(name, out, RunOptions(**options))
+    if labels is not None:
+        planned = [run for run in planned if run.label in labels]
+        assert [run.label for run in planned] == labels
+    run_and_report(planned, out, progress=lambda line: None)
+    document = json.loads((out / "metrics.json").read_text())
+    assert document["scenario"] == name
+    assert (out / "report.md").is_file()
+    for figure in ("acceleration.png", "position.png"):
+        assert (out / figure).stat().st_size > 10_000
+    for run in planned:
+        assert (run.bag_dir / "metadata.yaml").is_file()
+    return {row["extra"]["label"]: row for row in document["runs"]}
+
+
+def test_sim_sec4_shortened(tmp_path: Path) -> None:
+    runs = _run("sim_sec4", tmp_path, duration_s=1.0)
+    projected, unprojected, exact = runs["projected"], runs["unprojected"], runs["projected_exact"]
+    for row in runs.values():
+        assert row["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
+        assert row["detection_time_s"] is None
+        assert row["travel_m"] >= 0.15
+        assert row["late_cycles"] == 0
+        assert row["max_contact_force_N"] is None
+    # unprojected's a_des0 is calibrated so that its initial acceleration matches projected's at 30 m/s².
+    assert projected["a_des0"] == 30.0
+    assert unprojected["a_des0"] < 30.0
+    assert unprojected["peak_accel_mps2"] == pytest.approx(projected["peak_accel_mps2"], rel=0.02)
+    assert max(exact["off_axis_max_m"]) < 1e-3
+    assert max(unprojected["off_axis_max_m"]) > 10 * max(exact["off_axis_max_m"])
+
+
+def test_exp1_shortened(tmp_path: Path) -> None:
+    runs = _run("exp1", tmp_path, ["projected", "unprojected"], duration_s=1.2)
+    projected, unprojected = runs["projected"], runs["unprojected"]
+    assert projected["a_des0"] == 30.0 and unprojected["a_des0"] == 25.8
+    for row in runs.values():
+        assert row["trigger_time_s"] >= 0.1  # the manual trigger, sent on /reaction/trigger at t = 0.1 s
+        assert row["travel_m"] >= 0.15
+        assert row["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
+    # On the ideal model the projection couples less into x and y (Exp. 1's claim).
+    assert all(p < u for p, u in zip(projected["off_axis_max_m"], unprojected["off_axis_max_m"], strict=True))
+
+
+def test_exp2_shortened(tmp_path: Path) -> None:
+    runs = _run("exp2", tmp_path, ["reflex_k4", "projected"], duration_s=1.6)
+    for row in runs.values():
+        assert row["detection_time_s"] is not None  # the observer and the monitor saw the box
+        assert row["max_contact_force_N"] is not None
+        assert row["extra"]["detection_delay_s"] is not None and row["extra"]["detection_delay_s"] < 0.2
+    projected = runs["projected"]
+    assert projected["strategy"] == "projected" and projected["a_des0"] == 5.0
+    assert projected["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
+    assert projected["travel_m"] > 0.1  # away from the box, upwards
+    assert projected["max_contact_force_N"] < 140.0  # ISO/TS 15066 quasi-static limit for hand/chest
+    assert runs["reflex_k4"]["strategy"] == "reflex"
+    # The reflex has no direction of its own; it is measured along the scenario's (+z, away from the box)
+    # and moves away too, before it has to be stopped.
+    assert runs["reflex_k4"]["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
+    assert runs["reflex_k4"]["travel_m"] > 0.002 and runs["reflex_k4"]["extra"]["max_speed_mps"] > 0.05
+    # On our light-wristed link-side model the reflex (eq. 10, K = 4) is unstable: the controller's speed
+    # guard ends it, or lwr_sim's joint-speed monitoring stops the arm (the paper's operator pressed the
+    # emergency stop); projected trips neither.
+    reflex = runs["reflex_k4"]["extra"]
+    stops = [float(t) for t in (reflex["speed_guard_stop_s"], reflex["safety_stop_s"]) if t is not None]
+    assert stops, reflex
+    assert min(stops) > runs["reflex_k4"]["trigger_time_s"]
+    assert runs["projected"]["extra"]["safety_stop_s"] is None
+    assert runs["projected"]["extra"]["speed_guard_stop_s"] is None
+    report = (tmp_path / "report.md").read_text()
+    assert "`reflex_k4`: detection" in report and "unstable: the speed guard ended it" in report
+    assert "`projected`: detection" in report and "stable: at rest" in report
+
+
+def test_exp3_shortened(tmp_path: Path) -> None:
+    runs = _run("exp3", tmp_path, ["projected", "projected_exact_imperfect"], duration_s=1.6)
+    for row in runs.values():
+        assert row["detection_time_s"] is not None
+        assert row["trigger_time_s"] >= row["detection_time_s"]
+        assert row["travel_m"] > 0.1
+    # Moving at the switch, with model error, friction and noise: our extension stops the off-axis drift too.
+    assert max(runs["projected_exact_imperfect"]["off_axis_max_m"]) < 1e-3
+
+
+def test_hold_has_no_false_detection(tmp_path: Path) -> None:
+    runs = _run("hold", tmp_path, duration_s=2.0)
+    row = runs["hold"]
+    assert row["detection_time_s"] is None  # 2 s of noisy hold (hardware-like noise on): no alarm
+    assert row["trigger_time_s"] is None
+    assert row["extra"]["max_residual_ratio"] < 1.0
+    assert row["cycles"] >= 2000
+
+
+@pytest.mark.parametrize(
+    ("q0", "direction", "frame"),
+    [
+        ([0.3, 0.6, -0.4, -1.4, 0.5, 0.9, -0.5], [0.0, 1.0, 0.0], "lwr_link_0"),
+        ([-0.8, 1.1, 0.3, -0.9, -0.4, -0.7, 0.8], [0.6, 0.0, -0.8], "lwr_flange"),
+    ],
+)
+def test_projected_exact_from_a_configuration_of_our_own(
+    tmp_path: Path, q0: list[float], direction: list[float], frame: str
+) -> None:
+    runs = _run(
+        "sim_sec4",
+        tmp_path,
+        strategies=["projected_exact"],
+        q0=q0,
+        direction=direction,
+        frame=frame,
+        a_des0=10.0,
+        duration_s=1.2,
+    )
+    row = runs["projected_exact"]
+    assert row["travel_m"] >= 0.15
+    assert max(row["off_axis_max_m"]) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "nowhere"], "invalid choice"),
+        (["run", "sim_sec4", "--q0", "0,0,0"], "--q0 needs 7"),
+        (["run", "sim_sec4", "--q0", "0,0,0,0,0,0,9"], "outside the joint limits"),
+        (["run", "sim_sec4", "--direction", "0,0,0"], "not all zero"),
+        (["run", "sim_sec4", "--direction", "1,0,0", "--frame", "tool0"], "not a frame"),
+        (["run", "sim_sec4", "--a-des0", "-3"], "--a-des0 must be positive"),
+        (["run", "sim_sec4", "--duration", "0"], "--duration must be positive"),
+        (["run", "sim_sec4", "--strategy", "fly"], "invalid choice"),
+        (["run", "exp1", "--seed", "-1"], "--seed must be in 0.."),
+    ],
+)
+def test_bad_options_fail_before_anything_starts(tmp_path: Path, args: list[str], message: str) -> None:
+    out = subprocess.run(
+        [str(BIN / "dcreact"), *args, "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert message in out.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_seed_reaches_the_imperfect_runs_only(tmp_path: Path) -> None:
+    planned = {run.label: run for run in plan_runs("exp1", tmp_path, RunOptions(seed=123))}
+    assert planned["projected_imperfect"].params["lwr_sim"]["seed"] == 123
+    assert planned["unprojected_imperfect"].params["lwr_sim"]["seed"] == 123
+    assert planned["projected"].params["lwr_sim"]["seed"] == 0  # the ideal runs keep the shipped default
+    default = {run.label: run for run in plan_runs("exp1", tmp_path)}
+    assert default["projected_imperfect"].params["lwr_sim"]["seed"] == 7
+
+
+def test_planning_errors_are_run_errors(tmp_path: Path) -> None:
+    with pytest.raises(RunError, match="unknown scenario"):
+        plan_runs("nowhere", tmp_path)
+    planned = plan_runs("sim_sec4", tmp_path)
+    gains = [run.a_des0 for run in planned]
+    assert gains[0] == 30.0 and np.isclose(gains[1], gains[2])
+
+
+@pytest.mark.parametrize(
+    ("extra", "metrics", "verdict"),
+    [
+        ({"speed_guard_stop_s": "0.570"}, {"trigger_time_s": 0.526}, "unstable: the speed guard ended it 44 ms"),
+        ({"safety_stop_s": "0.6"}, {}, "unstable: lwr_sim's joint-speed monitoring stopped the arm at t = 0.600 s"),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 1.0},
+            {"travel_m": 0.81, "off_axis_max_m": [0.5, 0.1], "rotation_max_rad": 1.8},
+            "unstable: ran away (810.0 mm along, 500.0 mm across, 1.80 rad)",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 1.0},
+            {"travel_m": 0.1, "off_axis_max_m": [0.45, 0.1]},
+            "unstable: ran away",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": None},
+            {"travel_m": 0.2, "off_axis_max_m": [0.01, 0.0]},
+            "still",
+        ),
+        (
+            {"retreat_distance_m": 0.2, "time_to_rest_s": 0.75},
+            {"travel_m": 0.2, "off_axis_max_m": [0.01, 0.0]},
+            "stable",
+        ),
+    ],
+)
+def test_stability_verdict(extra: dict, metrics: dict, verdict: str) -> None:
+    from dcreact_ros.scenarios.report import stability_verdict
+
+    assert stability_verdict({"extra": extra, "metrics": metrics}).startswith(verdict)
+
+
+def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) -> None:
+    # lwr_sim stalls for 3 s at t = 0.3 s: the controller sees no state for longer than its 0.5 s timeout.
+    planned = [run for run in plan_runs("sim_sec4", tmp_path, RunOptions(duration_s=1.0)) if run.label == "projected"]
+    planned[0].params["lwr_sim"].update({"fault_stall_at_s": 0.3, "fault_stall_ms": 3000.0})
+    document = run_and_report(planned, tmp_path, progress=lambda line: None)
+    extra = document["runs"][0]["extra"]
+    # Dated by the bag: the last state before the FAULT, one 1 ms step of the stall's start at most.
+    assert extra["controller_fault_s"] == pytest.approx(0.3, abs=0.0015)
+    assert "FAULT" in extra["controller_states"]
+    report = (tmp_path / "report.md").read_text()
+    assert "`projected`: the controller went to FAULT at about t = " in report

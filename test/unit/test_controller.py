@@ -1,0 +1,233 @@
+"""The ROS-free switching controller: transitions, faults, reset, reaction parameters and limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers.model import Q0_SIM
+from numpy.testing import assert_allclose
+
+from dcreact_ros.core.controller import (
+    ControllerConfig,
+    ControllerState,
+    ReactionConfig,
+    SwitchingController,
+    estimate_wrench,
+    resolve_direction,
+)
+from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.reaction import reaction_torque
+
+ZERO = np.zeros(7)
+
+
+def _controller(model: RobotModel, **reaction: object) -> SwitchingController:
+    return SwitchingController(model, ControllerConfig(reaction=ReactionConfig(**reaction)))
+
+
+def test_hold_then_reaction_then_post_reaction_then_reset(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected", reaction_timeout_s=0.005)
+    assert_allclose(ctl.update(0.0, Q0_SIM, ZERO), ZERO, atol=1e-12)  # at rest at the hold point: no torque
+    assert ctl.state is ControllerState.HOLD
+    assert ctl.request_reaction(np.array([1.0, 0, 0]))
+    assert not ctl.request_reaction(np.array([0, 1.0, 0]))  # one pending reaction at a time
+    ctl.update(0.001, Q0_SIM, ZERO)
+    assert ctl.state is ControllerState.REACTION
+    assert not ctl.request_reaction(np.array([0, 1.0, 0]))  # no new reaction during one
+    for k in range(2, 10):
+        ctl.update(k * 1e-3, Q0_SIM, ZERO)
+    assert ctl.state is ControllerState.POST_REACTION  # the timeout ended it
+    ctl.reset(0.01)
+    ctl.update(0.011, Q0_SIM + 0.01, ZERO)
+    assert ctl.state is ControllerState.HOLD
+    assert_allclose(ctl.update(0.012, Q0_SIM + 0.01, ZERO), ZERO, atol=1e-12)  # holds where it was reset
+    assert [s for _, s in ctl.transitions] == [
+        ControllerState.HOLD,
+        ControllerState.REACTION,
+        ControllerState.POST_REACTION,
+        ControllerState.HOLD,
+    ]
+
+
+def test_first_reaction_command_equals_the_library_call(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected", a_des0=30.0)
+    dq = np.full(7, 1e-3)
+    ctl.update(0.0, Q0_SIM, dq)
+    direction = np.array([0.2, -0.5, 0.8])
+    ctl.request_reaction(direction)
+    tau = ctl.update(0.001, Q0_SIM, dq)
+    assert_allclose(tau, reaction_torque(model, Q0_SIM, dq, direction, 30.0, "projected"), rtol=0, atol=1e-9)
+
+
+def test_fault_outputs_nothing_until_reset(model: RobotModel) -> None:
+    ctl = _controller(model)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.fault("joint states stale", 0.5)
+    assert ctl.state is ControllerState.FAULT and ctl.fault_reason == "joint states stale"
+    assert ctl.update(0.6, Q0_SIM, ZERO) is None
+    assert not ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.reset(0.7)
+    assert ctl.update(0.8, Q0_SIM, ZERO) is not None
+    assert ctl.state is ControllerState.HOLD
+
+
+def test_new_reaction_parameters_apply_to_the_next_reaction(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected", reaction_timeout_s=0.002)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.update(0.001, Q0_SIM, ZERO)
+    ctl.set_reaction_config(ReactionConfig(strategy="unprojected", a_des0=10.0))
+    assert ctl.session.strategy == "projected"  # the running reaction keeps its own
+    ctl.reset(0.01)
+    ctl.update(0.011, Q0_SIM, ZERO)
+    ctl.request_reaction(np.array([1.0, 0, 0]))
+    tau = ctl.update(0.012, Q0_SIM, ZERO)
+    assert ctl.session.strategy == "unprojected"
+    assert_allclose(tau, reaction_torque(model, Q0_SIM, ZERO, np.array([1.0, 0, 0]), 10.0, "unprojected"), atol=1e-9)
+
+
+def test_automatic_direction_is_away_from_the_contact_force(model: RobotModel) -> None:
+    terms = model.compute(Q0_SIM, ZERO)
+    force = np.array([-30.0, 10.0, 5.0])  # what the obstacle exerts on the flange
+    residual = terms.J[:3].T @ force
+    # The damped pseudo-inverse (λ² = 1e-4 against σ²_min(J) ≈ 0.02) is biased by well under 1 %.
+    assert_allclose(estimate_wrench(terms.J, residual)[:3], force, rtol=1e-2)
+    ctl = _controller(model, strategy="projected")
+    ctl.update(0.0, Q0_SIM, ZERO, residual)
+    ctl.request_reaction(cause="collision")
+    ctl.update(0.001, Q0_SIM, ZERO, residual)
+    assert ctl.session.direction_source == "contact_force"
+    assert_allclose(ctl.session.direction, force / np.linalg.norm(force), atol=5e-3)  # same < 1 % bias
+
+
+def test_no_direction_and_no_residual_stops(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected")
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    ctl.update(0.001, Q0_SIM, ZERO)
+    assert ctl.session.strategy == "stop" and ctl.session.direction_source == "none_stop"
+
+
+def test_reflex_uses_the_latest_residual(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="reflex", k_reflex=4.0)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    r = np.array([1.0, 2.0, -1.0, 0.5, 0.1, -0.1, 0.05])
+    assert_allclose(ctl.update(0.001, Q0_SIM, ZERO, r), 4.0 * r)
+    assert_allclose(ctl.update(0.002, Q0_SIM, ZERO, 2 * r), 8.0 * r)
+
+
+def test_torque_fraction_scales_a_des0(model: RobotModel) -> None:
+    config = ControllerConfig(reaction=ReactionConfig(strategy="projected", torque_fraction=0.5), rate_limit=np.inf)
+    ctl = SwitchingController(model, config)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction(np.array([1.0, 0, 0]))
+    tau = ctl.update(0.001, Q0_SIM, ZERO)
+    assert np.max(np.abs(tau) / model.effort_limit) == pytest.approx(0.5, rel=1e-9)
+    assert ctl.session.a_des0 != 30.0
+    # With the default rate limit the same jump is spread over more than one cycle.
+    limited = _controller(model, strategy="projected", torque_fraction=0.5)
+    limited.update(0.0, Q0_SIM, ZERO)
+    limited.request_reaction(np.array([1.0, 0, 0]))
+    first = limited.update(0.001, Q0_SIM, ZERO)
+    assert np.abs(first).max() <= limited.config.rate_limit * 1e-3 + 1e-9
+    assert limited.limiter.rate_limited_count == 1
+
+
+def test_commands_are_always_finite_and_within_limits(model: RobotModel) -> None:
+    rng = np.random.default_rng(4)
+    for strategy in ("projected", "unprojected", "projected_exact", "reflex", "stop"):
+        ctl = _controller(model, strategy=strategy, a_des0=500.0, k_reflex=50.0)
+        ctl.update(0.0, Q0_SIM, ZERO)
+        ctl.request_reaction(rng.normal(size=3))
+        for k in range(1, 50):
+            q = Q0_SIM + rng.normal(scale=0.3, size=7)
+            tau = ctl.update(k * 1e-3, q, rng.normal(scale=2.0, size=7), rng.normal(scale=50.0, size=7))
+            assert np.isfinite(tau).all()
+            assert np.all(np.abs(tau) <= model.effort_limit + 1e-9)
+
+
+def test_invalid_state_raises_and_keeps_the_state(model: RobotModel) -> None:
+    ctl = _controller(model)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    with pytest.raises(ValueError):
+        ctl.update(0.001, np.full(7, np.nan), ZERO)
+    assert ctl.state is ControllerState.HOLD
+
+
+def test_post_reaction_zero_gravity(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected", reaction_timeout_s=0.002, post_reaction="zero_gravity")
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction(np.array([1.0, 0, 0]))
+    for k in range(1, 5):
+        tau = ctl.update(k * 1e-3, Q0_SIM + 0.01, ZERO)
+    assert ctl.state is ControllerState.POST_REACTION
+    assert_allclose(tau, ZERO)
+
+
+def test_resolve_direction_in_the_flange_frame(model: RobotModel) -> None:
+    rotation, _ = model.frame_pose(Q0_SIM)
+    direction, basis = resolve_direction(model, Q0_SIM, np.array([2.0, 0, 0]), "lwr_flange")
+    assert_allclose(direction, rotation[:, 0], atol=1e-12)
+    assert_allclose(basis, rotation.T, atol=1e-12)  # flange x with the flange's y and z
+    direction, basis = resolve_direction(model, Q0_SIM, np.array([0, 0, 1.0]), "lwr_link_0")
+    assert_allclose(direction, [0, 0, 1.0])
+    with pytest.raises(ValueError, match="unknown frame"):
+        resolve_direction(model, Q0_SIM, np.array([0, 0, 1.0]), "nowhere")
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"strategy": "bogus"},
+        {"post_reaction": "fly"},
+        {"torque_fraction": 1.5},
+        {"a_des0": 0.0},
+        {"a_des0": float("nan")},
+        {"reaction_timeout_s": -1.0},
+    ],
+)
+def test_bad_reaction_config(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        ReactionConfig(**kwargs)
+
+
+def test_speed_guard_ends_a_reaction_that_overspeeds_a_joint(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="reflex", k_reflex=4.0)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    ctl.update(0.001, Q0_SIM, ZERO, np.ones(7))
+    assert ctl.state is ControllerState.REACTION
+    fast = np.zeros(7)
+    fast[6] = 1.2 * model.velocity_limit[6]  # the light wrist spun past its limit (and the 1.1 guard)
+    tau = ctl.update(0.002, Q0_SIM, fast, np.ones(7))
+    assert ctl.state is ControllerState.POST_REACTION
+    assert ctl.session.end_reason == "speed_guard" and ctl.speed_guard_stops == 1
+    assert tau[6] * fast[6] < 0  # the post-reaction hold brakes it
+    calm = _controller(model, strategy="reflex", k_reflex=4.0)
+    calm.update(0.0, Q0_SIM, ZERO)
+    calm.request_reaction()
+    calm.update(0.001, Q0_SIM, ZERO, np.ones(7))
+    calm.update(0.002, Q0_SIM, 0.9 * model.velocity_limit, np.ones(7))
+    assert calm.state is ControllerState.REACTION  # within the limits: no guard
+
+
+def test_reset_keeps_the_command_continuous(model: RobotModel) -> None:
+    config = ControllerConfig(reaction=ReactionConfig(strategy="reflex", k_reflex=10.0), rate_limit=1000.0)
+    ctl = SwitchingController(model, config)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    ctl.request_reaction()
+    r = np.full(7, 3.0)
+    for k in range(1, 40):
+        last = ctl.update(k * 1e-3, Q0_SIM, ZERO, r)
+    assert np.abs(last).max() > 25.0  # the reflex ramped up to 30 Nm (1 Nm per ms)
+    ctl.reset(0.040)
+    first = ctl.update(0.041, Q0_SIM, ZERO, r)
+    # The new hold wants ~0 Nm, but the command leaves the last one (at t = 39 ms) at most
+    # 1000 Nm/s × 2 ms = 2 Nm away.
+    assert np.abs(first - last).max() <= 2.0 + 1e-9
+    assert np.abs(first).max() > 25.0
+    # From FAULT nothing was being commanded: the limiter starts from zero torque.
+    ctl.fault("test", 0.05)
+    ctl.reset(0.06)
+    assert np.abs(ctl.update(0.061, Q0_SIM, ZERO, r)).max() <= 1e-9

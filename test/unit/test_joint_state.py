@@ -1,0 +1,109 @@
+"""The fast JointState CDR codec agrees with rclpy's serialization, and the raw reader with the object reader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from dcreact_ros.joint_state import CdrError, JointStateCodec, decode_joint_state
+from dcreact_ros.ros.io import JointStateReader
+
+NAMES = [f"lwr_joint_{i}" for i in range(1, 8)]
+
+
+def _message(names, position, velocity, effort, stamp_ns=1_234_567_890_123, frame_id="") -> JointState:
+    msg = JointState(name=list(names), position=list(position), velocity=list(velocity), effort=list(effort))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.header.frame_id = frame_id
+    return msg
+
+
+@pytest.mark.parametrize("frame_id", ["", "x", "lwr_link_0", "abcd"])
+@pytest.mark.parametrize(("n_pos", "n_vel", "n_eff"), [(7, 7, 7), (0, 0, 7), (7, 0, 0), (3, 5, 1)])
+def test_encode_is_read_back_by_rclpy(frame_id: str, n_pos: int, n_vel: int, n_eff: int) -> None:
+    rng = np.random.default_rng(n_pos * 100 + n_vel * 10 + n_eff)
+    codec = JointStateCodec(NAMES, frame_id)
+    arrays = [rng.normal(size=k) for k in (n_pos, n_vel, n_eff)]
+    data = codec.encode(98_765_432_101, *[a if a.size else None for a in arrays])
+    msg = deserialize_message(data, JointState)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (98, 765_432_101)
+    assert msg.header.frame_id == frame_id and list(msg.name) == NAMES
+    for field, expected in zip(("position", "velocity", "effort"), arrays, strict=True):
+        assert_array_equal(np.array(getattr(msg, field)), expected)
+
+
+@pytest.mark.parametrize("frame_id", ["", "frame", "ab"])
+def test_decode_reads_rclpy_serialization(frame_id: str) -> None:
+    rng = np.random.default_rng(3)
+    names = ["a", "bb", "ccc", "dddd", "e" * 9]
+    arrays = [rng.normal(size=5), rng.normal(size=2), rng.normal(size=0)]
+    data = serialize_message(_message(names, *arrays, stamp_ns=7_000_000_001, frame_id=frame_id))
+    decoded = decode_joint_state(data)
+    assert decoded.stamp_ns == 7_000_000_001 and decoded.names == tuple(names)
+    for got, expected in zip((decoded.position, decoded.velocity, decoded.effort), arrays, strict=True):
+        assert_array_equal(got, expected)
+    # A known name block is recognised and gives the same result.
+    again = decode_joint_state(data, (decoded.name_block, decoded.names))
+    assert again.names == decoded.names
+    assert_array_equal(again.velocity, decoded.velocity)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"",
+        b"\x00\x01\x00\x00",
+        b"\x01\x00\x00\x00" + b"\x00" * 40,  # big-endian encapsulation: refused
+        b"\x00\x01\x00\x00" + b"\x00" * 8 + b"\xff\xff\xff\x7f" + b"\x00" * 30,  # absurd frame_id length
+    ],
+)
+def test_malformed_bytes_are_refused(data: bytes) -> None:
+    with pytest.raises(CdrError):
+        decode_joint_state(data)
+
+
+def test_truncated_messages_are_refused() -> None:
+    data = JointStateCodec(NAMES).encode(1, np.ones(7), np.ones(7), np.ones(7))
+    for cut in range(4, len(data) - 1, 7):
+        with pytest.raises(CdrError):
+            decode_joint_state(data[:cut])
+
+
+def _cases() -> list[JointState]:
+    good = np.linspace(-0.5, 0.5, 7)
+    permuted = [NAMES[i] for i in (3, 0, 6, 1, 5, 2, 4)]
+    return [
+        _message(NAMES, good, good, good),
+        _message(permuted, good, good, good),
+        _message([*NAMES, "gripper"], np.r_[good, 1.0], np.r_[good, 0.0], np.r_[good, 0.0]),
+        _message(NAMES, np.r_[good[:6], np.nan], good, good),
+        _message(NAMES, good, np.r_[good[:6], np.inf], good),
+        _message(NAMES, good[:6], good, good),
+        _message(NAMES[:6], good[:6], good[:6], good[:6]),
+        _message([*NAMES[:6], "elbow"], good, good, good),
+        _message([*NAMES[:6], NAMES[0]], good, good, good),
+    ]
+
+
+def test_raw_reader_agrees_with_the_object_reader() -> None:
+    for msg in _cases():
+        a, b = JointStateReader(NAMES), JointStateReader(NAMES)
+        from_object = a.read(msg)
+        from_raw = b.read_raw(serialize_message(msg))
+        assert (from_object is None) == (from_raw is None)
+        if from_object is None:
+            assert a.last_reason == b.last_reason
+            continue
+        stamp, fields = from_raw
+        assert stamp == 1_234_567_890_123
+        for key in from_object:
+            assert_array_equal(fields[key], from_object[key])
+
+
+def test_raw_reader_counts_malformed_bytes() -> None:
+    reader = JointStateReader(NAMES)
+    assert reader.read_raw(b"\x00\x01\x00\x00garbage") is None
+    assert reader.rejects["malformed"] == 1
