@@ -84,7 +84,7 @@ def control_law_costs(model: RobotModel | None = None, count: int = 5000) -> dic
         config = ControllerConfig(reaction=ReactionConfig(strategy=strategy, reaction_timeout_s=1e9), rate_limit=np.inf)
         controller = SwitchingController(model, config)
         controller.update(0.0, q[0], dq[0])
-        controller.request_reaction(directions[0])
+        controller.request_reaction(direction=directions[0])
         controller.update(1e-3, q[0], dq[0])
         law = time_calls(lambda i, c=controller: c.update(2e-3 + i * 1e-3, q[i], dq[i]), count)
         floor_call = _floor(model, strategy)

@@ -320,6 +320,36 @@ def defaults_yaml(schemas: Iterable[Schema]) -> str:
     return header + "".join("\n" + schema.yaml_block() for schema in schemas)
 
 
+def built_config_check(
+    node_name: str, build: Callable[[Mapping[str, Any]], Any], with_model: Callable[[Any, Any], None] | None = None
+) -> CrossCheck:
+    """The usual cross-field rule: build the core's configuration from the values, so that the core's own
+    checks name what is wrong, and with the model run ``with_model(model, config)`` too."""
+
+    def check(values: Mapping[str, Any], model: Any) -> None:
+        try:
+            config = build(values)
+            if model is not None and with_model is not None:
+                with_model(model, config)
+        except ValueError as exc:
+            raise ParameterError(f"{node_name} parameters: {exc}") from exc
+
+    return check
+
+
+def diagnostics_rate_param(default: float) -> Param:
+    """The read-only ``diagnostics_rate_hz`` of every node with a status on /diagnostics."""
+    return Param(
+        "diagnostics_rate_hz",
+        default,
+        "rate of the /diagnostics status (wall time)",
+        unit="Hz",
+        min=0.1,
+        max=100.0,
+        read_only=True,
+    )
+
+
 def realtime_priority_param() -> Param:
     """The ``realtime_priority`` parameter of the nodes of the 1 kHz loop (lwr_sim, reaction_controller)."""
     return Param(

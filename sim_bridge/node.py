@@ -36,7 +36,7 @@ from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, ns_to_stamp
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, ns_to_stamp
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 from sim_bridge.faults import FaultInjector
@@ -237,7 +237,7 @@ class LwrSimNode(Node):
         return response
 
     def _log(self, level: str, text: str) -> None:
-        getattr(self.get_logger(), level)(text)
+        log_at(self.get_logger(), level, text)
 
     # ------------------------------------------------------------------ outputs
     def _publish(self, outputs: list[Output]) -> None:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dcreact_ros.schema import Param, ParameterError, Schema, realtime_priority_param
+from dcreact_ros.schema import Param, ParameterError, Schema, diagnostics_rate_param, realtime_priority_param
 from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
 from sim_bridge.faults import CORRUPT_KINDS, FaultConfig
 from sim_bridge.stepper import StepperConfig
@@ -269,15 +269,7 @@ SCHEMA = Schema(
             max=1.0e6,
         ),
         realtime_priority_param(),
-        Param(
-            "diagnostics_rate_hz",
-            1.0,
-            "rate of the /diagnostics status (wall time)",
-            unit="Hz",
-            min=0.1,
-            max=100.0,
-            read_only=True,
-        ),
+        diagnostics_rate_param(1.0),
     ],
     _check,
     title="PyBullet fake of the KUKA LWR IV+ in FRI joint-torque mode.",

@@ -178,8 +178,9 @@ class LatencyRecord:
         counts = np.histogram(np.minimum(samples, 1e300), bins=np.concatenate(([0.0], edges[:-1], [1e301])))[0]
         return {
             "samples": int(self.count),
-            "median_us": float(np.median(samples)),
-            "p99_us": float(np.percentile(samples, 99)),
+            # Order statistics, not interpolations: a NEVER (inf) sample must not turn them into NaN.
+            "median_us": float(np.percentile(samples, 50, method="nearest")),
+            "p99_us": float(np.percentile(samples, 99, method="nearest")),
             "over_period_fraction": float(np.mean(samples > period_s * 1e6)),
             "never_fraction": float(np.mean(np.isinf(samples))),
             "histogram_us": {
@@ -266,8 +267,8 @@ class Stepper:
 
     # ------------------------------------------------------------------ what the node calls
     def first_output(self) -> Output:
-        """State 0, to publish once the node is up."""
-        return self._publish(self.world.state, stepped=True)
+        """State 0, to publish once the node is up (not faulted: it is the one every reader must get)."""
+        return self._publish(self.world.state, stepped=False)
 
     def on_command(self, stamp_ns: int, tau: np.ndarray, readers: int) -> tuple[list[Output], str | None]:
         """A valid command arrived (``readers``: matched readers of /joint_states).

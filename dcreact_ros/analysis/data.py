@@ -1,7 +1,8 @@
 """Loading a recorded run (a rosbag2 MCAP bag) into numpy arrays, without ROS.
 
-Messages are read with :func:`dcreact_ros.bag.iter_messages` and decoded with the
-rosbags Jazzy typestore (pure Python), so the analysis runs on any machine with
+Messages are read with :func:`dcreact_ros.bag.iter_messages`; the JointState streams are
+decoded and validated by the suite's own reader (:mod:`dcreact_ros.joint_state`), the other
+types with the rosbags Jazzy typestore (pure Python), so the analysis runs on any machine with
 numpy; rclpy is never imported.
 
 Times
@@ -39,6 +40,7 @@ import numpy as np
 from dcreact_ros.bag.reader import bag_info, iter_messages
 from dcreact_ros.bag.writer import BagError
 from dcreact_ros.core.detection import PAPER_THRESHOLDS
+from dcreact_ros.joint_state import JointStateReader, header_stamp_ns
 
 __all__ = [
     "ANALYSIS_TOPICS",
@@ -303,54 +305,39 @@ def _stamp_ns(header: Any) -> int:
 
 
 class _JointArrays:
-    """Collects JointState fields in a fixed joint order, skipping malformed messages."""
+    """Collects one JointState topic in the robot's joint order: the suite's reader and validation
+    (:class:`dcreact_ros.joint_state.JointStateReader`) on the recorded CDR bytes."""
 
-    def __init__(self, topic: str, joint_names: tuple[str, ...], fields: tuple[str, ...], rejects: Counter) -> None:
+    def __init__(
+        self,
+        topic: str,
+        joint_names: tuple[str, ...],
+        fields: tuple[str, ...],
+        rejects: Counter,
+        optional: tuple[str, ...] = (),
+    ) -> None:
         self.topic = topic
-        self.joint_names = joint_names
-        self.fields = fields
+        self.fields = (*fields, *optional)
         self.rejects = rejects
+        self.reader = JointStateReader(joint_names, required=fields, optional=optional)
         self.stamps: list[int] = []
-        self.values: dict[str, list[np.ndarray]] = {f: [] for f in fields}
-        self._names: tuple[str, ...] | None = None
-        self._order: np.ndarray | None = None
+        self.values: dict[str, list[np.ndarray]] = {f: [] for f in self.fields}
+        self._n = len(joint_names)
 
-    def _reorder(self, names: tuple[str, ...]) -> np.ndarray | None:
-        if names != self._names:
-            self._names = names
-            position = {name: i for i, name in enumerate(names)}
-            if len(position) != len(names) or any(j not in position for j in self.joint_names):
-                self._order = None
-            else:
-                self._order = np.array([position[j] for j in self.joint_names], dtype=np.intp)
-        return self._order
-
-    def add(self, msg: Any, optional: tuple[str, ...] = ()) -> bool:
-        order = self._reorder(tuple(msg.name))
-        if order is None:
-            self.rejects[f"{self.topic}: joint names"] += 1
-            return False
-        row: dict[str, np.ndarray] = {}
+    def add(self, data: bytes) -> int | None:
+        """Read one message; its stamp, or None when it is rejected (counted by reason)."""
+        decoded = self.reader.read_raw(data)
+        if decoded is None:
+            self.rejects[f"{self.topic}: {self.reader.last_reason.replace('_', ' ')}"] += 1
+            return None
+        stamp, fields = decoded
+        self.stamps.append(stamp)
         for f in self.fields:
-            raw = np.asarray(getattr(msg, f), dtype=float)
-            if raw.size == 0 and f in optional:
-                row[f] = np.full(len(self.joint_names), np.nan)
-                continue
-            if raw.size != len(msg.name):
-                self.rejects[f"{self.topic}: {f} length"] += 1
-                return False
-            values = raw[order]
-            if not np.isfinite(values).all():
-                self.rejects[f"{self.topic}: {f} not finite"] += 1
-                return False
-            row[f] = values
-        self.stamps.append(_stamp_ns(msg.header))
-        for f in self.fields:
-            self.values[f].append(row[f])
-        return True
+            self.values[f].append(np.array(fields[f], dtype=float))
+        return stamp
 
     def array(self, f: str) -> np.ndarray:
-        return np.array(self.values[f]) if self.values[f] else _empty(len(self.joint_names))
+        return np.array(self.values[f]) if self.values[f] else _empty(self._n)
 
 
 def _check_bag(bag_dir: Path) -> Any:
@@ -416,7 +403,7 @@ def load_run(
     total = sum(counts.get(t, 0) for t in wanted)
     joint_names = tuple(joint_names)
     rejects: Counter = Counter()
-    states = _JointArrays("/joint_states", joint_names, ("position", "velocity", "effort"), rejects)
+    states = _JointArrays("/joint_states", joint_names, ("position", "velocity"), rejects, optional=("effort",))
     commands = _JointArrays("/torque_command", joint_names, ("effort",), rejects)
     residuals = _JointArrays("/observer/external_torque", joint_names, ("effort",), rejects)
     contact_ns: list[int] = []
@@ -441,23 +428,27 @@ def load_run(
                 tenths += 1
             topic = message.topic
             read[topic] += 1
+            if topic == "/joint_states":
+                stamp = header_stamp_ns(message.data)
+                if stamp is not None and last_state_ns is not None and stamp <= last_state_ns:
+                    dropped += 1  # the simulator's start-up re-publication, or a stamp going back
+                    continue
+                added = states.add(message.data)
+                if added is not None:
+                    last_state_ns = added
+                continue
+            if topic == "/torque_command":
+                commands.add(message.data)
+                continue
+            if topic == "/observer/external_torque":
+                residuals.add(message.data)
+                continue
             try:
                 msg = _decode(store, message.data, message.type)
             except Exception as exc:  # rosbags raises several types on corrupt CDR
                 rejects[f"{topic}: undecodable ({type(exc).__name__})"] += 1
                 continue
-            if topic == "/joint_states":
-                stamp = _stamp_ns(msg.header)
-                if last_state_ns is not None and stamp <= last_state_ns:
-                    dropped += 1  # the simulator's start-up re-publication, or a stamp going back
-                    continue
-                if states.add(msg, optional=("effort",)):
-                    last_state_ns = stamp
-            elif topic == "/torque_command":
-                commands.add(msg)
-            elif topic == "/observer/external_torque":
-                residuals.add(msg)
-            elif topic == "/sim/contact_force":
+            if topic == "/sim/contact_force":
                 f = msg.wrench.force
                 contact_ns.append(_stamp_ns(msg.header))
                 contact.append((float(f.x), float(f.y), float(f.z)))

@@ -400,7 +400,7 @@ class ControllerConfig:
     reaction : ReactionConfig
         The next reaction.
     rate_limit : float
-        Largest torque change [Nm/s].
+        Largest torque change [Nm/s]; ``inf`` = none.
     limit_fraction : float
         Commands stay within this fraction of the effort limits.
     speed_guard : float
@@ -427,10 +427,12 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if self.initial_mode not in ("hold", "impedance"):
             raise ValueError(f"initial_mode must be 'hold' or 'impedance', got {self.initial_mode!r}")
-        for name in ("hold_frequency_hz", "hold_damping_ratio", "rate_limit"):
+        for name in ("hold_frequency_hz", "hold_damping_ratio"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value}")
+        if not self.rate_limit > 0:  # inf = no rate limit
+            raise ValueError(f"rate_limit must be positive, got {self.rate_limit}")
         if not 0.0 < self.limit_fraction <= 1.0:
             raise ValueError(f"limit_fraction must be in (0, 1], got {self.limit_fraction}")
         if not (math.isfinite(self.speed_guard) and self.speed_guard >= 0):
@@ -674,8 +676,9 @@ class SwitchingController:
             (its terms overflow) puts the controller in FAULT (counted in :attr:`unusable_states`).
         """
         if check:
-            self.model.check_vector(q, "q")
-            self.model.check_vector(dq, "dq")
+            # The checked float arrays (a list or an int array would reach Pinocchio as it came).
+            q = self.model.check_vector(q, "q")
+            dq = self.model.check_vector(dq, "dq")
         if residual is None:
             residual = self.residual
         trigger_at = self.config.trigger_at_s

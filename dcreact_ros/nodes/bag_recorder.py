@@ -48,6 +48,7 @@ from dcreact_ros.bag.schemas import normalize_type_name
 from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWriter
 from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
 from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
+from dcreact_ros.ros.io import log_at
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 
@@ -529,7 +530,7 @@ class BagRecorder(Node):
 
     def _say(self, level: str, text: str) -> None:
         if self.context.ok():
-            getattr(self.get_logger(), level)(text)
+            log_at(self.get_logger(), level, text)
         else:
             # After a signal the context is shut down and the logger's /rosout publisher with it
             # (rcl would print an error per line): write the line as the console logger would.

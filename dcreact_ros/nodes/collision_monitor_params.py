@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from dcreact_ros.core.detection import PAPER_THRESHOLDS, DetectorConfig
-from dcreact_ros.schema import Param, ParameterError, Schema
+from dcreact_ros.schema import Param, Schema, built_config_check, diagnostics_rate_param
 
 __all__ = ["SCHEMA", "detector_config"]
 
@@ -19,13 +19,6 @@ def detector_config(values: Mapping[str, Any]) -> DetectorConfig:
         proposal_factor=values["proposal_factor"],
         proposal_minimum=values["proposal_minimum"],
     )
-
-
-def _check(values: Mapping[str, Any], model: Any) -> None:
-    try:
-        detector_config(values)
-    except ValueError as exc:
-        raise ParameterError(f"collision_monitor parameters: {exc}") from exc
 
 
 SCHEMA = Schema(
@@ -57,16 +50,8 @@ SCHEMA = Schema(
             max=1000.0,
         ),
         Param("proposal_minimum", 0.1, "smallest threshold the proposal gives", unit="Nm", min=0.0, max=1.0e4),
-        Param(
-            "diagnostics_rate_hz",
-            2.0,
-            "rate of the /diagnostics status (wall time)",
-            unit="Hz",
-            min=0.1,
-            max=100.0,
-            read_only=True,
-        ),
+        diagnostics_rate_param(2.0),
     ],
-    _check,
+    built_config_check("collision_monitor", detector_config),
     title="Collision monitor: |r_j| > r_limit,j → latched /collision/detected and one /collision/event.",
 )

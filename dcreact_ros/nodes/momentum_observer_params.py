@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from dcreact_ros.core.observer import ObserverConfig
-from dcreact_ros.schema import Param, ParameterError, Schema, urdf_path_param
+from dcreact_ros.schema import Param, Schema, built_config_check, diagnostics_rate_param, urdf_path_param
 
 __all__ = ["SCHEMA", "observer_config"]
 
@@ -21,13 +21,9 @@ def observer_config(values: Mapping[str, Any]) -> ObserverConfig:
     )
 
 
-def _check(values: Mapping[str, Any], model: Any) -> None:
-    try:
-        config = observer_config(values)
-    except ValueError as exc:
-        raise ParameterError(f"parameter 'gains': {exc}") from exc
-    if model is not None and len(config.gains) != model.n:
-        raise ParameterError(f"parameter 'gains' must have {model.n} values, one per joint, got {len(config.gains)}")
+def _one_gain_per_joint(model: Any, config: ObserverConfig) -> None:
+    if len(config.gains) != model.n:
+        raise ValueError(f"'gains' must have {model.n} values, one per joint, got {len(config.gains)}")
 
 
 SCHEMA = Schema(
@@ -73,16 +69,8 @@ SCHEMA = Schema(
             max=1.0,
         ),
         urdf_path_param(),
-        Param(
-            "diagnostics_rate_hz",
-            2.0,
-            "rate of the /diagnostics status (wall time)",
-            unit="Hz",
-            min=0.1,
-            max=100.0,
-            read_only=True,
-        ),
+        diagnostics_rate_param(2.0),
     ],
-    _check,
+    built_config_check("momentum_observer", observer_config, _one_gain_per_joint),
     title="Momentum observer (paper eq. 2): r ≈ τ_ext, and the flange wrench.",
 )

@@ -269,7 +269,9 @@ class ReactionControllerNode(Node):
 
     def _publish_reaction(self) -> None:
         controller = self.controller
-        if controller.reactions != self._published_reactions and controller.state is ControllerState.REACTION:
+        # Every reaction that started, also one that ended in its first cycle (the speed guard: the arm was
+        # already too fast), which /controller/state never shows as REACTION.
+        if controller.reactions != self._published_reactions and controller.session is not None:
             self._published_reactions = controller.reactions
             info = json.dumps(controller.session.describe(self.model.base_frame))
             self._pub_active.publish(String(data=info))

@@ -11,7 +11,14 @@ from dcreact_ros.core.controller import ControllerConfig, ReactionConfig, check_
 from dcreact_ros.core.impedance import ImpedanceGains, TargetRamp
 from dcreact_ros.core.reaction import STRATEGIES
 from dcreact_ros.gate import PlausibleBounds, SupervisionConfig
-from dcreact_ros.schema import Param, ParameterError, Schema, realtime_priority_param, urdf_path_param
+from dcreact_ros.schema import (
+    Param,
+    Schema,
+    built_config_check,
+    diagnostics_rate_param,
+    realtime_priority_param,
+    urdf_path_param,
+)
 
 __all__ = ["SCHEMA", "SUPERVISION_PERIOD_S", "controller_config", "plausible_bounds", "supervision_config"]
 
@@ -301,15 +308,7 @@ _SUPERVISION = [
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
     Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
     realtime_priority_param(),
-    Param(
-        "diagnostics_rate_hz",
-        2.0,
-        "rate of the /diagnostics status (wall time)",
-        unit="Hz",
-        min=0.1,
-        max=100.0,
-        read_only=True,
-    ),
+    diagnostics_rate_param(2.0),
 ]
 
 
@@ -373,20 +372,10 @@ def plausible_bounds(values: Mapping[str, Any], model: Any) -> PlausibleBounds:
     )
 
 
-def _check(values: Mapping[str, Any], model: Any) -> None:
-    # Builds the core's configuration, so that its own checks name what is wrong; with the model, the
-    # checks that need the robot (the direction's frame) too.
-    try:
-        config = controller_config(values)
-        if model is not None:
-            check_config(model, config)
-    except ValueError as exc:
-        raise ParameterError(f"reaction_controller parameters: {exc}") from exc
-
-
 SCHEMA = Schema(
     "reaction_controller",
     [urdf_path_param(), *_REACTION, *_BEFORE, *_SUPERVISION],
-    _check,
+    # With the model, the checks that need the robot (the direction's frame) run too.
+    built_config_check("reaction_controller", controller_config, check_config),
     title="Switching reaction controller: hold / impedance → reaction → post-reaction.",
 )

@@ -48,12 +48,17 @@ def _run(result: Any) -> None:
             pass
 
 
-def take_polled(subscription: Subscription, limit: int = 1000) -> int:
+def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: int | None = None) -> int:
     """Run ``subscription``'s callback on every message already queued on it; returns how many.
 
     For a subscription marked ``dcreact_polled`` (not waited on): its node calls this when it
     wants the stream's news, e.g. once per control cycle. The executor drains the subscriptions it
     waits on the same way (everything queued since the last wake-up, not just one message).
+
+    ``received_by_ns`` (system time [ns], the executor's wake-up): stop after the first message
+    received later. Without it a callback in a loop with its peer (a controller answering lockstep
+    states) would keep the drain going on messages that arrive during it, and starve every other
+    entity of the executor meanwhile (the readers of the same stream then overflow their queues).
     """
     take: Callable[..., Any] = subscription.handle.take_message
     message_only = subscription._callback_type is Subscription.CallbackType.MessageOnly
@@ -65,6 +70,8 @@ def take_polled(subscription: Subscription, limit: int = 1000) -> int:
             break
         _run(callback(taken[0]) if message_only else callback(*taken))
         count += 1
+        if received_by_ns is not None and taken[1]["received_timestamp"] > received_by_ns:
+            break  # arrived during this drain: the next wake-up takes what follows
     return count
 
 
@@ -181,6 +188,7 @@ class WaitSetExecutor(Executor):
             poll_ns = int(EVENT_POLL_S * 1e9)
             timeout_ns = poll_ns if timeout_ns < 0 else min(timeout_ns, poll_ns)
         wait_set.wait(timeout_ns)
+        woke_ns = time.time_ns()  # the clock of the messages' received_timestamp
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
@@ -199,7 +207,7 @@ class WaitSetExecutor(Executor):
         for pointer in wait_set.get_ready_entities("subscription"):
             sub = by_pointer["subs"].get(pointer)
             if sub is not None:
-                take_polled(sub)
+                take_polled(sub, received_by_ns=woke_ns)
         for pointer in services_ready:
             srv = by_pointer["services"].get(pointer)
             if srv is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import array
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
@@ -25,6 +26,7 @@ __all__ = [
     "LATCHED_QOS",
     "JointStateWriter",
     "heartbeat_qos",
+    "log_at",
     "ns_to_stamp",
     "stamp_to_ns",
     "to_double_array",
@@ -137,3 +139,19 @@ class JointStateWriter:
         if effort is not None:
             msg.effort = to_double_array(effort)
         return msg
+
+
+def log_at(logger: Any, level: str, text: str) -> None:
+    """Log ``text`` at a level chosen at run time ("debug", "info", "warning", "error").
+
+    One call site per level: rclpy's logger keys its per-call-site state by the calling line and
+    refuses ("Logger severity cannot be changed between calls") a second severity from the same one.
+    """
+    if level == "error":
+        logger.error(text)
+    elif level == "warning":
+        logger.warning(text)
+    elif level == "debug":
+        logger.debug(text)
+    else:
+        logger.info(text)

@@ -42,8 +42,6 @@ SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reacti
 JOINT_STATE_READERS = 3
 #: Abort a run when simulated time does not advance for this long [s of wall time].
 STALL_TIMEOUT_S = 60.0
-#: lwr_sim's command_timeout_s in the runner's lockstep runs [s, wall time].
-LOCKSTEP_COMMAND_TIMEOUT_S = 1.0
 
 
 class RunError(RuntimeError):
@@ -205,11 +203,6 @@ def _node_parameters(
     sim["pause_at_s"] = float(scenario.duration_s)
     if options.realtime:
         sim["mode"] = "realtime"
-    else:
-        # Lockstep waits this long for each command before stepping without it, so that a scheduling stall
-        # of a loaded machine (a controller not run for 0.3 s was seen on 2 cores) cannot change the run.
-        # A controller that stops answering FAULTs, and that ends the run (execute_run).
-        sim["command_timeout_s"] = LOCKSTEP_COMMAND_TIMEOUT_S
     if options.realtime_priority:
         # The 1 kHz loop itself: the simulator and the controller pre-empt the observer, monitor, recorder.
         sim["realtime_priority"] = options.realtime_priority
@@ -391,6 +384,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
     params_file.write_text(params_yaml(run.params))
     scenario = run.scenario
     duration = scenario.duration_s
+    options_realtime = run.params["lwr_sim"].get("mode") == "realtime"
     with claim_domain() as domain:
         follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
         processes: dict[str, _Process] = {}
@@ -412,11 +406,20 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                 _check_alive(processes)
                 now = time.monotonic()
                 if "FAULT" in follower.states:
-                    # Nothing the controller does after a FAULT is part of the study, and in lockstep the
-                    # simulator would crawl on at one step per command timeout.
+                    # Nothing the controller does after a FAULT is part of the study (and in lockstep the
+                    # simulator would wait for commands that never come).
                     fault_at_s = follower.sim_time
                     progress(f"  {run.label}: the controller went to FAULT at about t = {fault_at_s:.3f} s; run ended")
                     break
+                losses = follower.diagnostics.get("lwr_sim", {}).get("commander_losses", "0")
+                if not options_realtime and losses not in ("", "0"):
+                    # Lockstep waited command_timeout_s (2 s) for a command without a FAULT: the run is no
+                    # longer a reproduction of the study.
+                    raise RunError(
+                        f"lwr_sim got no command for {run.params['lwr_sim'].get('command_timeout_s', 2.0)} s of wall "
+                        f"time at t = {follower.sim_time:.3f} s and lost its commander: the run is not a "
+                        "reproduction\n" + _tails(processes)
+                    )
                 if rss_period_s > 0 and now - last_rss >= rss_period_s:
                     last_rss = now
                     for name, process in processes.items():

@@ -33,29 +33,26 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
 
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.ros.io import LATCHED_LOG_QOS, stamp_to_ns
-from helpers.ros import BIN, LoggedProcess, RosHarness
+from helpers.model import JOINTS
+from helpers.ros import BIN, LoggedProcess
 from helpers.suite import Probe
 
 __all__ = [
-    "JOINTS",
     "PEER_SCRIPT",
     "SUITE",
     "CommandStats",
     "NetnsLab",
     "NsProcess",
     "ReliabilityProbe",
-    "call_service",
     "check_commands",
     "netns_unavailable_reason",
     "soak",
 ]
 
 SUITE = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
-JOINTS = tuple(f"lwr_joint_{i}" for i in range(1, 8))
 
 #: Long versions of a test: selected by ``pytest -m soak`` (the ``make soak`` target); the default run
 #: deselects them (``-m 'not soak'`` in pyproject.toml) and runs the shortened ones.
@@ -175,18 +172,6 @@ class ReliabilityProbe(Probe):
             if s > after_ns and (before_ns is None or s <= before_ns) and r.size == limit.size
         ]
         return float(np.max(rows)) if rows else 0.0
-
-
-def call_service(ros: RosHarness, node_name: str, service: str, timeout_s: float = 10.0) -> Trigger.Response:
-    """Call ``/node_name/service`` (std_srvs/Trigger) from the harness's first node and wait for the answer."""
-    client = ros.nodes[0].create_client(Trigger, f"/{node_name}/{service}")
-    try:
-        ros.spin_until(lambda: client.service_is_ready(), timeout_s, f"service /{node_name}/{service}")
-        future = client.call_async(Trigger.Request())
-        ros.spin_until(future.done, timeout_s, f"response of /{node_name}/{service}")
-        return future.result()
-    finally:
-        ros.nodes[0].destroy_client(client)
 
 
 # ---------------------------------------------------------------------------------------------- namespaces
@@ -321,6 +306,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
 from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_LOG_QOS, stamp_to_ns
 
+JOINTS = __JOINTS__
+
 parser = argparse.ArgumentParser()
 parser.add_argument("--out", required=True)
 parser.add_argument("--seconds", type=float, required=True)
@@ -373,7 +360,7 @@ while time.monotonic() < end:
             push.publish(w)
         if talk is not None:
             k += 1
-            msg = JointState(name=[f"lwr_joint_{i}" for i in range(1, 8)], position=[0.0] * 7)
+            msg = JointState(name=JOINTS, position=[0.0] * 7)
             msg.header.stamp.sec = k
             talk.publish(msg)
     if args.until_post_reaction and "POST_REACTION" in seen["controller_states"] and seen["states"]:
@@ -388,4 +375,4 @@ with open(args.out, "w") as f:
     json.dump(seen, f)
 node.destroy_node()
 rclpy.shutdown()
-"""
+""".replace("__JOINTS__", repr(list(JOINTS)))

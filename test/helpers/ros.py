@@ -1,8 +1,10 @@
-"""ROS test plumbing: one ROS domain per test, in-process executors and node subprocesses.
+"""ROS test plumbing: one ROS domain per test, in-process executors, service calls and node subprocesses.
 
 Every test that touches DDS gets its own ``ROS_DOMAIN_ID`` (:func:`dcreact_ros.ros.domains.claim_domain`:
 a file lock, so that concurrent pytest runs on one machine never share a domain), and discovery
-is limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+is limited to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``). In-process nodes are spun
+with the executor the suite's executables use (:class:`dcreact_ros.ros.executor.WaitSetExecutor`),
+so that the polled path that runs in production is the one the tests exercise.
 """
 
 from __future__ import annotations
@@ -19,13 +21,14 @@ from typing import IO, Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from std_srvs.srv import Trigger
 
 from dcreact_ros.ros.domains import claim_domain
+from dcreact_ros.ros.executor import WaitSetExecutor
 
-__all__ = ["BIN", "CONFIG", "RECORD_QOS", "ROOT", "NodeProcess", "RosHarness", "claim_domain"]
+__all__ = ["BIN", "CONFIG", "RECORD_QOS", "ROOT", "NodeProcess", "RosHarness", "call_service", "claim_domain"]
 
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,35 +43,33 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 class RosHarness:
-    """An rclpy context of its own, on a given domain, with one executor for test nodes."""
+    """An rclpy context of its own, on a given domain, with one executor for the nodes of a test.
+
+    The executor is the suite's own :class:`~dcreact_ros.ros.executor.WaitSetExecutor` (what
+    ``run_node`` spins the executables with), so in-process nodes run their production path:
+    cached wait set, drained subscriptions, ``dcreact_polled`` subscriptions taken only by their
+    node, services, clients and QoS events polled every ``EVENT_POLL_S``.
+    """
 
     def __init__(self, domain_id: int) -> None:
         self.domain_id = domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = WaitSetExecutor(context=self.context)
         self.nodes: list[Node] = []
+        #: The plain helper nodes made with :meth:`node` (the first one makes the service calls).
+        self.helpers: list[Node] = []
 
     def node(self, name: str, **kwargs: Any) -> Node:
         """A plain helper node in this context."""
-        return self.add(Node(name, context=self.context, **kwargs))
+        node = self.add(Node(name, context=self.context, **kwargs))
+        self.helpers.append(node)
+        return node
 
     def add(self, node: Node) -> Node:
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
-
-    def use_node_executor(self) -> None:
-        """Spin with the executor the suite's executables use (WaitSetExecutor) from now on.
-
-        For a test that measures a node's own throughput rather than the harness's; call it before
-        adding any node.
-        """
-        from dcreact_ros.ros.executor import WaitSetExecutor
-
-        assert not self.nodes, "use_node_executor() must come before the first node"
-        self.executor.shutdown(timeout_sec=1.0)
-        self.executor = WaitSetExecutor(context=self.context)
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -92,6 +93,32 @@ class RosHarness:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=self.context)
+
+
+def call_service(
+    ros: RosHarness,
+    node_name: str,
+    service: str,
+    srv_type: Any = Trigger,
+    request: Any = None,
+    timeout_s: float = 10.0,
+) -> Any:
+    """Call ``/node_name/service`` and wait (spinning the harness) for its response.
+
+    ``srv_type`` is the service type (std_srvs/Trigger by default), ``request`` its request (default: an
+    empty one). The client lives on the harness's first helper node (one is made if the test has none)
+    and is destroyed after the call. Fails the test after ``timeout_s`` of wall time without the service
+    or without its response.
+    """
+    node = ros.helpers[0] if ros.helpers else ros.node("service_caller")
+    client = node.create_client(srv_type, f"/{node_name}/{service}")
+    try:
+        ros.spin_until(client.service_is_ready, timeout_s, f"service /{node_name}/{service}")
+        future = client.call_async(request if request is not None else srv_type.Request())
+        ros.spin_until(future.done, timeout_s, f"response of /{node_name}/{service}")
+        return future.result()
+    finally:
+        node.destroy_client(client)
 
 
 class LoggedProcess:

@@ -1,17 +1,19 @@
-"""``dcreact analyze``: outputs, defaults, overlays, one-line errors, and no ROS import."""
+"""``dcreact analyze``: outputs, defaults, overlays, one-line errors, and the installed command.
+
+(That the analysis imports no ROS is checked once, in test/unit/test_layers.py.)
+"""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from helpers.bags import WALL_NS, SyntheticRun, assert_metrics_equal, synthetic_run, write_synthetic_bag
 from helpers.ros import BIN
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
-from test_analysis_metrics import WALL_NS, SyntheticRun, assert_metrics_equal, synthetic_run, write_bag
 
 from dcreact_ros.analysis.data import load_run
 from dcreact_ros.analysis.figures import FIGURE_FILES
@@ -29,7 +31,7 @@ def synthetic(model: RobotModel) -> SyntheticRun:
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory: pytest.TempPathFactory, synthetic: SyntheticRun) -> Path:
     path = tmp_path_factory.mktemp("one") / "exact_bag"
-    write_bag(path, synthetic)
+    write_synthetic_bag(path, synthetic)
     return path
 
 
@@ -37,7 +39,7 @@ def test_analyze_one_bag_writes_everything_next_to_it(
     tmp_path: Path, synthetic: SyntheticRun, model: RobotModel, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag = tmp_path / "sec4_exact"
-    write_bag(bag, synthetic)
+    write_synthetic_bag(bag, synthetic)
     assert main(["analyze", str(bag)]) == 0
     out = bag / "analysis"
     captured = capsys.readouterr()
@@ -69,7 +71,7 @@ def test_several_bags_are_overlaid_into_their_common_parent(
     root = tmp_path / "sim_sec4"
     for strategy in ("projected", "unprojected"):
         reaction = dict(synthetic.reactions[0], strategy=strategy)
-        write_bag(root / strategy / "bag", SyntheticRun(**{**vars(synthetic), "reactions": [reaction]}))
+        write_synthetic_bag(root / strategy / "bag", SyntheticRun(**{**vars(synthetic), "reactions": [reaction]}))
     bags = [str(root / s / "bag") for s in ("projected", "unprojected")]
     assert main(["analyze", *bags]) == 0
     document = json.loads((root / "analysis" / "metrics.json").read_text())
@@ -136,8 +138,8 @@ def test_help_lists_analyze(capsys: pytest.CaptureFixture[str]) -> None:
         assert option in text
 
 
-def test_analyze_runs_without_ros(tmp_path: Path, bag: Path) -> None:
-    """The installed command analyses a bag, and the analysis never imports rclpy or message packages."""
+def test_installed_command_analyzes_a_bag(tmp_path: Path, bag: Path) -> None:
+    """The installed ``dcreact`` console script analyses a bag (exit 0, report written)."""
     out = subprocess.run(
         [str(BIN / "dcreact"), "analyze", str(bag), "--out", str(tmp_path / "cmd")],
         capture_output=True,
@@ -146,13 +148,3 @@ def test_analyze_runs_without_ros(tmp_path: Path, bag: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "cmd" / "report.md").is_file()
-    script = (
-        "import sys\n"
-        "from dcreact_ros.cli.main import main\n"
-        f"assert main(['analyze', {str(bag)!r}, '--out', {str(tmp_path / 'py')!r}]) == 0\n"
-        "ros = sorted(m for m in sys.modules if m.split('.')[0] in "
-        "{'rclpy', 'sensor_msgs', 'std_msgs', 'geometry_msgs', 'diagnostic_msgs', 'rosgraph_msgs'})\n"
-        "assert not ros, ros\n"
-    )
-    check = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert check.returncode == 0, check.stderr

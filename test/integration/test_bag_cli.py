@@ -8,8 +8,8 @@ import shutil
 from pathlib import Path
 
 import pytest
+from helpers.bags import T0_NS, joint_state
 from rclpy.serialization import serialize_message
-from test_bag_writer import T0_NS, joint_state
 
 from dcreact_ros.bag import BagWriter
 from dcreact_ros.cli import bag as bag_cli

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers.bags import JOINTS, TYPESTORE, stamp
 from helpers.ros import NodeProcess, RosHarness
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -18,7 +19,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, String
-from test_bag_writer import JOINTS, TYPESTORE, stamp
 
 from dcreact_ros.bag import bag_info, iter_messages, recover_bag
 from dcreact_ros.bag.metadata import read_metadata
@@ -54,7 +54,7 @@ def publish_latched(node: Node) -> dict[str, Any]:
 def publish_joint_states(ros: RosHarness, publisher: Any, n: int) -> list[float]:
     """n JointStates at ~1 kHz, stamps T0 + k ms, spinning in between; returns each one's monotonic publish time."""
     msg = JointState()
-    msg.name = JOINTS
+    msg.name = list(JOINTS)
     msg.position = [0.0] * 7
     msg.velocity = [0.0] * 7
     msg.effort = [0.0] * 7
@@ -101,6 +101,12 @@ def check_counts_consistent(bag: Path) -> dict[str, int]:
 
 
 def test_in_process_records_every_message_and_the_latched_values(ros: RosHarness, tmp_path: Path) -> None:
+    """5000 states at ~1 kHz and the latched values, all in the bag, in order, with the publishers' QoS.
+
+    The median cost per message (< 500 µs, ten times what the recorder takes here) is met by a machine
+    at half speed; a recorder that copied or re-serialised every message through Python objects would
+    still be caught by the exact counts and stamps, not by this bound.
+    """
     source = ros.node("source")
     latched = publish_latched(source)
     joints = source.create_publisher(JointState, "/joint_states", CONTROL_QOS)
@@ -171,6 +177,12 @@ def test_executable_clean_stop_finishes_the_bag(ros: RosHarness, tmp_path: Path,
 
 
 def test_sigkill_loses_at_most_the_open_chunk(ros: RosHarness, tmp_path: Path) -> None:
+    """SIGKILL mid-stream: the recovered bag is a gap-free prefix that holds everything published more than
+    1 s (twice max_chunk_interval_s) before the kill.
+
+    A wall-clock bound, by nature (the chunk interval is wall time): at half speed the recorder still takes
+    a 1 kHz stream with most of its time to spare, so its chunks still close every 0.5 s.
+    """
     source = ros.node("source")
     latched = publish_latched(source)
     joints = source.create_publisher(JointState, "/joint_states", CONTROL_QOS)
@@ -256,7 +268,7 @@ def test_types_from_the_graph_discovery_and_qos_rematching(ros: RosHarness, tmp_
     extra = source.create_publisher(Float64, "/extra", best_effort)  # not requested: discovery
     joints = source.create_publisher(JointState, "/joint_states", best_effort)  # incompatible with RELIABLE
     msg = JointState()
-    msg.name = JOINTS
+    msg.name = list(JOINTS)
     msg.position = [0.0] * 7
 
     def everything_arrives() -> bool:
@@ -295,7 +307,7 @@ while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
     time.sleep(0.01)
 time.sleep(0.5)
 msg = JointState()
-msg.name = [f"lwr_joint_{i}" for i in range(1, 8)]
+msg.name = __JOINTS__
 msg.position = [0.0] * 7
 msg.velocity = [0.0] * 7
 msg.effort = [0.0] * 7
@@ -308,16 +320,15 @@ for k in range(n):
         pass
 print(f"published {n} in {time.monotonic() - start:.3f} s", flush=True)
 time.sleep(1.0)
-"""
+""".replace("__JOINTS__", repr(list(JOINTS)))
 
 
 def test_sustained_rate_from_another_process(ros: RosHarness, tmp_path: Path) -> None:
     """5 kHz of JointState (five times the robot's rate) from a separate process: nothing lost.
 
-    The recorder is spun by the executor its executable uses (WaitSetExecutor), not by the harness's.
+    The recorder is spun, like every in-process node, by the executor its executable uses (WaitSetExecutor).
     """
     bag = tmp_path / "bag"
-    ros.use_node_executor()
     rec = recorder(ros, output=str(bag), topics=["/joint_states"])
     rate, n = 5000.0, 10000
     publisher = subprocess.Popen(

@@ -1,8 +1,8 @@
-"""Property-based fuzzing (issue 9, hypothesis) of every message handler and of the core laws.
+"""Property-based fuzzing (issue 9, hypothesis) of every message handler of the nodes.
 
 Property, everywhere: whatever the shapes and values, the call returns (no exception escapes) and its
-outputs are finite and within the limits, or the input is cleanly rejected (counted by the nodes, a
-ValueError from the core).
+outputs are finite and within the limits, or the input is cleanly rejected (counted by the nodes). The
+core laws are fuzzed without ROS in ``test/unit/test_fuzz_core.py``.
 
 * Message handlers: the callbacks of momentum_observer (``/joint_states``), collision_monitor
   (``/observer/external_torque``), reaction_controller (``/joint_states``, ``/observer/external_torque``,
@@ -12,8 +12,6 @@ ValueError from the core).
   generated JointState is usually well formed with plausible values, with one fault drawn in (names
   missing, unknown, duplicated, extra or permuted; arrays of other lengths; NaN, ±Inf, ±1e308, subnormals;
   stamps repeated or going back), so that the handlers get past their first checks.
-* Core laws: ``reaction_torque`` (every strategy), ``SwitchingController`` (sequences of states and
-  events), ``MomentumObserver``, ``CollisionDetector``, ``TorqueLimiter``.
 
 The default run is derandomised (the same examples every time, for CI); ``pytest -m soak`` runs the
 soak versions with ten times the examples, randomised.
@@ -21,7 +19,6 @@ soak versions with ten times the examples, randomised.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -29,21 +26,21 @@ from typing import Any
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
-from helpers.reliability import JOINTS, soak_test
+from helpers.fuzz import FAST, SOAK, N, plausible, wild
+from helpers.model import JOINTS
+from helpers.reliability import soak_test
 from helpers.ros import RosHarness, claim_domain
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty
 from std_srvs.srv import Trigger
 
-from dcreact_ros.core.controller import ControllerConfig, ControllerState, ReactionConfig, SwitchingController
-from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector
-from dcreact_ros.core.limits import NonFiniteError, TorqueLimiter
+from dcreact_ros.core.controller import ControllerState
+from dcreact_ros.core.detection import PAPER_THRESHOLDS
 from dcreact_ros.core.model import RobotModel
-from dcreact_ros.core.observer import MomentumObserver
-from dcreact_ros.core.reaction import STRATEGIES, reaction_torque
+from dcreact_ros.core.reaction import STRATEGIES
 from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
 from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
@@ -51,14 +48,6 @@ from dcreact_ros.ros.io import ns_to_stamp
 from sim_bridge.node import LwrSimNode
 from sim_bridge.scenario import MAX_PUSH_FORCE_N, MAX_PUSH_TORQUE_NM
 
-N = 7
-EXAMPLES = 150
-FAST = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-SOAK = settings(max_examples=10 * EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
-
-WILD = [math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, 1e200, -1e150]
-plausible = st.floats(-3.0, 3.0, allow_nan=False)
-wild = st.one_of(st.sampled_from(WILD), st.floats(allow_nan=True, allow_infinity=True))
 FIELDS = ("position", "velocity", "effort")
 
 
@@ -100,7 +89,7 @@ def joint_states(draw: st.DrawFn, allow_extra: bool = True) -> dict[str, Any]:
 
 
 def _valid(spec: dict[str, Any], required: tuple[str, ...], allow_extra: bool = True) -> bool:
-    """The oracle, written independently of ros_io: is this state acceptable to a reader of ``required``?"""
+    """The oracle, written independently of joint_state: is this state acceptable to a reader of ``required``?"""
     names = spec["names"]
     if sorted(set(names) & set(JOINTS)) != sorted(JOINTS) or len(set(names)) != len(names):
         return False
@@ -182,11 +171,11 @@ def observer_node(fuzz_ros: RosHarness) -> tuple[MomentumObserverNode, dict[str,
 
 def _run_observer(node_and_pubs, specs: list[dict[str, Any]]) -> None:
     node, pubs = node_and_pubs
-    stamp = node._last_stamp_ns or 0
+    stamp = node.gate.last_stamp_ns or 0
     for spec in specs:
         stamp += spec["step_ns"]
         before_rejects, before_out = node.rejects.total, len(pubs["_pub_torque"].messages)
-        last = node._last_stamp_ns
+        last = node.gate.last_stamp_ns
         deliver(node, "joint_states", _message(spec, stamp))
         out = pubs["_pub_torque"].messages[before_out:]
         for _, _, effort in out:
@@ -223,13 +212,20 @@ def test_monitor_residual_handler(monitor_node, specs, reset) -> None:
     node, pubs = monitor_node
     if reset:
         node._on_reset(Trigger.Request(), Trigger.Response())
-    for k, spec in enumerate(specs):
+    stamp = node.gate.last_stamp_ns or 0
+    for spec in specs:
+        stamp += spec["step_ns"]
+        last = node.gate.last_stamp_ns
         before = node.rejects.total
         events_before = len(pubs["_pub_event"].messages)
-        deliver(node, "observer/external_torque", _message(spec, (k + 1) * 1_000_000))
+        deliver(node, "observer/external_torque", _message(spec, stamp))
         events = pubs["_pub_event"].messages[events_before:]
         if not _valid(spec, ("effort",)):
             assert node.rejects.total == before + 1 and not events, spec
+            continue
+        if last is not None and max(stamp, 0) <= last:
+            # An older stamp is rejected (counted), the same one again dropped as a repeat: no event either way.
+            assert node.rejects.total == before + (1 if max(stamp, 0) < last else 0) and not events, spec
             continue
         assert node.rejects.total == before
         r = np.array([spec["fields"]["effort"][spec["names"].index(j)] for j in JOINTS])
@@ -243,7 +239,8 @@ def test_monitor_residual_handler(monitor_node, specs, reset) -> None:
 
 @pytest.fixture(scope="module")
 def controller_node(fuzz_ros: RosHarness, model: RobotModel):
-    params = {"state_timeout_s": 1e6, "observer_timeout_s": 1e6, "direction": [1.0, 0.0, 0.0]}
+    # Supervision timeouts at their largest (10⁴ s): the handlers are called directly, far slower than 1 kHz.
+    params = {"state_timeout_s": 1e4, "observer_timeout_s": 1e4, "direction": [1.0, 0.0, 0.0]}
     from rclpy.parameter import Parameter
 
     node = fuzz_ros.add(
@@ -288,14 +285,14 @@ def test_controller_handlers(controller_node, model: RobotModel, events) -> None
     from rclpy.parameter import Parameter
 
     commands = pubs["_pub_command"].messages
-    stamp = node._last_stamp_ns or 0
+    stamp = node.states.last_stamp_ns or 0
     restart_at = len(commands)  # a limiter restart (reset) between examples: compare from here on
     for kind, value in events:
         before = len(commands)
         if kind == "state":
             stamp += value["step_ns"]
             rejects = node.rejects.total
-            last = node._last_stamp_ns
+            last = node.states.last_stamp_ns
             deliver(node, "joint_states", _message(value, stamp))
             if not _valid(value, ("position", "velocity")):
                 assert node.rejects.total == rejects + 1 and len(commands) == before, value
@@ -358,13 +355,13 @@ def test_sim_command_handler(sim_node, model: RobotModel, specs, on_time) -> Non
     for spec, timely in zip(specs, on_time, strict=False):
         # As a command: effort only; usually stamped for the state lwr_sim waits for.
         msg = _message(spec, 0)
-        expected = node._expected_ns
+        expected = node.stepper.expected_ns
         ns_to_stamp(expected if (timely and expected is not None) else 123_456_789_000, msg.header.stamp)
         rejects = node.rejects.total
-        steps = node.steps
+        steps = node.stepper.steps
         deliver(node, "torque_command", msg)
         if not _valid(spec, ("effort",), allow_extra=False):
-            assert node.rejects.total == rejects + 1 and node.steps == steps
+            assert node.rejects.total == rejects + 1 and node.stepper.steps == steps
         for _stamp, _names, effort in pubs["_pub_state"].messages:
             assert np.isfinite(effort).all()
         pubs["_pub_state"].messages.clear()
@@ -401,160 +398,6 @@ def test_sim_wrench_handler(sim_node, link, values) -> None:
     node.world.clear_wrenches()
 
 
-# ---------------------------------------------------------------------------------------------- core laws
-vectors = st.lists(
-    st.one_of(st.floats(-4.0, 4.0), st.sampled_from([0.0, math.pi / 2, -math.pi])), min_size=N, max_size=N
-)
-#: Physically meaningful magnitudes for the stateless laws (their contract; the nodes guard the rest).
-velocities = st.lists(st.floats(-20.0, 20.0), min_size=N, max_size=N)
-
-
-@given(
-    vectors,
-    velocities,
-    st.one_of(st.lists(st.one_of(plausible, wild), min_size=3, max_size=3), st.lists(plausible, max_size=5)),
-    st.one_of(st.floats(-100.0, 100.0), st.sampled_from([math.nan, math.inf])),
-    st.sampled_from(STRATEGIES),
-    st.lists(st.floats(-50.0, 50.0), min_size=N, max_size=N),
-)
-@FAST
-def test_reaction_laws(model: RobotModel, q, dq, direction, a_des, strategy, residual) -> None:
-    try:
-        tau = reaction_torque(model, q, dq, direction, a_des, strategy, residual=residual)
-    except ValueError:
-        return  # a clean rejection (zero, short, non-finite direction; non-finite a_des)
-    assert tau.shape == (N,) and np.isfinite(tau).all()
-
-
-@st.composite
-def cycles(draw: st.DrawFn) -> list[tuple[str, Any]]:
-    out = []
-    for _ in range(draw(st.integers(1, 40))):
-        kind = draw(st.sampled_from(["update"] * 8 + ["react", "fault", "reset", "config"]))
-        if kind == "update":
-            q = draw(st.one_of(vectors, st.lists(st.one_of(plausible, wild), min_size=N, max_size=N)))
-            dq = draw(st.one_of(velocities, st.lists(st.one_of(plausible, wild), min_size=N, max_size=N)))
-            residual = draw(st.one_of(st.none(), st.lists(st.floats(-30, 30), min_size=N, max_size=N)))
-            # Time strictly increasing, as the nodes guarantee (stamps must increase); dt = 0: see the known bugs.
-            out.append((kind, (draw(st.sampled_from([0.001, 0.001, 0.002, 1e-6, 0.05])), q, dq, residual)))
-        elif kind == "react":
-            out.append((kind, draw(st.one_of(st.none(), st.lists(plausible, min_size=3, max_size=3)))))
-        elif kind == "config":
-            out.append((kind, (draw(st.sampled_from(STRATEGIES)), draw(st.floats(0.1, 200.0)))))
-        else:
-            out.append((kind, None))
-    return out
-
-
-@given(cycles(), st.sampled_from(["hold", "impedance"]), st.floats(10.0, 1e5), st.floats(0.05, 1.0))
-@FAST
-def test_switching_controller(model: RobotModel, sequence, mode, rate_limit, fraction) -> None:
-    controller = SwitchingController(
-        model, ControllerConfig(initial_mode=mode, rate_limit=rate_limit, limit_fraction=fraction)
-    )
-    t = 0.0
-    previous: tuple[float, np.ndarray] | None = None
-    for kind, value in sequence:
-        if kind == "update":
-            dt, q, dq, residual = value
-            t += dt
-            try:
-                tau = controller.update(t, q, dq, residual)
-            except ValueError:
-                continue  # a clean rejection (non-finite input, or a law that cannot be evaluated there)
-            if tau is None:
-                assert controller.state is ControllerState.FAULT
-                continue
-            assert np.isfinite(tau).all()
-            assert np.all(np.abs(tau) <= model.effort_limit * fraction * (1 + 1e-9))
-            if previous is not None:
-                assert np.all(np.abs(tau - previous[1]) <= rate_limit * (t - previous[0]) * (1 + 1e-9) + 1e-9)
-            previous = (t, tau)
-        elif kind == "react":
-            with contextlib.suppress(ValueError):  # a zero direction is refused
-                controller.request_reaction(None if value is None else np.array(value))
-        elif kind == "fault":
-            controller.fault("fuzz", t)
-        elif kind == "reset":
-            controller.reset(t)
-            previous = None  # the limiter restarts
-        else:
-            strategy, a_des0 = value
-            controller.set_reaction_config(ReactionConfig(strategy=strategy, a_des0=a_des0))
-
-
-@given(
-    st.lists(st.tuples(vectors, velocities, st.lists(st.floats(-200, 200), min_size=N, max_size=N)), max_size=30),
-    st.lists(st.sampled_from([1e-3, 1e-3, 2e-3, 1e-4, 0.05, 0.0, -1e-3, math.nan]), min_size=30, max_size=30),
-)
-@FAST
-def test_momentum_observer(model: RobotModel, samples, dts) -> None:
-    observer = MomentumObserver(model, 50.0, 1e-3)
-    for (q, dq, tau), dt in zip(samples, dts, strict=False):
-        try:
-            r = observer.update(q, dq, tau, dt)
-        except ValueError:
-            assert not (math.isfinite(dt) and dt > 0)
-            continue
-        assert np.isfinite(r).all()
-
-
-@given(st.lists(st.one_of(st.floats(-20, 20), wild), min_size=0, max_size=9), st.floats(-1e9, 1e9), st.integers(1, 5))
-@FAST
-def test_collision_detector(r, time, debounce) -> None:
-    detector = CollisionDetector(PAPER_THRESHOLDS, debounce)
-    try:
-        event = detector.update(np.array(r), time)
-    except ValueError:
-        assert len(r) != N or not np.isfinite(r).all()
-        return
-    assert len(r) == N and np.isfinite(r).all()
-    over = np.abs(r) > PAPER_THRESHOLDS
-    assert (event is not None) == (debounce == 1 and bool(over.any()))
-
-
-@given(
-    # dt > 0 (dt = 0 and NaN: see the known bugs below).
-    st.lists(st.tuples(st.lists(st.one_of(st.floats(-1e4, 1e4), wild), min_size=N, max_size=N), st.floats(1e-6, 0.1))),
-    st.floats(1.0, 1e5),
-    st.booleans(),
-)
-@FAST
-def test_torque_limiter(model: RobotModel, commands, rate_limit, preserve_direction) -> None:
-    limiter = TorqueLimiter(model.effort_limit, rate_limit, 1.0, preserve_direction)
-    previous = None
-    for tau, dt in commands:
-        try:
-            out = limiter.apply(np.array(tau), dt)
-        except NonFiniteError:
-            assert not np.isfinite(tau).all()
-            continue
-        assert np.isfinite(out).all() and np.all(np.abs(out) <= model.effort_limit * (1 + 1e-9))
-        if previous is not None:
-            assert np.all(np.abs(out - previous) <= rate_limit * dt * (1 + 1e-9) + 1e-9)
-        previous = out
-
-
-# ---------------------------------------------------------------------------------------------- core edge cases
-# Found by this fuzzing in the core, and fixed there: a NaN or zero interval must not open the rate limit, and a
-# finite direction near 1e308 must still normalise.
-@pytest.mark.parametrize(("dt", "preserve_direction"), [(math.nan, True), (math.nan, False), (0.0, True)])
-def test_rate_limit_with_a_nan_or_zero_dt(model: RobotModel, dt: float, preserve_direction: bool) -> None:
-    limiter = TorqueLimiter(model.effort_limit, 10.0, 1.0, preserve_direction=preserve_direction)
-    limiter.reset(np.zeros(N))
-    try:
-        out = limiter.apply(np.array([0.0, 20.0, 0.0, 20.0, 0.0, 20.0, 0.0]), dt)
-    except ValueError:
-        return  # a clean rejection would do
-    assert np.abs(out).max() <= 10.0 * 0.001  # held (dt = 0), or at most one nominal cycle's worth
-
-
-def test_unit_direction_of_a_huge_vector() -> None:
-    from dcreact_ros.core.reaction import unit_direction
-
-    np.testing.assert_allclose(unit_direction([1e308, 0.0, 0.0]), [1.0, 0.0, 0.0])
-
-
 # ---------------------------------------------------------------------------------------------- soak
 @soak_test
 @given(st.lists(controller_events(), min_size=1, max_size=60))
@@ -568,10 +411,3 @@ def test_controller_handlers_soak(controller_node, model: RobotModel, events) ->
 @SOAK
 def test_observer_state_handler_soak(observer_node, specs) -> None:
     _run_observer(observer_node, specs)
-
-
-@soak_test
-@given(cycles(), st.sampled_from(["hold", "impedance"]), st.floats(10.0, 1e5), st.floats(0.05, 1.0))
-@SOAK
-def test_switching_controller_soak(model: RobotModel, sequence, mode, rate_limit, fraction) -> None:
-    test_switching_controller.hypothesis.inner_test(model, sequence, mode, rate_limit, fraction)

@@ -19,19 +19,18 @@ import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from helpers.model import Q0_SIM
-from helpers.ros import CONFIG, NodeProcess, RosHarness
+from helpers.model import JOINTS, Q0_SIM
+from helpers.ros import CONFIG, NodeProcess, RosHarness, call_service
 from helpers.suite import publish_when_matched
 from numpy.testing import assert_allclose, assert_array_equal
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.ros.io import CONTROL_QOS, stamp_to_ns
-from sim_bridge.node import PARAMETERS, LwrSimNode
+from sim_bridge.node import LwrSimNode
+from sim_bridge.params import SCHEMA
 
-JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
 DT_NS = 1_000_000
 Law = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
@@ -78,7 +77,7 @@ class Driver:
             return
         cmd = JointState()
         cmd.header.stamp = msg.header.stamp
-        cmd.name = JOINTS
+        cmd.name = list(JOINTS)
         cmd.effort = [float(v) for v in self.law(t, q, dq)]
         self.pub.publish(cmd)
         self.answered += 1
@@ -168,11 +167,14 @@ def test_zero_command_holds_q0_for_one_second(ros: RosHarness, model: RobotModel
 
 def test_pause_at_holds_the_last_state_without_late_cycles(ros: RosHarness) -> None:
     """Pass: stepping stops at pause_at_s exactly (the last state is stamped then), the controller going
-    quiet afterwards costs no late or missed cycle, and raising pause_at_s resumes the stepping."""
+    quiet afterwards costs no late or missed cycle and no lost commander (even with a 10 ms command
+    timeout, 30 times over), and raising pause_at_s resumes the stepping, in lockstep: the first step
+    after the pause answers the re-published last state, so no cycle of the whole run is late or missed
+    (the stepper's new semantics: lockstep never steps on a wall-clock timer, it was one late cycle)."""
     sim = _sim(ros, pause_at_s=0.05)
     driver = Driver(ros)
     _run_until(ros, driver, 0.05)
-    # A fast command timeout only once paused: while running, a scheduling hiccup could cost a late cycle.
+    # A fast command timeout only once paused: the pause must keep the commander from counting as lost.
     assert sim.set_parameters([Parameter("command_timeout_s", value=0.01)])[0].successful
     ros.spin_for(0.3)  # 30 command timeouts of wall time
     assert driver.latest_t == 50 * DT_NS
@@ -180,14 +182,18 @@ def test_pause_at_holds_the_last_state_without_late_cycles(ros: RosHarness) -> N
     ros.spin_for(0.3)
     diag = _fresh_diagnostics(ros, driver, sim)
     assert diag["paused"] == "true" and diag["late"] == "0" and diag["missed"] == "0", diag
+    assert diag["commander_losses"] == "0", diag
     assert diag["sim_time_s"].startswith("0.050")
+    # Running again, the default (2 s) deadline: a scheduling hiccup is no lost commander.
+    assert sim.set_parameters([Parameter("command_timeout_s", value=2.0)])[0].successful
     driver.paused = False
     assert sim.set_parameters([Parameter("pause_at_s", value=0.08)])[0].successful
     _run_until(ros, driver, 0.08)
     ros.spin_for(0.1)
     assert driver.latest_t == 80 * DT_NS
-    # The first step after the pause comes from the timeout (no command was due): one late cycle.
-    assert int(_fresh_diagnostics(ros, driver, sim)["late"]) <= 1
+    diag = _fresh_diagnostics(ros, driver, sim)
+    assert diag["paused"] == "true" and diag["sim_time_s"].startswith("0.080"), diag
+    assert (diag["late"], diag["missed"], diag["commander_losses"]) == ("0", "0", "0"), diag
 
 
 def test_apply_wrench_gives_jt_f(ros: RosHarness, model: RobotModel) -> None:
@@ -262,9 +268,17 @@ def test_two_lockstep_runs_are_identical(ros: RosHarness) -> None:
 
 
 def test_watchdog_holds_and_resumes(ros: RosHarness, model: RobotModel) -> None:
+    """The controller falls silent (as if killed): lockstep declares the commander lost, free-runs, and the
+    watchdog holds the arm after watchdog_timeout_s of *simulated* time; commands coming back release it.
+
+    The hold's timing is judged in simulated time only (hold_since − last valid command ≤ 5 ms, exact);
+    the wall-clock command timeout only decides when the free run starts, and is short (10 ms) only
+    while the controller is silent.
+    """
     # Gravity compensation off: the controller compensates gravity itself, so without commands the arm
     # would fall; the watchdog's hold must keep it up. A fast command timeout (10 ms, set just before
-    # the pause, so that a scheduling hiccup before it cannot cost a late cycle) keeps the test short.
+    # the pause, so that a scheduling hiccup before it cannot lose the commander) keeps the test short:
+    # lockstep never steps without its command otherwise.
     sim = _sim(ros, gravity_compensation=False, watchdog_timeout_s=0.005)
     swing = np.array([3.0, -3.0, 1.0, 2.0, 0.1, 0.05, 0.01])
 
@@ -276,17 +290,19 @@ def test_watchdog_holds_and_resumes(ros: RosHarness, model: RobotModel) -> None:
     assert sim.set_parameters([Parameter("command_timeout_s", value=0.01)])[0].successful
     driver.paused = True
     t_stop = driver.latest_t
-    assert sim.watchdog_trips == 0 and sim.late == 0
+    assert sim.stepper.watchdog_trips == 0 and sim.stepper.late == 0 and sim.stepper.missed == 0
     assert np.abs(driver.states[t_stop][1]).max() > 0.1  # the arm is moving when commands stop
     ros.spin_until(lambda: driver.latest_t >= t_stop + 150 * DT_NS, 30.0, "150 steps without commands")
     diag = _fresh_diagnostics(ros, driver, sim)
     assert diag["state"] == "WATCHDOG_HOLD"
     assert diag["watchdog_trips"] == "1"
+    assert diag["commander_losses"] == "1"  # the silence is reported as an error, once
     hold_since = float(diag["hold_since_s"])
     last_valid = float(diag["last_valid_command_s"])
     # The last valid command acted over [t_k, t_k + dt]; the hold engaged no later than watchdog_timeout_s after.
     assert 0.003 - 1e-9 <= hold_since - last_valid <= 0.005 + 1e-9
-    # (The command for the state at t_stop was already on its way when the controller paused.)
+    # (The command for the state at t_stop was already on its way when the controller paused.) Every
+    # step of the free run is late and missed, and there were no others.
     assert int(diag["late"]) >= 149 and diag["late"] == diag["missed"]
     # The arm does not fall: 50 ms after the hold engaged it has stopped, and it stays put.
     held = [t for t in sorted(driver.states) if t >= round(hold_since * 1e9) + 50 * DT_NS]
@@ -295,14 +311,19 @@ def test_watchdog_holds_and_resumes(ros: RosHarness, model: RobotModel) -> None:
     for t in held:
         assert np.abs(driver.q(t) - q_hold).max() < 1e-3
         assert np.abs(driver.states[t][1]).max() < 1e-2
-    # Commands come back: torque mode resumes and the controller moves the arm again.
+    # Commands come back: lockstep resumes at the first command for the newest state (the default 2 s
+    # deadline again, so that a hiccup later is no second loss), torque mode resumes and the controller
+    # moves the arm again.
+    assert sim.set_parameters([Parameter("command_timeout_s", value=2.0)])[0].successful
     driver.paused = False
+    ros.spin_until(lambda: not sim.stepper.free_running, 30.0, "lockstep again")
     t_resume = driver.latest_t
     ros.spin_until(lambda: driver.latest_t >= t_resume + 200 * DT_NS, 30.0, "200 steps after resuming")
     assert np.abs(driver.q(driver.latest_t) - q_hold).max() > 1e-2
     diag = _fresh_diagnostics(ros, driver, sim)
     assert diag["state"] == "RUNNING"
     assert diag["hold_since_s"] == ""
+    assert diag["commander_losses"] == "1"
 
 
 def test_invalid_commands_are_rejected_counted_and_never_applied(ros: RosHarness, model: RobotModel) -> None:
@@ -330,7 +351,7 @@ def test_invalid_commands_are_rejected_counted_and_never_applied(ros: RosHarness
                     self.pub.publish(bad)
                 stale = JointState()
                 stale.header.stamp.sec = 1000  # a stamp the simulator never published
-                stale.name = JOINTS
+                stale.name = list(JOINTS)
                 stale.effort = [50.0] * 7
                 self.pub.publish(stale)
             super()._on_state(msg)
@@ -356,7 +377,7 @@ def test_invalid_commands_are_rejected_counted_and_never_applied(ros: RosHarness
         # Rounds sent for the last state or two may still be in flight when the status is taken.
         assert count - 2 * (count // rounds) <= int(diag[f"rejected_{reason}"]) <= count
     assert int(diag["rejected_stale"]) >= rounds - 2
-    assert diag["late"] == "0"  # the valid command always came through
+    assert diag["late"] == "0" and diag["missed"] == "0"  # the valid command always came through
 
 
 def test_command_names_in_any_order_are_reordered(ros: RosHarness) -> None:
@@ -371,7 +392,7 @@ def test_command_names_in_any_order_are_reordered(ros: RosHarness) -> None:
                 self.order.append(t)
             cmd = JointState()
             cmd.header.stamp = msg.header.stamp
-            cmd.name = JOINTS[::-1]
+            cmd.name = list(JOINTS[::-1])
             cmd.effort = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # 0.01 Nm on lwr_joint_7 only
             self.pub.publish(cmd)
 
@@ -388,12 +409,8 @@ def test_reset_service_returns_to_q0(ros: RosHarness) -> None:
     driver = Driver(ros, lambda t, q, dq: np.array([2.0, -2.0, 1.0, 1.0, 0.1, 0.05, 0.01]))
     _run_until(ros, driver, 0.1)
     assert np.abs(driver.q(driver.latest_t) - Q0_SIM).max() > 1e-2
-    client = driver.node.create_client(Trigger, "/lwr_sim/reset")
-    assert client.wait_for_service(timeout_sec=10.0)
     t_before = driver.latest_t
-    future = client.call_async(Trigger.Request())
-    ros.spin_until(future.done, 10.0, "~/reset response")
-    assert future.result().success
+    assert call_service(ros, "lwr_sim", "reset").success
     ros.spin_until(lambda: driver.latest_t >= t_before + 50 * DT_NS, 10.0, "steps after the reset")
     # Lockstep goes on from the reset state, which is at rest at q0 ...
     at_q0 = [t for t in driver.states if t > t_before and np.array_equal(driver.q(t), Q0_SIM)]
@@ -409,14 +426,20 @@ def test_reset_service_returns_to_q0(ros: RosHarness) -> None:
     new_q0 = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0]
     assert sim.set_parameters([Parameter("q0", value=new_q0)])[0].successful
     t_second = driver.latest_t
-    future = client.call_async(Trigger.Request())
-    ros.spin_until(future.done, 10.0, "second ~/reset response")
+    assert call_service(ros, "lwr_sim", "reset").success
     ros.spin_until(
         lambda: any(np.array_equal(driver.q(t), new_q0) for t in driver.states if t > t_second), 10.0, "new q0"
     )
 
 
 def test_realtime_mode_steps_on_the_wall_clock(ros: RosHarness, tmp_path: Any) -> None:
+    """Real time: simulated time follows the wall clock, the arm holds at q0, late ≥ missed counted.
+
+    The rate bound (0.2 < simulated s per wall s < 1.1) is met by a machine at half speed: a step costs
+    a few hundred µs there, well within the 1 ms tick, and the lower bound leaves 5 × of lag for the test
+    process sharing the 2 cores; it still fails for a simulator that steps as fast as it can (> 1.1) or
+    only on commands or timeouts (far below 0.2).
+    """
     # A process of its own, as in use: sharing the test's executor with the controller would make every
     # command late. The watchdog is relaxed so that a loaded CI machine cannot trip it.
     ros_args = ["--params-file", str(CONFIG), "-p", "mode:=realtime", "-p", "watchdog_timeout_s:=0.2"]
@@ -447,21 +470,27 @@ def test_realtime_mode_steps_on_the_wall_clock(ros: RosHarness, tmp_path: Any) -
 
 
 def test_published_state_faults(ros: RosHarness) -> None:
+    """Dropped and NaN-corrupted states: lockstep steps on at once without a command, deterministically.
+
+    Each such state costs exactly one missed step and no late one (no wall-clock timeout is involved:
+    the default 2 s command timeout never runs out), whatever the machine's load.
+    """
     sim = _sim(
         ros,
         fault_drop_probability=0.05,
         fault_corrupt_probability=0.02,
         fault_corrupt_kind="nan",
-        command_timeout_s=0.005,
         seed=3,
     )
     driver = Driver(ros, lambda t, q, dq: np.zeros(7))
     _run_until(ros, driver, 0.3)
     diag = _fresh_diagnostics(ros, driver, sim)
     dropped = int(diag["fault_dropped"])
-    assert dropped > 0
-    # In lockstep a dropped state gets no command: the simulator steps on the timeout instead.
-    assert int(diag["late"]) >= dropped - 1
+    corrupted = int(diag["fault_corrupted"])
+    assert dropped > 0 and corrupted > 0
+    # A state that cannot be answered (not delivered, or unreadable) is a missed step, never a late one.
+    assert int(diag["missed"]) == dropped + corrupted, diag
+    assert diag["late"] == "0" and diag["commander_losses"] == "0", diag
     nan_states = [t for t, (q, _, _) in driver.states.items() if np.isnan(q).any()]
     assert len(nan_states) > 0
     # Ground truth is never faulted, and the robot itself is fine.
@@ -475,13 +504,19 @@ def test_delayed_states_still_run_in_lockstep(ros: RosHarness) -> None:
     sim = _sim(ros, fault_delay_steps=3)
     driver = Driver(ros)
     _run_until(ros, driver, 0.1)
-    assert sim.late == 0
+    assert sim.stepper.late == 0 and sim.stepper.missed == 0
     assert sim.world.t_ns - driver.latest_t == 3 * DT_NS
     assert sorted(driver.states) == [k * DT_NS for k in range(len(driver.states))]
     assert int(_fresh_diagnostics(ros, driver, sim)["fault_delayed"]) >= 100
 
 
 def test_stall_freezes_the_simulator_once(ros: RosHarness) -> None:
+    """A 400 ms stall at t = 0.05 s: the longest gap between states, once, and no late or missed step.
+
+    The gap is ≥ 0.38 s whatever the load (the driver shares the simulator's thread: state 49 arrived
+    before the step that stalls began). "Once" is judged by the injector's count, and by the next longest
+    gap staying under 0.35 s: a machine at half speed makes gaps of milliseconds, not a third of a second.
+    """
     sim = _sim(ros, fault_stall_at_s=0.05, fault_stall_ms=400.0)
     driver = Driver(ros)
     _run_until(ros, driver, 0.1)
@@ -491,7 +526,9 @@ def test_stall_freezes_the_simulator_once(ros: RosHarness) -> None:
     assert gaps[slowest] >= 0.38
     # Once: a second injected stall would be another gap of 0.4 s (a busy machine may add shorter ones).
     assert sorted(gaps.values())[-2] < 0.35
-    assert sim.late == 0  # a stall of the simulator is not a late command
+    assert sim.stepper.faults.counts["stalls"] == 1
+    # A stall of the simulator is not a late command, and shorter than the commander's deadline.
+    assert sim.stepper.late == 0 and sim.stepper.missed == 0 and sim.stepper.commander_losses == 0
 
 
 def test_scenario_file_obstacles_and_pushes(ros: RosHarness, tmp_path: Any) -> None:
@@ -518,11 +555,7 @@ def test_installed_executable_with_the_params_file(ros: RosHarness, tmp_path: An
         _run_until(ros, driver, 0.3, timeout_s=60.0)
         assert proc.alive(), proc.log()
         assert max(np.abs(driver.q(t) - Q0_SIM).max() for t in driver.states) < 1e-3
-        client = driver.node.create_client(Trigger, "/lwr_sim/reset")
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(Trigger.Request())
-        ros.spin_until(future.done, 10.0, "~/reset response")
-        assert future.result().success
+        assert call_service(ros, "lwr_sim", "reset").success
         ros.spin_until(lambda: len(driver.diagnostics) > 0, 15.0, "/diagnostics from the executable")
         assert driver.diagnostics[-1]["state"] == "RUNNING"
         _quiesce(ros, driver)
@@ -556,10 +589,10 @@ def test_bad_parameter_exits_with_code_2(ros_domain: int, tmp_path: Any, overrid
 # ---------------------------------------------------------------------------------------------- parameters
 def test_params_file_block_matches_the_declared_parameters() -> None:
     block = yaml.safe_load(CONFIG.read_text())["lwr_sim"]["ros__parameters"]
-    declared = {p.name: p for p in PARAMETERS}
+    declared = {p.name: p for p in SCHEMA.params}
     assert set(block) == set(declared)
     for name, value in block.items():
         default = declared[name].default
         assert value == default or (isinstance(default, float) and float(value) == default), name
-    for spec in PARAMETERS:
+    for spec in SCHEMA.params:
         assert spec.description and spec.validate(spec.default) is not None

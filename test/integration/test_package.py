@@ -1,4 +1,7 @@
-"""Packaging: colcon builds the ament_python layout, pip provides console scripts, the core is ROS-free."""
+"""Packaging: colcon builds the ament_python layout, pip provides console scripts.
+
+(That the core and the other ROS-free layers import no ROS is checked once, in test/unit/test_layers.py.)
+"""
 
 from __future__ import annotations
 
@@ -109,22 +112,3 @@ def test_package_xml_declares_the_runtime_dependencies() -> None:
         "python3-pybullet",
     ]:
         assert f"<exec_depend>{key}</exec_depend>" in text, key
-
-
-def test_core_imports_no_ros() -> None:
-    """Importing every module of dcreact_ros.core (and the ROS-free sim world) pulls in no rclpy or messages."""
-    code = (
-        "import importlib, pkgutil, sys\n"
-        "import dcreact_ros.core as core\n"
-        "mods = [m.name for m in pkgutil.iter_modules(core.__path__, 'dcreact_ros.core.')]\n"
-        "for m in mods: importlib.import_module(m)\n"
-        "import sim_bridge.world\n"
-        "bad = sorted(k for k in sys.modules if k.split('.')[0] in "
-        "{'rclpy', 'sensor_msgs', 'geometry_msgs', 'std_msgs', 'rosgraph_msgs', 'std_srvs'})\n"
-        "print(len(mods)); print(bad)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    count, bad = out.stdout.strip().splitlines()
-    assert int(count) >= 1
-    assert bad == "[]"

@@ -8,8 +8,10 @@ all of them also apply :func:`helpers.reliability.check_commands` (finite, withi
 the rate limit) to every command published.
 
 The faults come from lwr_sim's seeded fault injection (reordering, stall) or, where an exact count
-is needed (N consecutive states lost), from a relay between lwr_sim and the suite that drops exactly
-those states. Killed nodes are installed executables (``NodeProcess``), killed with SIGKILL.
+is needed (N consecutive states lost), from a fault injector of the test's, in the in-process lwr_sim,
+that drops exactly those states: lwr_sim knows them lost and steps on at once without a command, as
+its lockstep does for every state it could not deliver, so the run does not depend on the machine's
+load. Killed nodes are installed executables (``NodeProcess``), killed with SIGKILL.
 """
 
 from __future__ import annotations
@@ -21,19 +23,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.reliability import SUITE, ReliabilityProbe, call_service, check_commands
-from helpers.ros import NodeProcess, RosHarness
+from helpers.reliability import SUITE, ReliabilityProbe, check_commands
+from helpers.ros import NodeProcess, RosHarness, call_service
 from helpers.suite import ros_args_for, start_inprocess
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 
+from dcreact_ros.core.controller import ControllerState
 from dcreact_ros.core.detection import PAPER_THRESHOLDS
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
-from dcreact_ros.ros.io import CONTROL_QOS, stamp_to_ns
 from dcreact_ros.scenarios.catalog import HARDWARE_LIKE, Q0_EXP
-from sim_bridge.node import LwrSimNode
+from sim_bridge.faults import FaultConfig, FaultInjector, Sample
 
 MS = 1_000_000
 #: Exp. 3's motion (0.2 m/s in x and −z) under the Cartesian impedance, from t = 0.1 s for 1.5 s.
@@ -47,30 +47,35 @@ MOTION = {
 #: the collision-free residual peaks at ~0.15 of a threshold (joint 2: ~1.4 of 9 Nm), so a fault that
 #: winds the observer up, or a false re-seed transient, shows as a multiple of that.
 RESIDUAL_MARGIN = 0.5
+#: Wall time allowed past a lost node's 0.5 s timeout for the controller's FAULT [s]. It checks every 20 ms
+#: and skips a check after a stall of its own (100 ms); 1 s covers several such stalls of a machine at half
+#: speed running four nodes in the test process. It still fails for a loss that is not detected, or
+#: detected only by a later, unrelated timeout (the start-up grace is 3 s).
+FAULT_SLACK_S = 1.0
 
 
 def _sim_params(**extra) -> dict:
     return {"q0": list(Q0_EXP), **HARDWARE_LIKE, **extra}
 
 
-class DropRelay:
-    """Forwards lwr_sim's states (remapped to /raw_joint_states) to /joint_states, except exact windows."""
+class WindowDrops(FaultInjector):
+    """lwr_sim's fault injection, dropping exactly the states stamped in the given windows (nothing else)."""
 
-    def __init__(self, node: Node, windows: list[tuple[int, int]]) -> None:
+    def __init__(self, windows: list[tuple[int, int]]) -> None:
+        super().__init__(FaultConfig())
         self.windows = windows  # (first stamp [ns], number of consecutive states)
         self.dropped: list[int] = []
-        self.forwarded = 0
-        self.pub = node.create_publisher(JointState, "/joint_states", CONTROL_QOS)
-        node.create_subscription(JointState, "/raw_joint_states", self._on_state, CONTROL_QOS)
 
-    def _on_state(self, msg: JointState) -> None:
-        t = stamp_to_ns(msg.header.stamp)
-        if any(start <= t < start + n * MS for start, n in self.windows):
-            if t not in self.dropped:
-                self.dropped.append(t)
-            return
-        self.pub.publish(msg)
-        self.forwarded += 1
+    @property
+    def enabled(self) -> bool:
+        return True
+
+    def process(self, sample: Sample) -> list[Sample]:
+        if any(start <= sample.t_ns < start + n * MS for start, n in self.windows):
+            self.dropped.append(sample.t_ns)
+            self.counts["dropped"] += 1
+            return []
+        return [sample]
 
 
 def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: RobotModel) -> None:
@@ -84,30 +89,30 @@ def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: 
     the arm in the 5- and 20-state gaps (its 5 ms timeout) and releases it: two trips.
     """
     bursts = {1: 300 * MS, 5: 600 * MS, 20: 900 * MS}
-    probe = ReliabilityProbe(ros.node("probe"))
-    relay = DropRelay(ros.node("relay"), [(start, n) for n, start in bursts.items()])
-    # A lost state costs lockstep one command timeout of wall time: 10 ms keeps 20 of them (~0.2 s) well
-    # inside the controller's state timeout (raised to 2 s: a stall of a busy machine on top must not
-    # fault it either), which is not what this test is about.
-    sim = ros.add(
-        LwrSimNode(
-            context=ros.context,
-            parameter_overrides=[Parameter(k, value=v) for k, v in _sim_params(command_timeout_s=0.01).items()],
-            cli_args=["--ros-args", "-r", "joint_states:=raw_joint_states"],
-        )
-    )
+    # The controller's state timeout is raised to 2 s: a stall of a busy machine must not fault it, which
+    # is not what this test is about (the lost states themselves cost no wall time: lockstep steps on).
     nodes = start_inprocess(
         ros,
-        {"reaction_controller": {**MOTION, "state_timeout_s": 2.0}},
-        ["momentum_observer", "collision_monitor", "reaction_controller"],
+        {"lwr_sim": _sim_params(min_subscribers=3), "reaction_controller": {**MOTION, "state_timeout_s": 2.0}},
+        SUITE,
     )
-    observer = nodes["momentum_observer"]
+    probe = ReliabilityProbe(ros.node("probe"))
+    sim, observer = nodes["lwr_sim"], nodes["momentum_observer"]
+    drops = WindowDrops([(start, n) for n, start in bursts.items()])
+    sim.stepper.faults = drops  # before the first step: nothing has been published after state 0
+    assert not sim.stepper.started
     ros.spin_until(lambda: probe.sim_time >= 1.1, 180.0, "1.1 s of simulated time")
     stamps = sorted(probe.commands)
-    print(f"relay dropped {len(relay.dropped)} states; sim late {sim.late}, watchdog trips {sim.watchdog_trips}")
-    assert len(relay.dropped) == sum(bursts)
+    stepper = sim.stepper
+    print(
+        f"dropped {len(drops.dropped)} states; sim missed {stepper.missed}, late {stepper.late}, "
+        f"watchdog trips {stepper.watchdog_trips}"
+    )
+    assert len(drops.dropped) == sum(bursts)
+    # Each lost state is one step without a command (missed), at once: none is late, the commander is not lost.
+    assert stepper.missed == sum(bursts) and stepper.late == 0 and stepper.commander_losses == 0
     for n, start in bursts.items():
-        lost = [t for t in relay.dropped if start <= t < start + n * MS]
+        lost = [t for t in drops.dropped if start <= t < start + n * MS]
         assert lost == [start + k * MS for k in range(n)], (n, lost)
         before, after = start - MS, start + n * MS
         assert before in probe.commands and after in probe.commands, f"no command around the {n}-state gap"
@@ -116,7 +121,7 @@ def test_one_five_and_twenty_consecutive_states_dropped(ros: RosHarness, model: 
         ratio = probe.residual_ratio(PAPER_THRESHOLDS, after_ns=start, before_ns=after + 100 * MS)
         print(f"{n:2d} lost: |Δτ| across the gap {step.max():.3f} Nm; residual ratio after it {ratio:.3f}")
         assert ratio < RESIDUAL_MARGIN
-    assert sim.watchdog_trips == 2  # the 5- and the 20-state gaps
+    assert stepper.watchdog_trips == 2  # the 5- and the 20-state gaps
     # Re-seeded after the 6 and 21 ms gaps (longer than the 5 ms in which the hardware's watchdog may have
     # braked the arm: the torque of the gap is unknown), not after the 2 ms one.
     assert observer.reseeds == 2
@@ -134,7 +139,7 @@ def test_out_of_order_stamps(ros: RosHarness, model: RobotModel) -> None:
     not fault, the residual stays below RESIDUAL_MARGIN of the thresholds; every command is safe.
     """
     params = {
-        "lwr_sim": _sim_params(fault_reorder_probability=0.03, command_timeout_s=0.01, min_subscribers=3),
+        "lwr_sim": _sim_params(fault_reorder_probability=0.03, min_subscribers=3),
         "reaction_controller": MOTION,
     }
     nodes = start_inprocess(ros, params, SUITE)
@@ -144,18 +149,22 @@ def test_out_of_order_stamps(ros: RosHarness, model: RobotModel) -> None:
     sim.set_parameters([Parameter("fault_reorder_probability", value=0.0)])
 
     # The last late state is published with the next step, then taken by both nodes.
+    faults = sim.stepper.faults
+
     def taken() -> bool:
-        return sim._faults._held is None and all(
-            n.rejects["stamp_not_increasing"] >= sim._faults.counts["reordered"] for n in (observer, controller)
+        return faults._held is None and all(
+            n.rejects["stamp_not_increasing"] >= faults.counts["reordered"] for n in (observer, controller)
         )
 
     ros.spin_until(taken, 10.0, "the nodes to take the last late state")
-    reordered = sim._faults.counts["reordered"]
+    reordered = faults.counts["reordered"]
     print(
         f"reordered {reordered}; dropped as old: observer {observer.rejects['stamp_not_increasing']}, "
         f"controller {controller.rejects['stamp_not_increasing']}"
     )
     assert reordered >= 10
+    # A state held back is one step on without a command (nothing answerable was published), never late.
+    assert sim.stepper.missed == reordered and sim.stepper.late == 0 and sim.stepper.commander_losses == 0
     assert observer.rejects["stamp_not_increasing"] == reordered
     assert controller.rejects["stamp_not_increasing"] == reordered
     assert not probe.events and "FAULT" not in probe.controller_states
@@ -170,11 +179,14 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
     """SIGKILL of the observer (heartbeat: residual progress) or of the monitor (DDS liveliness) mid-run.
 
     Pass: the controller enters FAULT within its timeout (observer_timeout_s = 0.5 s; the monitor's
-    lease, 0.5 s requested) plus 0.25 s of scheduling slack (one supervision period is 20 ms; lockstep
-    steps take ~5 ms here); from then on no command is published; lwr_sim's watchdog holds the arm
-    (WATCHDOG_HOLD) and it comes to rest. After the node is restarted and the controller reset, commands
-    resume, the restarted node starts afresh (the observer re-seeds: its first residual is 0) and no
-    collision is detected (residual below RESIDUAL_MARGIN of the thresholds) for 0.3 s of motion.
+    liveliness lease, 0.5 s requested) plus FAULT_SLACK_S, judged in the controller's own thread; from
+    then on no command is published; lwr_sim, whose commander is then lost (command_timeout_s = 20 ms:
+    a FAULT publishes nothing, so only that deadline lets lockstep go on), free-runs and its watchdog
+    holds the arm (WATCHDOG_HOLD) after 5 ms of simulated time, and it comes to rest. After the node is
+    restarted and the controller reset, commands resume (lockstep again: the first command for lwr_sim's
+    newest state ends the free run), the restarted node starts afresh (the observer re-seeds: its first
+    residual is 0) and no collision is detected (residual below RESIDUAL_MARGIN of the thresholds) for
+    0.3 s of motion.
     """
     params = {
         "lwr_sim": _sim_params(command_timeout_s=0.02),
@@ -196,12 +208,12 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
         process.proc.kill()
         killed = time.monotonic()
+        ros.spin_until(lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
+        delay = time.monotonic() - killed
         process.wait(10.0)
-        ros.spin_until(lambda: any(s == "FAULT" for _, s in probe.controller_state_wall), 10.0, "FAULT")
-        fault_wall = next(t for t, s in probe.controller_state_wall if s == "FAULT")
-        delay = fault_wall - killed
         print(f"{victim} killed: FAULT after {delay:.3f} s ({controller.controller.fault_reason})")
-        assert delay <= 0.5 + 0.5  # the 0.5 s timeout; supervision and a stall of a busy machine on top
+        assert delay <= 0.5 + FAULT_SLACK_S
+        ros.spin_until(lambda: "FAULT" in probe.controller_states, 10.0, "FAULT on /controller/state")
         fault_stamp = probe.states[-1].stamp_ns
         # The watchdog holds the arm: 5 ms of simulated time without commands, then brakes.
         ros.spin_until(lambda: sim.world.braked, 30.0, "lwr_sim's watchdog hold")

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
-from helpers.model import Q0_SIM
-from helpers.reliability import JOINTS, SUITE, ReliabilityProbe, call_service, check_commands
-from helpers.ros import RosHarness
+from helpers.model import JOINTS, Q0_SIM
+from helpers.reliability import SUITE, ReliabilityProbe, check_commands
+from helpers.ros import RosHarness, call_service
 from helpers.suite import publish_when_matched, start_inprocess
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -101,7 +101,7 @@ def test_bad_joint_states_at_the_observer_and_the_controller(ros: RosHarness, mo
     def progress() -> tuple[int, ...]:
         return (
             observer.rejects.total + observer.published + observer.repeated_states,
-            controller.rejects.total + controller.commands + controller.repeated_states,
+            controller.rejects.total + controller.commands + controller.states.repeats,
         )
 
     stamp = 0
@@ -165,7 +165,9 @@ def test_bad_residuals_at_the_monitor_and_the_controller(ros: RosHarness, model:
     Pass: the monitor and the controller count each bad residual under its reason and neither detects
     nor reacts on it; a permuted residual is read in model order by both (the monitor names the right
     joint; the controller's reflex uses it joint by joint); no exception escapes; commands stay finite
-    and within the limits.
+    and within the limits. The controller takes the residuals as in production: its subscription is
+    ``dcreact_polled`` (not waited on), read once per control cycle, i.e. when a state arrives; so each
+    residual is followed by states until the controller has taken it.
     """
     params = {"reaction_controller": {**RELAXED, "strategy": "reflex", "trigger_on_collision": False}}
     nodes = start_inprocess(ros, params, ["collision_monitor", "reaction_controller"])
@@ -175,6 +177,8 @@ def test_bad_residuals_at_the_monitor_and_the_controller(ros: RosHarness, model:
     residual_pub = probe.node.create_publisher(JointState, "/observer/external_torque", heartbeat_qos(CONTROL_QOS))
     ros.spin_until(lambda: residual_pub.get_subscription_count() >= 2, 10.0, "the residual subscriptions")
     stamp = 0
+    good = _state(JOINTS, Q0_SIM, [0.0] * 7, model.gravity(Q0_SIM))
+    ros.spin_until(lambda: probe.states_pub.get_subscription_count() >= 1, 10.0, "the controller's subscription")
 
     def residual(names, effort) -> JointState:
         nonlocal stamp
@@ -182,6 +186,21 @@ def test_bad_residuals_at_the_monitor_and_the_controller(ros: RosHarness, model:
         msg = JointState(name=list(names), effort=list(effort))
         ns_to_stamp(stamp, msg.header.stamp)
         return msg
+
+    def control_cycle() -> None:
+        """One valid state (the controller reads its queued residuals then), answered with a command."""
+        nonlocal stamp
+        stamp += MS
+        ns_to_stamp(stamp, good.header.stamp)
+        probe.states_pub.publish(good)
+        ros.spin_until(lambda s=stamp: s in probe.commands, 5.0, "a command")
+
+    def cycles_until(predicate: Callable[[], bool], what: str, limit: int = 50) -> None:
+        for _ in range(limit):
+            if predicate():
+                return
+            control_cycle()
+        assert predicate(), f"{what} after {limit} control cycles"
 
     zero = [0.0] * 7
     cases = [
@@ -196,12 +215,13 @@ def test_bad_residuals_at_the_monitor_and_the_controller(ros: RosHarness, model:
         m_before, c_before = monitor.rejects[monitor_reason], controller.rejects[controller_reason]
         residual_pub.publish(msg)
         ros.spin_until(
-            lambda mr=monitor_reason, cr=controller_reason, mb=m_before, cb=c_before: (
-                monitor.rejects[mr] == mb + 1 and controller.rejects[cr] == cb + 1
-            ),
-            5.0,
-            f"'{label}' to be counted by both",
+            lambda mr=monitor_reason, mb=m_before: monitor.rejects[mr] == mb + 1, 5.0, f"'{label}' at the monitor"
         )
+        cycles_until(
+            lambda cr=controller_reason, cb=c_before: controller.rejects[cr] == cb + 1, f"'{label}' at the controller"
+        )
+        assert monitor.rejects[monitor_reason] == m_before + 1, label
+        assert controller.rejects[controller_reason] == c_before + 1, label
     assert monitor.events == 0 and not probe.events
     # A permuted residual: 3 Nm on lwr_joint_5 (over its 1.5 Nm limit), sent with the names reversed.
     reversed_names = list(reversed(JOINTS))
@@ -210,14 +230,11 @@ def test_bad_residuals_at_the_monitor_and_the_controller(ros: RosHarness, model:
     residual_pub.publish(residual(reversed_names, effort))
     ros.spin_until(lambda: bool(probe.events), 5.0, "the collision event of the permuted residual")
     assert probe.events[0][1] == ["lwr_joint_5"], probe.events
-    np.testing.assert_allclose(controller._residual, [0, 0, 0, 0, 3.0, 0, 0])
+    cycles_until(lambda: controller.controller.residual is not None, "the permuted residual at the controller")
+    np.testing.assert_allclose(controller.controller.residual, [0, 0, 0, 0, 3.0, 0, 0])
     # The reflex (τ = K_reflex r) then pushes joint 5, and only joint 5.
-    good = _state(JOINTS, Q0_SIM, [0.0] * 7, model.gravity(Q0_SIM))
     for _ in range(3):
-        stamp += MS
-        ns_to_stamp(stamp, good.header.stamp)
-        probe.states_pub.publish(good)
-        ros.spin_for(0.05)
+        control_cycle()
     probe.trigger()
     for _ in range(20):
         stamp += MS
@@ -250,7 +267,7 @@ def test_bad_directions_and_targets_at_the_controller(ros: RosHarness, model: Ro
         return msg
 
     publish_when_matched(probe.direction_pub, direction(0.0, 0.0, 1.0))  # the valid one
-    ros.spin_until(lambda: controller._direction_topic is not None, 5.0, "the valid direction")
+    ros.spin_until(lambda: controller.controller._direction_set is not None, 5.0, "the valid direction")
     bad_directions = [
         ("zero", direction(0.0, 0.0, 0.0), "direction_invalid"),
         ("tiny", direction(1e-12, 0.0, 0.0), "direction_invalid"),
@@ -262,7 +279,7 @@ def test_bad_directions_and_targets_at_the_controller(ros: RosHarness, model: Ro
         before = controller.rejects[reason]
         probe.direction_pub.publish(msg)
         ros.spin_until(lambda r=reason, b=before: controller.rejects[r] == b + 1, 5.0, f"'{label}' refused")
-    target_before = controller.controller.config.impedance.position_desired.copy()
+    target_before = controller.controller.impedance.position_desired.copy()
 
     def target(position, quat, frame="lwr_link_0") -> PoseStamped:
         msg = PoseStamped()
@@ -283,7 +300,7 @@ def test_bad_directions_and_targets_at_the_controller(ros: RosHarness, model: Ro
         ros.spin_until(
             lambda b=before: controller.rejects["impedance_target_invalid"] == b + 1, 5.0, f"'{label}' refused"
         )
-    np.testing.assert_array_equal(controller.controller.config.impedance.position_desired, target_before)
+    np.testing.assert_array_equal(controller.controller.impedance.position_desired, target_before)
     probe.trigger()
     ros.spin_until(lambda: bool(probe.active), 30.0, "the reaction")
     np.testing.assert_allclose(probe.active[0]["direction_base"], [0.0, 0.0, 1.0], atol=1e-12)
@@ -350,11 +367,11 @@ def test_reactions_at_singular_configurations(ros: RosHarness, model: RobotModel
     stats = check_commands(probe.commands, model, restarts=restarts)
     print(
         f"{config}: {stats}; saturated steps {sim.world.saturation_steps}; "
-        f"speed-monitor stops {sim.safety_stops} of 3 reactions; "
+        f"speed-monitor stops {sim.stepper.safety_stops} of 3 reactions; "
         f"controller speed-guard stops {controller.controller.speed_guard_stops}"
     )
     assert "FAULT" not in probe.controller_states
-    assert sim.numerical_resets == 0
+    assert sim.stepper.numerical_resets == 0
     assert [a["strategy"] for a in probe.active] == ["projected", "unprojected", "projected_exact"]
 
 

@@ -10,27 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.model import Q0_SIM
-from helpers.ros import BIN, CONFIG, RosHarness
+from helpers.ros import BIN, CONFIG, RosHarness, call_service
 from helpers.suite import Probe, ros_args_for, sec4_projected_exact, start_inprocess, start_processes
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 
+from dcreact_ros.core.controller import ControllerState
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import reaction_torque
+from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
 from dcreact_ros.ros.io import ns_to_stamp
 
 SUITE = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
 # The simulator waits for its three readers of /joint_states: the observer, the controller, the probe.
 PAPER = sec4_projected_exact(3)
-
-
-def _call(ros: RosHarness, node_name: str, service: str, srv_type=Trigger, request=None, timeout_s: float = 10.0):
-    client = ros.nodes[-1].create_client(srv_type, f"/{node_name}/{service}")
-    ros.spin_until(lambda: client.service_is_ready(), timeout_s, f"service /{node_name}/{service}")
-    future = client.call_async(request or srv_type.Request())
-    ros.spin_until(future.done, timeout_s, f"response of /{node_name}/{service}")
-    return future.result()
 
 
 def _flange_motion(model: RobotModel, probe: Probe, basis: np.ndarray, t_switch: float) -> tuple[float, np.ndarray]:
@@ -68,7 +62,7 @@ def test_paper_scenario_in_process(ros: RosHarness, model: RobotModel) -> None:
     _run_until_post_reaction(ros, probe)
     _check_paper_scenario(model, probe)
     # ~/reset returns the controller to HOLD (and it holds where it is).
-    response = _call(ros, "reaction_controller", "reset")
+    response = call_service(ros, "reaction_controller", "reset")
     assert response.success and "POST_REACTION -> HOLD" in response.message
     ros.spin_until(lambda: probe.controller_states[-1] == "HOLD", 10.0, "HOLD after reset")
     before = probe.states[-1].position
@@ -86,7 +80,7 @@ def test_paper_scenario_with_installed_executables(ros: RosHarness, model: Robot
         processes.update(start_processes(PAPER, SUITE[:1], tmp_path, params_file=CONFIG))
         _run_until_post_reaction(ros, probe, timeout_s=180.0)
         _check_paper_scenario(model, probe)
-        response = _call(ros, "reaction_controller", "reset")
+        response = call_service(ros, "reaction_controller", "reset")
         assert response.success
         ros.spin_until(lambda: probe.controller_states[-1] == "HOLD", 10.0, "HOLD after reset")
     finally:
@@ -162,17 +156,15 @@ def test_runtime_strategy_change_applies_to_the_next_reaction(ros: RosHarness) -
     probe = Probe(ros.node("probe"))
     ros.spin_until(lambda: probe.sim_time >= 0.02, 60.0, "start")
     request = SetParameters.Request()
-    from rclpy.parameter import Parameter
-
     request.parameters = [Parameter("strategy", value="bogus").to_parameter_msg()]
-    refused = _call(ros, "reaction_controller", "set_parameters", SetParameters, request)
+    refused = call_service(ros, "reaction_controller", "set_parameters", SetParameters, request)
     assert not refused.results[0].successful
     assert "strategy" in refused.results[0].reason and "bogus" in refused.results[0].reason
     request.parameters = [Parameter("k_reflex", value=[4.0] * 6).to_parameter_msg()]
-    refused = _call(ros, "reaction_controller", "set_parameters", SetParameters, request)
+    refused = call_service(ros, "reaction_controller", "set_parameters", SetParameters, request)
     assert not refused.results[0].successful and "7 values" in refused.results[0].reason
     request.parameters = [Parameter("strategy", value="unprojected").to_parameter_msg()]
-    accepted = _call(ros, "reaction_controller", "set_parameters", SetParameters, request)
+    accepted = call_service(ros, "reaction_controller", "set_parameters", SetParameters, request)
     assert accepted.results[0].successful
     assert nodes["reaction_controller"].get_parameter("strategy").value == "unprojected"
     probe.trigger()
@@ -245,7 +237,26 @@ def _bad_states(names: list[str]) -> list[tuple[str, JointState]]:
     return cases
 
 
+#: Wall time allowed between a stale-state timeout running out and the controller's FAULT [s]. The
+#: controller checks every SUPERVISION_PERIOD_S (20 ms) and skips a check after a stall of its own
+#: (100 ms); 1 s covers several such stalls on a machine at half speed and the test's own spin. It still
+#: catches a timeout that is not applied: the next larger one in play is the start-up grace (3 s by
+#: default, 0.8 s + 1 s = 1.8 s in the start-up test), and a controller that never faults fails the wait.
+FAULT_SLACK_S = 1.0
+
+
+def _faulted(node: ReactionControllerNode) -> bool:
+    """The controller is in FAULT (read in the spinning thread: no delivery latency in the measurement)."""
+    return node.controller.state is ControllerState.FAULT
+
+
 def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: RobotModel) -> None:
+    """Five kinds of bad state are counted and get no command or residual; stopped states make FAULT.
+
+    The FAULT comes no earlier than ``state_timeout_s`` after the last state the controller accepted (its
+    own clock, ``states.last_accept_s``: exact) and within FAULT_SLACK_S after it (see there why that bound
+    still fails for a wrong timeout).
+    """
     params = {"reaction_controller": {"state_timeout_s": 0.2}}
     nodes = start_inprocess(ros, params, ["reaction_controller", "momentum_observer"])
     probe = Probe(ros.node("probe"))
@@ -254,12 +265,13 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
     for k, (_reason, msg) in enumerate(_bad_states(names)):
         ns_to_stamp((k + 1) * 1_000_000, msg.header.stamp)
         probe.states_pub.publish(msg)
-    observed = [nodes[name].rejects for name in ("reaction_controller", "momentum_observer")]
-    ros.spin_until(lambda: all(r.total >= 5 for r in observed), 10.0, "both nodes to take the 5 bad states")
+    takers = [nodes[name] for name in ("reaction_controller", "momentum_observer")]
+    # (``rejects`` is a property: the controller merges its counters into a new one on every read.)
+    ros.spin_until(lambda: all(n.rejects.total >= 5 for n in takers), 10.0, "both nodes to take the 5 bad states")
     ros.spin_for(0.2)  # time for a command or a residual, if a bad state had made one
     assert probe.commands == {}  # no bad state produced a command
-    for rejects in observed:
-        assert rejects.total == 5, dict(rejects)
+    for node in takers:
+        assert node.rejects.total == 5, dict(node.rejects)
     assert set(nodes["reaction_controller"].rejects) == {r for r, _ in _bad_states(names)}
     assert probe.residuals == {}
     # A valid state gets a command; when the states, once advancing, stop, the controller faults within
@@ -269,11 +281,15 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
         ns_to_stamp(stamp_ns, good.header.stamp)
         probe.states_pub.publish(good)
         ros.spin_until(lambda stamp_ns=stamp_ns: stamp_ns in probe.commands, 10.0, "a command for the valid state")
-    took = nodes["reaction_controller"]._last_state_wall  # when the controller took the last state
-    ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
-    # Not before the timeout; after it, supervision periods and the FAULT's way here, with room for a
-    # process stall of a few hundred ms, which makes the controller skip a supervision period.
-    assert 0.2 <= time.monotonic() - took < 0.2 + 0.4
+    controller = nodes["reaction_controller"]
+    took = controller.states.last_accept_s  # when the controller took the last state (its own clock)
+    ros.spin_until(lambda: _faulted(controller), 10.0, "FAULT")
+    waited = time.monotonic() - took
+    print(f"FAULT {waited:.3f} s after the last state (timeout 0.2 s)")
+    # Not before the timeout; after it, within FAULT_SLACK_S.
+    assert 0.2 <= waited < 0.2 + FAULT_SLACK_S
+    assert "no valid joint state" in controller.controller.fault_reason
+    ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 10.0, "FAULT on /controller/state")
     # In FAULT a valid state gets no command, until ~/reset.
     ns_to_stamp(12_000_000, good.header.stamp)
     probe.states_pub.publish(good)
@@ -282,6 +298,10 @@ def test_bad_states_are_rejected_and_stale_states_fault(ros: RosHarness, model: 
 
 
 def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, model: RobotModel) -> None:
+    """One state, then silence: FAULT after ``startup_state_timeout_s`` (0.8 s), not ``state_timeout_s`` (0.2 s).
+
+    Timed from the controller's own clock as above: no earlier than 0.8 s (exact), within FAULT_SLACK_S after.
+    """
     # One state, then silence: the source is waiting to start (lwr_sim re-publishes its first state while
     # it waits for its readers, and under load those copies can come further apart than state_timeout_s).
     params = {"reaction_controller": {"state_timeout_s": 0.2, "startup_state_timeout_s": 0.8}}
@@ -296,13 +316,15 @@ def test_a_source_that_has_not_started_gets_the_startup_grace(ros: RosHarness, m
     ns_to_stamp(0, good.header.stamp)
     probe.states_pub.publish(good)
     ros.spin_until(lambda: 0 in probe.commands, 10.0, "a command for the first state")
-    took = nodes["reaction_controller"]._last_state_wall  # the controller's clock starts here
-    ros.spin_for(0.5)  # well past state_timeout_s
-    assert "FAULT" not in probe.controller_states
-    ros.spin_until(lambda: probe.controller_states[-1] == "FAULT", 5.0, "FAULT")
-    # Not before the startup timeout; after it, as in the test above.
-    assert 0.8 <= time.monotonic() - took < 0.8 + 0.4
-    assert "had not started" in nodes["reaction_controller"].controller.fault_reason
+    controller = nodes["reaction_controller"]
+    took = controller.states.last_accept_s  # the controller's clock starts here
+    assert not controller.states.started
+    ros.spin_until(lambda: _faulted(controller), 10.0, "FAULT")
+    waited = time.monotonic() - took
+    print(f"FAULT {waited:.3f} s after the only state (start-up timeout 0.8 s)")
+    # Not before the startup timeout (0.8 s, well past state_timeout_s); after it, within FAULT_SLACK_S.
+    assert 0.8 <= waited < 0.8 + FAULT_SLACK_S
+    assert "had not started" in controller.controller.fault_reason
 
 
 @pytest.mark.parametrize("module", ["reaction_controller", "momentum_observer", "collision_monitor", "lwr_sim"])

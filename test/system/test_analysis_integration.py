@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.bags import TYPESTORE, assert_metrics_equal
 from helpers.ros import RECORD_QOS, RosHarness
 from helpers.suite import sec4_projected_exact, start_inprocess
 from mcap.reader import make_reader
@@ -23,10 +24,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from test_analysis_metrics import assert_metrics_equal
 
 from dcreact_ros.analysis.data import ANALYSIS_TOPICS, CollisionEvent, RunData, stamps_to_seconds
 from dcreact_ros.analysis.metrics import compute_metrics
@@ -40,7 +39,6 @@ SIM_TIME_S = 10.0
 SUITE = ("momentum_observer", "collision_monitor", "reaction_controller", "lwr_sim")  # the simulator last
 # Its readers of /joint_states: observer, controller, probe and recorder.
 PARAMS = sec4_projected_exact(4)
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 @dataclass
@@ -105,6 +103,12 @@ class LeanProbe:
 def test_recorded_paper_run_is_complete_readable_and_analyses(
     ros: RosHarness, model: RobotModel, tmp_path: Path
 ) -> None:
+    """10 s of the paper's run: every state in the bag, readable by rosbags and mcap, analysed like the probe's.
+
+    Lockstep is deterministic: no late cycle, one state per step, whatever the load. The one wall-clock
+    bound, the analysis of the 10 s bag in under 30 s, is ~10 × what it takes on the project's machine, so a
+    machine at half speed meets it; an analysis that went quadratic in the samples would not.
+    """
     bag = tmp_path / "paper_bag"
     recorder = BagRecorder(
         context=ros.context,
@@ -123,7 +127,8 @@ def test_recorded_paper_run_is_complete_readable_and_analyses(
     ros.spin_for(0.2)  # well within the controller's 0.5 s state timeout (it faults once states stop)
     summary = recorder.close()
     assert summary is not None
-    print(f"{sim.steps} steps in {wall:.1f} s of wall time ({sim.steps / wall:.0f} steps/s)")
+    steps = sim.stepper.steps
+    print(f"{steps} steps in {wall:.1f} s of wall time ({steps / wall:.0f} steps/s)")
 
     # Every state lwr_sim published is in the bag: the probe's, the simulator's own count, 1 ms apart.
     probe_stamps = [s[0] for s in probe.states]
@@ -133,7 +138,7 @@ def test_recorded_paper_run_is_complete_readable_and_analyses(
     ]
     assert [ns for ns, _m in bag_states] == probe_stamps
     unique = sorted(set(probe_stamps))
-    assert unique == [k * 1_000_000 for k in range(sim.steps + 1)]  # state 0, then one per step, no gap
+    assert unique == [k * 1_000_000 for k in range(steps + 1)]  # state 0, then one per step, no gap
     repeats = len(probe_stamps) - len(unique)
     assert probe_stamps[repeats:] == unique and set(probe_stamps[:repeats]) <= {0}  # only start-up re-publications
     for (_ns, decoded), (_stamp, q, dq, tau) in zip(bag_states, probe.states, strict=True):
@@ -147,7 +152,7 @@ def test_recorded_paper_run_is_complete_readable_and_analyses(
     assert set(counts) <= set(listed) and listed == summary.counts()
     assert listed == {topic: counts.get(topic, 0) for topic in listed}  # silent topics are listed with 0
     assert counts["/joint_states"] == len(probe.states)
-    assert counts["/torque_command"] >= sim.steps  # one command per step (and answers to the start-up repeats)
+    assert counts["/torque_command"] >= steps  # one command per step (and answers to the start-up repeats)
 
     # The analysis of the bag.
     out = tmp_path / "analysis"
@@ -160,8 +165,8 @@ def test_recorded_paper_run_is_complete_readable_and_analyses(
     assert metrics["strategy"] == "projected_exact" and metrics["trigger_time_s"] == 0.1
     assert metrics["travel_m"] >= 0.15
     assert max(metrics["off_axis_max_m"]) < 1e-3
-    assert metrics["peak_accel_mps2"] > 25.0 and metrics["cycles"] == sim.steps + 1
-    assert metrics["late_cycles"] == sim.late
+    assert metrics["peak_accel_mps2"] > 25.0 and metrics["cycles"] == steps + 1
+    assert metrics["late_cycles"] == sim.stepper.late == 0
     assert metrics["max_contact_force_N"] is None  # nothing was touched
     assert analysis_s < 30.0
     # ... equals the analysis of the probe's in-memory arrays.

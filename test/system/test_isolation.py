@@ -36,8 +36,8 @@ from helpers.reliability import (
 from helpers.ros import CONFIG, RosHarness, claim_domain
 from helpers.suite import ros_args_for, start_inprocess, start_processes
 
-#: Fast DDS profile: UDP on the loopback interface only (plus shared memory), nothing on other interfaces.
-#: Fast DDS profile shipped with the package: UDP on the loopback interface only (plus shared memory).
+#: Fast DDS profile shipped with the package: UDP on the loopback interface only (plus shared memory), nothing
+#: on other interfaces.
 LOOPBACK_ONLY_PROFILE = CONFIG.parent / "fastdds_loopback_only.xml"
 SUITE_NODE_NAMES = {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"}
 
@@ -78,6 +78,17 @@ def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> No
                 assert time.monotonic() < deadline, probe_b.controller_states
                 other.spin_for(0.05)
                 ros.spin_for(0.02)
+            # Until lwr_sim B has told its count of rejects (a status from after its start: 1 Hz, and on every
+            # change) and each probe's graph lists every node of its suite (the node names travel apart from
+            # the data, and can come later than a fast run's end); then what else the graphs hold.
+            deadline = time.monotonic() + 30.0
+            while not (
+                any(d.get("started") == "true" for d in probe_b.sim_diagnostics)
+                and all(set(p.node.get_node_names()) >= SUITE_NODE_NAMES for p in (probe_a, probe_b))
+            ):
+                assert time.monotonic() < deadline, (probe_a.node.get_node_names(), probe_b.node.get_node_names())
+                other.spin_for(0.05)
+                ros.spin_for(0.02)
             ros.spin_for(0.5)
             graphs = {
                 "a": sorted(probe_a.node.get_node_names()),
@@ -99,8 +110,8 @@ def test_two_domains_never_see_each_other(ros: RosHarness, tmp_path: Path) -> No
         assert stamps == sorted(set(stamps)), "a stamp arrived twice or out of order"
     print(f"lwr_sim rejects: a {dict(nodes_a['lwr_sim'].rejects)}, b {diag_b.get('rejected')}")
     # A foreign controller answering at 1 kHz would be rejected hundreds of times (stale stamps). The suite's
-    # own controller answers each start-up re-publication of state 0 (one every 100 ms until the readers
-    # match); the answers that arrive after the first step are stale: a few, more on a loaded machine
+    # own controller answers each start-up re-publication of state 0 (one every REPUBLISH_S = 50 ms until the
+    # readers match); the answers that arrive after the first step are stale: a few, more on a loaded machine
     # (up to 3 seen). STARTUP_STALE_MAX leaves room for that and none for a foreign stream.
     rejects_a = nodes_a["lwr_sim"].rejects
     assert rejects_a.total == rejects_a["stale"] <= STARTUP_STALE_MAX, dict(rejects_a)
@@ -220,7 +231,7 @@ def test_loopback_only_profile_blocks_a_static_peer(lab: NetnsLab, tmp_path: Pat
 
 
 def test_environment_of_the_suite_is_localhost() -> None:
-    """The test suite itself (ros_support) and ``dcreact run`` (claim_domain) keep discovery on localhost."""
+    """The test suite itself (helpers.ros) and ``dcreact run`` (claim_domain) keep discovery on localhost."""
     import helpers.ros  # noqa: F401 - sets the variable at import
 
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"

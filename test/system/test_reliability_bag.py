@@ -8,6 +8,10 @@ runs. Pass: every /collision/event published more than 1 s (of wall time) before
 bag, with its stamp and joint names, after ``recover_bag`` for SIGKILL (the recorder closes a chunk at
 most ``max_chunk_interval_s`` = 0.5 s after its first message); after SIGINT the bag is complete without
 recovery; the latched /collision/detected = true of those collisions is in the bag too.
+
+The 1 s is wall time by nature (the chunk interval is); a machine at half speed meets it, since the recorder
+takes the suite's streams with most of its time to spare and still closes its chunks every 0.5 s, and it
+still fails for a recorder that keeps its data in memory until it closes the bag.
 """
 
 from __future__ import annotations
@@ -17,8 +21,8 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers.reliability import SUITE, ReliabilityProbe, call_service
-from helpers.ros import NodeProcess, RosHarness
+from helpers.reliability import SUITE, ReliabilityProbe
+from helpers.ros import NodeProcess, RosHarness, call_service
 from helpers.suite import start_inprocess
 
 from dcreact_ros.bag import iter_messages, recover_bag

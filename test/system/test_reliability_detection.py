@@ -21,9 +21,9 @@ import math
 
 import numpy as np
 import pytest
-from helpers.model import Q0_SIM, rollout
-from helpers.reliability import JOINTS, ReliabilityProbe, call_service, soak_test
-from helpers.ros import RosHarness
+from helpers.model import JOINTS, Q0_SIM, rollout
+from helpers.reliability import ReliabilityProbe, soak_test
+from helpers.ros import RosHarness, call_service
 from helpers.suite import start_inprocess
 from sensor_msgs.msg import JointState
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.reliability import SUITE, ReliabilityProbe, call_service, check_commands, soak_test
-from helpers.ros import RosHarness
+from helpers.reliability import SUITE, ReliabilityProbe, check_commands, soak_test
+from helpers.ros import RosHarness, call_service
 from helpers.suite import start_inprocess
 from rclpy.parameter import Parameter
 

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.bags import SyntheticRun
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 from matplotlib.lines import Line2D
-from test_analysis_metrics import SyntheticRun, synthetic_run
 
 from dcreact_ros.analysis.figures import (
     FIGURE_FILES,
@@ -24,11 +24,6 @@ from dcreact_ros.analysis.figures import (
 )
 from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
 from dcreact_ros.core.model import RobotModel
-
-
-@pytest.fixture(scope="module")
-def synthetic(model: RobotModel) -> SyntheticRun:
-    return synthetic_run(model)
 
 
 @pytest.fixture(scope="module")

@@ -1,259 +1,41 @@
 """Loading bags into arrays and the metrics of interfaces.md: bag vs in-memory, meaning, fallbacks, errors.
 
-The helpers here (a synthetic run integrated on the model, written into a bag with the
-project's BagWriter) are shared by the other test_analysis_* files.
+The synthetic run (integrated on the model, written into a bag with the project's BagWriter) is
+helpers.bags'.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Time as TimeMsg
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
-from helpers.model import Q0_SIM, rollout
+from helpers.bags import (
+    A_DES0,
+    PULSE_S,
+    SWITCH_NS,
+    WALL_NS,
+    SyntheticRun,
+    assert_metrics_equal,
+    write_synthetic_bag,
+)
+from helpers.model import JOINTS, Q0_SIM
 from rclpy.serialization import serialize_message
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 import dcreact_ros.analysis.data as data_module
-from dcreact_ros.analysis.data import (
-    JOINT_NAMES,
-    AnalysisError,
-    CollisionEvent,
-    RunData,
-    StateChange,
-    load_run,
-    stamps_to_seconds,
-)
+from dcreact_ros.analysis.data import AnalysisError, RunData, load_run
 from dcreact_ros.analysis.metrics import METRIC_KEYS, analyze_run, compute_metrics, metrics_document
-from dcreact_ros.bag import BagWriter, qos_profile
-from dcreact_ros.core.controller import resolve_direction
+from dcreact_ros.bag import BagWriter
 from dcreact_ros.core.model import RobotModel
-from dcreact_ros.core.reaction import reaction_torque
-
-PERIOD_NS = 1_000_000
-#: Receive times are wall clock, far from the simulated stamps.
-WALL_NS = 1_760_000_000_000_000_000
-SWITCH_NS = 100_000_000
-DETECTION_NS = 95_000_000
-A_DES0 = 30.0
-PULSE_S = 0.010
-LATCHED = [qos_profile(depth=1, durability="transient_local")]
-
-
-def ns_stamp(ns: int) -> TimeMsg:
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
-    return TimeMsg(sec=sec, nanosec=nanosec)
-
-
-def joint_msg(ns: int, names: Sequence[str], **fields: np.ndarray) -> JointState:
-    msg = JointState()
-    msg.header.stamp = ns_stamp(ns)
-    msg.name = list(names)
-    for key, value in fields.items():
-        setattr(msg, key, [float(v) for v in value])
-    return msg
-
-
-@dataclass
-class SyntheticRun:
-    """A recorded run, as arrays: what the suite would publish, and what a bag of it holds."""
-
-    stamps_ns: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    tau: np.ndarray
-    command_ns: np.ndarray
-    command: np.ndarray
-    residual: np.ndarray
-    contact: np.ndarray
-    events: list[tuple[int, list[str], np.ndarray]]
-    states: list[tuple[int | None, str]]  # (stamp of the last state before it, value)
-    reactions: list[dict[str, Any]]
-    diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
-
-    def run_data(self, name: str = "bag", **overrides: Any) -> RunData:
-        """The RunData built by hand from the arrays (no bag involved)."""
-        data = RunData(
-            name=name,
-            t=stamps_to_seconds(self.stamps_ns),
-            q=self.q,
-            dq=self.dq,
-            tau_applied=self.tau,
-            command_t=stamps_to_seconds(self.command_ns),
-            command=self.command,
-            residual_t=stamps_to_seconds(self.stamps_ns),
-            residual=self.residual,
-            contact_t=stamps_to_seconds(self.stamps_ns),
-            contact_force=self.contact,
-            events=[CollisionEvent(ns * 1e-9, tuple(j), r) for ns, j, r in self.events],
-            controller_states=[StateChange(None if ns is None else ns * 1e-9, s) for ns, s in self.states],
-            reactions=[dict(r) for r in self.reactions],
-            diagnostics={k: dict(v) for k, v in self.diagnostics.items()},
-        )
-        return replace(data, **overrides) if overrides else data
-
-
-def synthetic_run(model: RobotModel, duration: float = 0.35) -> SyntheticRun:
-    """A projected_exact reaction along x of the flange, integrated on the model (helpers.model.rollout).
-
-    a_des = 30 m/s² for 10 ms from the switch at 0.1 s, then 0 (the law still cancels the
-    velocity terms, so the flange coasts along the direction). A contact force bump, a
-    residual over the threshold of joint 2 (detected at 95 ms), and the controller's topics.
-    """
-    direction, basis = resolve_direction(model, Q0_SIM, np.array([1.0, 0.0, 0.0]), "lwr_flange")
-    switch = SWITCH_NS * 1e-9
-
-    def command(t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        if t < switch - 1e-12:
-            return np.zeros(7)
-        a_des = A_DES0 if t < switch + PULSE_S - 1e-12 else 0.0
-        return reaction_torque(model, q, dq, direction, a_des, "projected_exact")
-
-    out = rollout(model, Q0_SIM, command, duration=duration)
-    n = out["t"].size
-    stamps = np.arange(n, dtype=np.int64) * PERIOD_NS
-    commands = np.array([command(t, q, dq) for t, q, dq in zip(out["t"], out["q"], out["dq"], strict=True)])
-    residual = 0.05 * np.sin(np.outer(out["t"], np.arange(1, 8)) * 20.0)
-    near = (stamps >= 90_000_000) & (stamps < 100_000_000)
-    residual[near, 1] = 12.0  # joint 2 over its 9 Nm limit from 90 ms on (debounced: detected at 95 ms)
-    contact = np.zeros((n, 3))
-    contact[near] = [3.0, -4.0, 12.0]
-    reaction = {
-        "strategy": "projected_exact",
-        "a_des0": A_DES0,
-        "direction_base": direction.tolist(),
-        "basis_base": basis.tolist(),
-        "direction_source": "given",
-        "cause": "collision",
-        "time_s": SWITCH_NS * 1e-9,
-        "retreat_distance": 0.2,
-        "frame": "lwr_flange",
-        "axes": ["x", "y", "z"],
-    }
-    last = int(stamps[-1])
-    return SyntheticRun(
-        stamps_ns=stamps,
-        q=out["q"],
-        dq=out["dq"],
-        tau=out["tau_applied"],
-        command_ns=stamps.copy(),
-        command=commands,
-        residual=residual,
-        contact=contact,
-        events=[(DETECTION_NS, ["lwr_joint_2"], np.array([12.0]))],
-        states=[(None, "HOLD"), (SWITCH_NS, "REACTION"), (last, "POST_REACTION")],
-        reactions=[reaction],
-        diagnostics={
-            "lwr_sim": {"steps": str(n - 1), "late": "2", "missed": "2", "state": "RUNNING"},
-            "collision_monitor": {"events": "1"},
-        },
-    )
-
-
-def write_bag(
-    path: Path,
-    run: SyntheticRun,
-    *,
-    joint_order: Sequence[str] = JOINT_NAMES,
-    repeat_first_state: int = 0,
-    bad_states: Sequence[int] = (),
-    extra_topics: bool = True,
-    close: bool = True,
-) -> BagWriter:
-    """Write the run as the suite would record it, in receive order; returns the (closed) writer.
-
-    ``repeat_first_state``: how often state 0 is re-published before the start (as lwr_sim
-    does); ``bad_states``: indices written with a NaN position (as a corrupted sample).
-    """
-    order = [JOINT_NAMES.index(j) for j in joint_order]
-    writer = BagWriter(path)
-    ids: dict[str, int] = {}
-
-    def put(topic: str, msgtype: str, msg: Any, stamp_ns: int, latched: bool = False) -> None:
-        if topic not in ids:
-            ids[topic] = writer.add_topic(topic, msgtype, offered_qos_profiles=LATCHED if latched else [qos_profile()])
-        put.log += 1  # type: ignore[attr-defined]
-        writer.write(ids[topic], serialize_message(msg), WALL_NS + put.log * 1000, stamp_ns)  # type: ignore[attr-defined]
-
-    put.log = 0  # type: ignore[attr-defined]
-    states = list(run.states)
-    if states and states[0][0] is None:
-        put("/controller/state", "std_msgs/msg/String", String(data=states.pop(0)[1]), 0, True)
-    commands = {int(ns): c for ns, c in zip(run.command_ns, run.command, strict=True)}
-    events = list(run.events)
-    for k, ns in enumerate(run.stamps_ns):
-        ns = int(ns)
-        q = run.q[k][order].copy()
-        if k in bad_states:
-            q[3] = math.nan
-        msg = joint_msg(ns, joint_order, position=q, velocity=run.dq[k][order], effort=run.tau[k][order])
-        for _ in range(repeat_first_state + 1 if k == 0 else 1):
-            put("/joint_states", "sensor_msgs/msg/JointState", msg, ns)
-        if extra_topics:
-            put("/clock", "rosgraph_msgs/msg/Clock", Clock(clock=ns_stamp(ns)), ns)
-        if ns == SWITCH_NS:
-            for reaction in run.reactions:
-                put("/reaction/active", "std_msgs/msg/String", String(data=json.dumps(reaction)), 0, True)
-        while states and states[0][0] == ns:
-            put("/controller/state", "std_msgs/msg/String", String(data=states.pop(0)[1]), 0, True)
-        if ns in commands:
-            cmd = joint_msg(ns, joint_order, effort=commands[ns][order])
-            put("/torque_command", "sensor_msgs/msg/JointState", cmd, ns)
-        put(
-            "/observer/external_torque",
-            "sensor_msgs/msg/JointState",
-            joint_msg(ns, joint_order, effort=run.residual[k][order]),
-            ns,
-        )
-        while events and events[0][0] == ns:
-            stamp, joints, values = events.pop(0)
-            put("/collision/event", "sensor_msgs/msg/JointState", joint_msg(stamp, joints, effort=values), stamp)
-        wrench = WrenchStamped()
-        wrench.header.stamp = ns_stamp(ns)
-        wrench.header.frame_id = "lwr_link_0"
-        wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = (float(v) for v in run.contact[k])
-        put("/sim/contact_force", "geometry_msgs/msg/WrenchStamped", wrench, ns)
-    if run.diagnostics:
-        array = DiagnosticArray()
-        array.header.stamp = ns_stamp(WALL_NS)
-        array.status = [
-            DiagnosticStatus(name=name, values=[KeyValue(key=k, value=v) for k, v in values.items()])
-            for name, values in run.diagnostics.items()
-        ]
-        put("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", array, WALL_NS)
-    if close:
-        writer.close()
-    return writer
-
-
-@pytest.fixture(scope="module")
-def synthetic(model: RobotModel) -> SyntheticRun:
-    return synthetic_run(model)
 
 
 def flange_positions(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     poses = [model.frame_pose(qk) for qk in q]
     return np.array([p for _r, p in poses]), np.array([r for r, _p in poses])
-
-
-def assert_metrics_equal(a: dict[str, Any], b: dict[str, Any]) -> None:
-    assert list(a) == list(b) == list(METRIC_KEYS)
-    for key in METRIC_KEYS:
-        x, y = a[key], b[key]
-        if isinstance(x, float) or isinstance(y, float) or isinstance(x, list):
-            assert x == pytest.approx(y, rel=1e-12, abs=1e-15), key
-        else:
-            assert x == y, key
 
 
 # ---------------------------------------------------------------------------------------- tests
@@ -263,8 +45,8 @@ def test_bag_gives_the_arrays_and_metrics_of_the_in_memory_run(
     tmp_path: Path, model: RobotModel, synthetic: SyntheticRun
 ) -> None:
     # Joints in another order, state 0 re-published twice, a clock topic the analysis ignores.
-    shuffled = [JOINT_NAMES[i] for i in (3, 0, 6, 1, 5, 2, 4)]
-    write_bag(tmp_path / "bag", synthetic, joint_order=shuffled, repeat_first_state=2)
+    shuffled = [JOINTS[i] for i in (3, 0, 6, 1, 5, 2, 4)]
+    write_synthetic_bag(tmp_path / "bag", synthetic, joint_order=shuffled, repeat_first_state=2)
     loaded = load_run(tmp_path / "bag")
     memory = synthetic.run_data()
     for name in ("t", "q", "dq", "tau_applied", "command_t", "command", "residual_t", "residual"):
@@ -357,7 +139,7 @@ def test_late_cycles_without_diagnostics_counts_states_without_a_command(
     keep = np.ones(synthetic.command_ns.size, bool)
     keep[missing] = False
     run = replace(synthetic, command_ns=synthetic.command_ns[keep], command=synthetic.command[keep], diagnostics={})
-    write_bag(tmp_path / "bag", run)
+    write_synthetic_bag(tmp_path / "bag", run)
     loaded = load_run(tmp_path / "bag")
     assert loaded.sim_diagnostics is None
     assert compute_metrics(loaded, model)["late_cycles"] == 3
@@ -416,7 +198,7 @@ def test_several_reactions_each_get_their_own_window(model: RobotModel, syntheti
 def test_loader_skips_malformed_states_and_reports_progress(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, synthetic: SyntheticRun
 ) -> None:
-    write_bag(tmp_path / "bag", synthetic, bad_states=[10, 11])
+    write_synthetic_bag(tmp_path / "bag", synthetic, bad_states=[10, 11])
     monkeypatch.setattr(data_module, "PROGRESS_MIN_MESSAGES", 100)
     lines: list[str] = []
     loaded = load_run(tmp_path / "bag", progress=lines.append)
@@ -431,12 +213,12 @@ def test_loader_skips_malformed_states_and_reports_progress(
 
 def test_thresholds_given_reported_or_default(tmp_path: Path, synthetic: SyntheticRun) -> None:
     run = replace(synthetic, diagnostics={"collision_monitor": {"thresholds": "[5.0, 5.0, 2.0, 2.0, 1.0, 1.0, 1.0]"}})
-    write_bag(tmp_path / "bag", run)
+    write_synthetic_bag(tmp_path / "bag", run)
     reported = load_run(tmp_path / "bag")
     assert reported.thresholds_source == "diagnostics" and reported.thresholds.tolist() == [5, 5, 2, 2, 1, 1, 1]
     given = load_run(tmp_path / "bag", thresholds=[1.0] * 7)
     assert given.thresholds_source == "given" and given.thresholds.tolist() == [1.0] * 7
-    write_bag(tmp_path / "plain", synthetic)
+    write_synthetic_bag(tmp_path / "plain", synthetic)
     default = load_run(tmp_path / "plain")
     assert default.thresholds_source == "default" and default.thresholds.tolist() == [9, 9, 4, 4, 1.5, 1.5, 1.5]
     for bad in ([1.0] * 6, [1.0] * 6 + [math.nan], [1.0] * 6 + [0.0], "1,2,x"):
@@ -458,7 +240,9 @@ def test_loader_errors_are_clear(tmp_path: Path, synthetic: SyntheticRun) -> Non
         writer.write(topic, serialize_message(String(data="HOLD")), WALL_NS)
     with pytest.raises(AnalysisError, match="no /joint_states topic"):
         load_run(tmp_path / "nostates")
-    write_bag(tmp_path / "allbad", replace(synthetic, stamps_ns=synthetic.stamps_ns[:3]), bad_states=[0, 1, 2])
+    write_synthetic_bag(
+        tmp_path / "allbad", replace(synthetic, stamps_ns=synthetic.stamps_ns[:3]), bad_states=[0, 1, 2]
+    )
     with pytest.raises(AnalysisError, match=r"no valid /joint_states sample.*position not finite"):
         load_run(tmp_path / "allbad")
     with BagWriter(tmp_path / "wrongtype") as writer:
@@ -466,7 +250,7 @@ def test_loader_errors_are_clear(tmp_path: Path, synthetic: SyntheticRun) -> Non
         writer.write(topic, serialize_message(String(data="q")), WALL_NS)
     with pytest.raises(AnalysisError, match="/joint_states has type std_msgs/msg/String"):
         load_run(tmp_path / "wrongtype")
-    open_writer = write_bag(tmp_path / "unfinished", synthetic, close=False)
+    open_writer = write_synthetic_bag(tmp_path / "unfinished", synthetic, close=False)
     open_writer.flush()
     try:
         with pytest.raises(AnalysisError, match="recover"):

@@ -7,6 +7,7 @@ from io import BytesIO
 from pathlib import Path
 
 import pytest
+from helpers.bags import T0_NS, TYPESTORE, joint_state
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
@@ -15,7 +16,6 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import Reader, ReaderError
 from std_msgs.msg import Bool
-from test_bag_writer import T0_NS, TYPESTORE, joint_state
 
 from dcreact_ros.bag import BagWriter, RecoveryError, bag_info, iter_messages, recover_bag
 from dcreact_ros.bag.metadata import METADATA_FILE, read_metadata, write_metadata

@@ -14,16 +14,14 @@ from typing import Any
 
 import pytest
 import yaml
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
+from helpers.bags import T0_NS, TYPESTORE, joint_state, stamp
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty, String
 
 from dcreact_ros.bag import (
@@ -37,25 +35,6 @@ from dcreact_ros.bag import (
     type_description_hash,
 )
 from dcreact_ros.bag.metadata import parse_qos_profiles, read_metadata
-
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-T0_NS = 1_700_000_000_000_000_000
-JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
-
-
-def stamp(ns: int) -> TimeMsg:
-    sec, nanosec = divmod(ns, 1_000_000_000)
-    return TimeMsg(sec=sec, nanosec=nanosec)
-
-
-def joint_state(ns: int, k: int = 0) -> JointState:
-    msg = JointState()
-    msg.header.stamp = stamp(ns)
-    msg.name = JOINTS
-    msg.position = [0.1 * k + j for j in range(7)]
-    msg.velocity = [0.01 * k] * 7
-    msg.effort = [float(k)] * 7
-    return msg
 
 
 def make_messages(n: int = 20) -> list[tuple[str, str, Any, int, int | None]]:
@@ -407,8 +386,8 @@ def test_background_writer_finishes_the_bag_when_the_main_thread_ends(tmp_path: 
     script = f"""
 import sys
 from rclpy.serialization import serialize_message
-sys.path.insert(0, {str(Path(__file__).parent)!r})
-from test_bag_writer import joint_state, T0_NS
+sys.path.insert(0, {str(Path(__file__).parents[1])!r})
+from helpers.bags import joint_state, T0_NS
 from dcreact_ros.bag import BackgroundWriter, BagWriter
 writer = BackgroundWriter(BagWriter({str(bag)!r}))
 topic = writer.add_topic("/joint_states", "sensor_msgs/msg/JointState")
@@ -438,16 +417,3 @@ def test_writer_cost_per_message(tmp_path: Path) -> None:
     print(f"BagWriter.write: {per_us:.2f} us per {len(data)}-byte JointState (zstd)")
     assert per_us < 100.0
     assert os.path.getsize(tmp_path / "bag" / "bag_0.mcap") < n * len(data)  # compressed
-
-
-def test_bag_library_and_cli_import_no_ros() -> None:
-    """Writing, reading and recovering bags needs neither rclpy nor message packages (nor rosbags, mcap_ros2)."""
-    code = (
-        "import sys\n"
-        "import dcreact_ros.bag, dcreact_ros.bag.recover, dcreact_ros.cli.bag\n"
-        "roots = {'rclpy', 'sensor_msgs', 'geometry_msgs', 'std_msgs', 'rosgraph_msgs', 'rosbags', 'mcap_ros2'}\n"
-        "print(sorted(k for k in sys.modules if k.split('.')[0] in roots))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"

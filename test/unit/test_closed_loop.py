@@ -17,7 +17,7 @@ from dcreact_ros.core.controller import (
     SwitchingController,
     resolve_direction,
 )
-from dcreact_ros.core.impedance import CartesianImpedance, JointHold, max_discrete_frequency
+from dcreact_ros.core.impedance import CartesianImpedance, ImpedanceGains, JointHold, max_discrete_frequency
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.profiles import RetreatProfile
 
@@ -42,10 +42,14 @@ def _reaction_run(
 
     def command(t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         if abs(t - TRIGGER_S) < 1e-9:
-            assert controller.request_reaction(direction, basis)
+            # The direction in ``frame`` axes: the controller takes them at the switch.
+            assert controller.request_reaction(direction=np.array(vector), frame=frame)
         return controller.update(t, q, dq)
 
     run = rollout(model, q0, command, duration=duration, substeps=2)
+    # The hold kept the arm at q0 until the switch, so the reaction's axes are those at q0.
+    np.testing.assert_allclose(controller.session.direction, direction, atol=1e-6)
+    np.testing.assert_allclose(controller.session.basis, basis, atol=1e-6)
     positions = np.array([model.frame_pose(q)[1] for q in run["q"]])
     displacement = (positions - model.frame_pose(q0)[1]) @ basis.T  # [along, u, w]
     return run, displacement, controller
@@ -173,7 +177,7 @@ def test_pd_hold_converges_without_oscillation(model: RobotModel) -> None:
 
 
 def test_cartesian_impedance_converges_without_oscillation(model: RobotModel) -> None:
-    impedance = CartesianImpedance(damping_ratio=1.0)
+    impedance = CartesianImpedance(ImpedanceGains(damping_ratio=1.0))
     R_target, p_target = model.frame_pose(Q0_EXP)
     impedance.set_target(p_target, R_target)
     impedance.set_nullspace_target(Q0_EXP)

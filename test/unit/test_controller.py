@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from helpers.model import Q0_SIM
@@ -12,10 +15,11 @@ from dcreact_ros.core.controller import (
     ControllerState,
     ReactionConfig,
     SwitchingController,
-    estimate_wrench,
+    check_config,
     resolve_direction,
 )
 from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.observer import flange_wrench
 from dcreact_ros.core.reaction import reaction_torque
 
 ZERO = np.zeros(7)
@@ -29,11 +33,12 @@ def test_hold_then_reaction_then_post_reaction_then_reset(model: RobotModel) -> 
     ctl = _controller(model, strategy="projected", reaction_timeout_s=0.005)
     assert_allclose(ctl.update(0.0, Q0_SIM, ZERO), ZERO, atol=1e-12)  # at rest at the hold point: no torque
     assert ctl.state is ControllerState.HOLD
-    assert ctl.request_reaction(np.array([1.0, 0, 0]))
-    assert not ctl.request_reaction(np.array([0, 1.0, 0]))  # one pending reaction at a time
+    assert ctl.request_reaction(direction=np.array([1.0, 0, 0]))
+    assert not ctl.request_reaction(direction=np.array([0, 1.0, 0]))  # one pending reaction at a time
     ctl.update(0.001, Q0_SIM, ZERO)
     assert ctl.state is ControllerState.REACTION
-    assert not ctl.request_reaction(np.array([0, 1.0, 0]))  # no new reaction during one
+    assert not ctl.request_reaction(direction=np.array([0, 1.0, 0]))  # no new reaction during one
+    assert ctl.reactions == 1 and ctl.ignored_requests == 2
     for k in range(2, 10):
         ctl.update(k * 1e-3, Q0_SIM, ZERO)
     assert ctl.state is ControllerState.POST_REACTION  # the timeout ended it
@@ -54,7 +59,7 @@ def test_first_reaction_command_equals_the_library_call(model: RobotModel) -> No
     dq = np.full(7, 1e-3)
     ctl.update(0.0, Q0_SIM, dq)
     direction = np.array([0.2, -0.5, 0.8])
-    ctl.request_reaction(direction)
+    ctl.request_reaction(direction=direction)
     tau = ctl.update(0.001, Q0_SIM, dq)
     assert_allclose(tau, reaction_torque(model, Q0_SIM, dq, direction, 30.0, "projected"), rtol=0, atol=1e-9)
 
@@ -65,7 +70,8 @@ def test_fault_outputs_nothing_until_reset(model: RobotModel) -> None:
     ctl.fault("joint states stale", 0.5)
     assert ctl.state is ControllerState.FAULT and ctl.fault_reason == "joint states stale"
     assert ctl.update(0.6, Q0_SIM, ZERO) is None
-    assert not ctl.request_reaction(np.array([1.0, 0, 0]))
+    assert not ctl.request_reaction(direction=np.array([1.0, 0, 0]))
+    assert ctl.ignored_requests == 1
     ctl.reset(0.7)
     assert ctl.update(0.8, Q0_SIM, ZERO) is not None
     assert ctl.state is ControllerState.HOLD
@@ -74,13 +80,13 @@ def test_fault_outputs_nothing_until_reset(model: RobotModel) -> None:
 def test_new_reaction_parameters_apply_to_the_next_reaction(model: RobotModel) -> None:
     ctl = _controller(model, strategy="projected", reaction_timeout_s=0.002)
     ctl.update(0.0, Q0_SIM, ZERO)
-    ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.request_reaction(direction=np.array([1.0, 0, 0]))
     ctl.update(0.001, Q0_SIM, ZERO)
-    ctl.set_reaction_config(ReactionConfig(strategy="unprojected", a_des0=10.0))
+    ctl.reconfigure(replace(ctl.config, reaction=replace(ctl.config.reaction, strategy="unprojected", a_des0=10.0)))
     assert ctl.session.strategy == "projected"  # the running reaction keeps its own
     ctl.reset(0.01)
     ctl.update(0.011, Q0_SIM, ZERO)
-    ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.request_reaction(direction=np.array([1.0, 0, 0]))
     tau = ctl.update(0.012, Q0_SIM, ZERO)
     assert ctl.session.strategy == "unprojected"
     assert_allclose(tau, reaction_torque(model, Q0_SIM, ZERO, np.array([1.0, 0, 0]), 10.0, "unprojected"), atol=1e-9)
@@ -91,7 +97,7 @@ def test_automatic_direction_is_away_from_the_contact_force(model: RobotModel) -
     force = np.array([-30.0, 10.0, 5.0])  # what the obstacle exerts on the flange
     residual = terms.J[:3].T @ force
     # The damped pseudo-inverse (λ² = 1e-4 against σ²_min(J) ≈ 0.02) is biased by well under 1 %.
-    assert_allclose(estimate_wrench(terms.J, residual)[:3], force, rtol=1e-2)
+    assert_allclose(flange_wrench(terms.J, residual)[:3], force, rtol=1e-2)
     ctl = _controller(model, strategy="projected")
     ctl.update(0.0, Q0_SIM, ZERO, residual)
     ctl.request_reaction(cause="collision")
@@ -118,17 +124,19 @@ def test_reflex_uses_the_latest_residual(model: RobotModel) -> None:
 
 
 def test_torque_fraction_scales_a_des0(model: RobotModel) -> None:
-    config = ControllerConfig(reaction=ReactionConfig(strategy="projected", torque_fraction=0.5), rate_limit=np.inf)
+    # A rate limit far above any step of one cycle (1e9 Nm in 1 ms): the first command is not limited.
+    # (ControllerConfig refuses rate_limit = inf since the refactor; TorqueLimiter itself still takes it.)
+    config = ControllerConfig(reaction=ReactionConfig(strategy="projected", torque_fraction=0.5), rate_limit=1e12)
     ctl = SwitchingController(model, config)
     ctl.update(0.0, Q0_SIM, ZERO)
-    ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.request_reaction(direction=np.array([1.0, 0, 0]))
     tau = ctl.update(0.001, Q0_SIM, ZERO)
     assert np.max(np.abs(tau) / model.effort_limit) == pytest.approx(0.5, rel=1e-9)
     assert ctl.session.a_des0 != 30.0
     # With the default rate limit the same jump is spread over more than one cycle.
     limited = _controller(model, strategy="projected", torque_fraction=0.5)
     limited.update(0.0, Q0_SIM, ZERO)
-    limited.request_reaction(np.array([1.0, 0, 0]))
+    limited.request_reaction(direction=np.array([1.0, 0, 0]))
     first = limited.update(0.001, Q0_SIM, ZERO)
     assert np.abs(first).max() <= limited.config.rate_limit * 1e-3 + 1e-9
     assert limited.limiter.rate_limited_count == 1
@@ -139,7 +147,7 @@ def test_commands_are_always_finite_and_within_limits(model: RobotModel) -> None
     for strategy in ("projected", "unprojected", "projected_exact", "reflex", "stop"):
         ctl = _controller(model, strategy=strategy, a_des0=500.0, k_reflex=50.0)
         ctl.update(0.0, Q0_SIM, ZERO)
-        ctl.request_reaction(rng.normal(size=3))
+        ctl.request_reaction(direction=rng.normal(size=3))
         for k in range(1, 50):
             q = Q0_SIM + rng.normal(scale=0.3, size=7)
             tau = ctl.update(k * 1e-3, q, rng.normal(scale=2.0, size=7), rng.normal(scale=50.0, size=7))
@@ -155,10 +163,86 @@ def test_invalid_state_raises_and_keeps_the_state(model: RobotModel) -> None:
     assert ctl.state is ControllerState.HOLD
 
 
+def test_a_state_the_law_cannot_handle_faults_instead_of_raising(model: RobotModel) -> None:
+    """A finite state that overflows the law (a caller that validated it passes check=False): FAULT, no torque."""
+    ctl = _controller(model)
+    ctl.update(0.0, Q0_SIM, ZERO)
+    huge = np.full(7, 1.7e308)  # finite, but D q̇ overflows
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert ctl.update(0.001, Q0_SIM, huge, check=False) is None
+    assert ctl.state is ControllerState.FAULT and ctl.unusable_states == 1
+    assert "control law failed" in ctl.fault_reason
+    assert ctl.update(0.002, Q0_SIM, ZERO) is None  # FAULT until a reset
+    ctl.reset(0.003)
+    assert ctl.update(0.004, Q0_SIM, ZERO) is not None and ctl.state is ControllerState.HOLD
+
+
+def test_a_direction_in_a_frame_is_taken_at_the_switch(model: RobotModel) -> None:
+    """x of the flange, asked for at q0, means x of the flange where the reaction starts; /reaction/active says so."""
+    ctl = _controller(model, strategy="projected")
+    ctl.update(0.0, Q0_SIM, ZERO)
+    assert ctl.request_reaction("trigger", np.array([2.0, 0, 0]), "lwr_flange")
+    q_switch = Q0_SIM + np.array([0.0, 0.1, 0.0, -0.1, 0.0, 0.2, 0.0])
+    ctl.update(0.001, q_switch, ZERO)
+    direction, basis = resolve_direction(model, q_switch, np.array([1.0, 0, 0]), "lwr_flange")
+    at_request, _ = resolve_direction(model, Q0_SIM, np.array([1.0, 0, 0]), "lwr_flange")
+    assert np.abs(direction - at_request).max() > 0.05  # the two differ: the test can tell them apart
+    assert_allclose(ctl.session.direction, direction, atol=1e-12)
+    assert_allclose(ctl.session.basis, basis, atol=1e-12)
+    active = ctl.session.describe(model.base_frame)
+    json.dumps(active, allow_nan=False)
+    assert_allclose(active["direction_base"], direction, atol=1e-12)
+    assert_allclose(active["basis_base"], basis, atol=1e-12)
+    assert (active["frame"], active["axes"]) == ("lwr_flange", ["x", "y", "z"])
+    assert (active["cause"], active["direction_source"], active["strategy"]) == ("trigger", "given", "projected")
+    assert active["a_des0"] == 30.0 and active["time_s"] == 0.001
+
+
+def test_direction_order_request_then_set_then_configured(model: RobotModel) -> None:
+    ctl = _controller(model, strategy="projected", direction=(0.0, 0.0, 1.0), direction_frame="lwr_link_0")
+
+    def react(t: float, **request: object) -> np.ndarray:
+        ctl.update(t, Q0_SIM, ZERO)
+        assert ctl.request_reaction(**request)
+        ctl.update(t + 1e-3, Q0_SIM, ZERO)
+        assert ctl.state is ControllerState.REACTION
+        direction = ctl.session.direction.copy()
+        ctl.reset(t + 2e-3)
+        return direction
+
+    assert_allclose(react(0.0), [0, 0, 1.0], atol=1e-12)  # the configured one
+    ctl.set_direction(np.array([0, 3.0, 0]))  # in base axes by default
+    assert_allclose(react(0.01), [0, 1.0, 0], atol=1e-12)  # the set one, over the configured one
+    assert_allclose(react(0.02, direction=np.array([1.0, 0, 0])), [1.0, 0, 0], atol=1e-12)  # the request's own
+    assert_allclose(react(0.03), [0, 1.0, 0], atol=1e-12)  # the set one stays
+    with pytest.raises(ValueError, match="zero"):
+        ctl.set_direction(np.zeros(3))
+    with pytest.raises(ValueError, match="unknown frame"):
+        ctl.set_direction(np.array([1.0, 0, 0]), "nowhere")
+    assert_allclose(react(0.04), [0, 1.0, 0], atol=1e-12)  # the last valid one stays
+    ctl.update(0.05, Q0_SIM, ZERO)
+    with pytest.raises(ValueError, match="unknown frame"):
+        ctl.request_reaction(direction=np.array([1.0, 0, 0]), frame="nowhere")
+    ctl.update(0.051, Q0_SIM, ZERO)
+    assert ctl.state is ControllerState.HOLD  # a refused request leaves nothing pending
+
+
+def test_an_unknown_direction_frame_is_refused(model: RobotModel) -> None:
+    config = ControllerConfig(reaction=ReactionConfig(direction=(1.0, 0, 0), direction_frame="tool0"))
+    with pytest.raises(ValueError, match="tool0"):
+        check_config(model, config)
+    with pytest.raises(ValueError, match="tool0"):
+        SwitchingController(model, config)
+    ctl = _controller(model)
+    with pytest.raises(ValueError, match="tool0"):
+        ctl.reconfigure(config)
+    assert ctl.config.reaction.direction_frame == "lwr_flange"  # nothing changed
+
+
 def test_post_reaction_zero_gravity(model: RobotModel) -> None:
     ctl = _controller(model, strategy="projected", reaction_timeout_s=0.002, post_reaction="zero_gravity")
     ctl.update(0.0, Q0_SIM, ZERO)
-    ctl.request_reaction(np.array([1.0, 0, 0]))
+    ctl.request_reaction(direction=np.array([1.0, 0, 0]))
     for k in range(1, 5):
         tau = ctl.update(k * 1e-3, Q0_SIM + 0.01, ZERO)
     assert ctl.state is ControllerState.POST_REACTION

@@ -1,4 +1,4 @@
-"""Collision detector: latching, joint naming, debouncing, reset, threshold proposals."""
+"""Collision detector: latching, joint naming, debouncing, reset, noise floor and threshold proposals."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dcreact_ros.core.detection import PAPER_THRESHOLDS, CollisionDetector, propose_thresholds
+from dcreact_ros.core.detection import (
+    PAPER_THRESHOLDS,
+    PROPOSAL_MIN_SAMPLES,
+    CollisionDetector,
+    DetectorConfig,
+    propose_thresholds,
+)
 
 
 def test_paper_thresholds() -> None:
@@ -95,3 +101,29 @@ def test_propose_thresholds_bad_input() -> None:
         propose_thresholds(np.full((10, 7), np.nan))
     with pytest.raises(ValueError):
         propose_thresholds(np.zeros((10, 7)), quantile=0.0)
+
+
+def test_noise_floor_and_proposal_come_from_collision_free_samples() -> None:
+    det = CollisionDetector(DetectorConfig(tuple(PAPER_THRESHOLDS.tolist()), proposal_factor=2.0, proposal_minimum=0.5))
+    rng = np.random.default_rng(7)
+    quiet = rng.normal(size=(PROPOSAL_MIN_SAMPLES, 7)) * np.array([1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.2])
+    assert np.all(np.abs(quiet) < PAPER_THRESHOLDS)
+    for k, r in enumerate(quiet[:-1]):
+        assert det.update(r, k * 1e-3) is None
+    with pytest.raises(ValueError, match="collision-free"):
+        det.propose()  # one sample short
+    det.update(quiet[-1], 1.0)
+    floor = np.abs(quiet).max(axis=0)
+    assert_allclose(det.noise_floor, floor)
+    assert det.quiet_samples == PROPOSAL_MIN_SAMPLES
+    assert_allclose(det.propose(), np.maximum(2.0 * floor, 0.5))
+    assert_allclose(det.propose(), propose_thresholds(quiet, factor=2.0, minimum=0.5))
+    # The collision and what follows it while latched are not noise.
+    assert det.update(np.full(7, 20.0), 1.001) is not None
+    det.update(np.full(7, 1.0), 1.002)
+    assert_allclose(det.noise_floor, floor)
+    assert det.quiet_samples == PROPOSAL_MIN_SAMPLES
+    det.reset()  # clears the floor with the latch
+    assert not det.noise_floor.any() and det.quiet_samples == 0
+    with pytest.raises(ValueError, match="collision-free"):
+        det.propose()

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.model import JOINTS
 from numpy.testing import assert_array_equal
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from dcreact_ros.joint_state import CdrError, JointStateCodec, decode_joint_state
-from dcreact_ros.ros.io import JointStateReader
+from dcreact_ros.joint_state import CdrError, JointStateCodec, JointStateReader, decode_joint_state
 
-NAMES = [f"lwr_joint_{i}" for i in range(1, 8)]
+NAMES = list(JOINTS)
 
 
 def _message(names, position, velocity, effort, stamp_ns=1_234_567_890_123, frame_id="") -> JointState:
@@ -107,3 +107,31 @@ def test_raw_reader_counts_malformed_bytes() -> None:
     reader = JointStateReader(NAMES)
     assert reader.read_raw(b"\x00\x01\x00\x00garbage") is None
     assert reader.rejects["malformed"] == 1
+
+
+def test_optional_fields_are_nan_when_empty_and_checked_when_present() -> None:
+    good = np.linspace(-0.5, 0.5, 7)
+    permuted = [NAMES[i] for i in (3, 0, 6, 1, 5, 2, 4)]
+    order = [NAMES.index(name) for name in permuted]  # message entry i is model joint order[i]
+
+    def both(msg: JointState) -> tuple[JointStateReader, dict | None, JointStateReader, tuple | None]:
+        a = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+        b = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+        return a, a.read(msg), b, b.read_raw(serialize_message(msg))
+
+    _, empty, _, raw = both(_message(NAMES, good, good, []))
+    for fields in (empty, raw[1]):
+        assert_array_equal(fields["position"], good)
+        assert fields["effort"].shape == (7,) and np.isnan(fields["effort"]).all()
+    _, present, _, raw = both(_message(permuted, good[order], good[order], 2 * good[order]))
+    for fields in (present, raw[1]):
+        assert_array_equal(fields["effort"], 2 * good)  # in model order, like the required ones
+    for effort, reason in ((np.r_[good[:6], np.nan], "effort_not_finite"), (good[:6], "effort_length")):
+        a, from_object, b, from_raw = both(_message(NAMES, good, good, effort))
+        assert from_object is None and from_raw is None
+        assert a.last_reason == b.last_reason == reason and a.rejects[reason] == 1
+    # A required field may not be empty.
+    a, from_object, _, _ = both(_message(NAMES, good, [], good))
+    assert from_object is None and a.last_reason == "velocity_length"
+    with pytest.raises(ValueError, match="torque"):
+        JointStateReader(NAMES, optional=("torque",))

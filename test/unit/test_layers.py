@@ -42,6 +42,11 @@ def test_ros_free_parts_import_no_ros() -> None:
     assert imported_roots(ROS_FREE_MODULES, packages=ROS_FREE_PACKAGES) == []
 
 
+def test_core_loads_no_simulator_plotting_or_yaml() -> None:
+    """At run time too (through any import chain): the core pulls in no scipy, PyBullet, matplotlib or YAML."""
+    assert imported_roots([], roots={"scipy", "pybullet", "matplotlib", "yaml"}, packages=["dcreact_ros.core"]) == []
+
+
 def test_the_check_sees_a_ros_import() -> None:
     """The check itself can fail: a node module does load rclpy and messages."""
     loaded = imported_roots(["dcreact_ros.nodes.reaction_controller"])

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from helpers.model import Q0_EXP, Q0_SIM, random_configuration, random_velocity
+from helpers.model import JOINTS, Q0_EXP, Q0_SIM, random_configuration, random_velocity
 from numpy.testing import assert_allclose
 
 from dcreact_ros.core.model import ModelError, RobotModel
@@ -34,11 +34,16 @@ DEG = math.pi / 180.0
 
 
 def test_joint_and_frame_names(model: RobotModel) -> None:
-    assert model.joint_names == tuple(f"lwr_joint_{i}" for i in range(1, 8))
+    assert model.joint_names == JOINTS
     frames = model.frame_names()
     for name in [f"lwr_link_{i}" for i in range(8)] + ["lwr_flange"]:
         assert name in frames
     assert model.ee_frame == "lwr_flange"
+    # The root link, whose axes "base axes" means (poses and Jacobians are in them).
+    assert model.base_frame == "lwr_link_0"
+    rotation, position = model.frame_pose(Q0_SIM, model.base_frame)
+    assert_allclose(rotation, np.eye(3), atol=1e-12)
+    assert_allclose(position, np.zeros(3), atol=1e-12)
 
 
 def test_limits_equal_fact_sheet(model: RobotModel) -> None:

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from dcreact_ros.core.impedance import JointHold
 from dcreact_ros.core.model import RobotModel
-from dcreact_ros.core.observer import MomentumObserver
+from dcreact_ros.core.observer import MomentumObserver, ObserverConfig
 
 DT = 1e-3
 GAINS = np.full(7, 50.0)
@@ -149,3 +149,50 @@ def test_bad_samples_are_refused_without_changing_state(model: RobotModel) -> No
             obs.update(q, dq, tau, dt)
     assert_allclose(obs.residual, before)
     assert obs.updates == 1
+
+
+def test_observe_takes_dt_from_the_stamps_and_reseeds_after_a_gap_or_an_unusable_sample(model: RobotModel) -> None:
+    hold = _moving_hold(model)
+    hold.start(Q0_SIM, model.mass_matrix(Q0_SIM))
+    terms = model.compute(Q0_SIM, np.zeros(7))
+    tau_ext = np.array([3.0, -3.0, 1.0, 1.0, 0.2, 0.2, 0.1])
+    run = rollout(
+        model,
+        Q0_SIM + 0.2,
+        lambda t, q, dq: hold.torque(model.compute(q, dq, out=terms)),
+        duration=0.3,
+        tau_ext=lambda t, q, dq: tau_ext,
+    )
+    stamped = MomentumObserver(model, ObserverConfig(tuple(GAINS.tolist()), nominal_dt_s=DT, reseed_gap_s=0.005))
+    plain = MomentumObserver(model, GAINS, DT)
+
+    def sample(k: int, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return run["q"][k], run["dq"][k], run["tau_applied"][k - stride : k].mean(axis=0)
+
+    # 1-3 ms apart (under the gap): the residual of update() with the stamps' dt.
+    assert_allclose(stamped.observe(1_000_000, *sample(1, 1)), np.zeros(7))
+    plain.update(*sample(1, 1))
+    k = 1
+    for stride in [1, 2, 3, 1, 3, 2] * 20:
+        k += stride
+        r = stamped.observe(k * 1_000_000, *sample(k, stride))
+        assert_allclose(r, plain.update(*sample(k, stride), dt=stride * DT), rtol=1e-9, atol=1e-12)
+    assert_allclose(r, tau_ext, atol=0.05)
+    assert stamped.reseeds == 0
+    # A 10 ms gap: the torque applied in it is unknown, so the observer starts again.
+    k += 10
+    assert_allclose(stamped.observe(k * 1_000_000, *sample(k, 1)), np.zeros(7))
+    assert stamped.reseeds == 1
+    plain.reset()
+    plain.update(*sample(k, 1))
+    for _ in range(5):
+        k += 1
+        assert_allclose(stamped.observe(k * 1_000_000, *sample(k, 1)), plain.update(*sample(k, 1)), atol=1e-12)
+    # A finite sample the model cannot use (C q̇ overflows) raises, and the next one seeds afresh.
+    k += 1
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError):
+        stamped.observe(k * 1_000_000, run["q"][k], np.full(7, 1e200), run["tau_applied"][k - 1])
+    assert stamped.reseeds == 2
+    k += 1
+    assert_allclose(stamped.observe(k * 1_000_000, *sample(k, 1)), np.zeros(7))
+    assert stamped.reseeds == 2 and stamped.seeded

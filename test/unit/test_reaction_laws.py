@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from helpers.model import Q0_SIM, random_configuration, random_velocity
@@ -216,16 +213,3 @@ def test_every_strategy_has_a_law(model: RobotModel) -> None:
     for strategy in STRATEGIES:
         tau = reaction_torque_from_terms(terms, np.array([0, 0, 1.0]), 5.0, strategy, residual=np.ones(7))
         assert tau.shape == (7,) and np.isfinite(tau).all()
-
-
-def test_core_imports_only_numpy_and_pinocchio() -> None:
-    code = (
-        "import sys, importlib, pkgutil\n"
-        "import dcreact_ros.core as core\n"
-        "for m in pkgutil.iter_modules(core.__path__, 'dcreact_ros.core.'): importlib.import_module(m.name)\n"
-        "tops = {k.split('.')[0] for k in sys.modules}\n"
-        "print(sorted(t for t in tops if t in {'rclpy', 'scipy', 'pybullet', 'matplotlib', 'yaml'}))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import pytest
 from helpers.model import Q0_SIM
 from numpy.testing import assert_allclose, assert_array_equal
 
+from dcreact_ros.core.friction import JUBIEN_COULOMB_NM, JUBIEN_VISCOUS_NMS
 from dcreact_ros.core.model import ModelError, RobotModel
 from sim_bridge.faults import FaultConfig, FaultInjector, Sample
 from sim_bridge.scenario import (
@@ -31,14 +30,7 @@ from sim_bridge.scenario import (
     parse_obstacles,
     parse_push_schedule,
 )
-from sim_bridge.world import (
-    JUBIEN_COULOMB_NM,
-    JUBIEN_VISCOUS_NMS,
-    LwrWorld,
-    SimConfig,
-    SimConfigError,
-    write_perturbed_urdf,
-)
+from sim_bridge.world import LwrWorld, SimConfig, SimConfigError, write_perturbed_urdf
 
 DT = 1e-3
 # A fixed box just in front of the flange at q0_sim: the tool z axis points along about -x there,
@@ -79,16 +71,6 @@ def _dynamics_residual(model: RobotModel, before, tau: np.ndarray, after) -> np.
 
 
 # ---------------------------------------------------------------------------------------------- structure
-def test_world_is_ros_free() -> None:
-    code = (
-        "import sys, sim_bridge.world, sim_bridge.faults, sim_bridge.scenario\n"
-        "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces', 'sensor_msgs')]\n"
-        "assert not bad, bad\n"
-    )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
-
-
 def test_default_motors_and_damping_are_off(world: LwrWorld) -> None:
     # With gravity compensated and no command, M q̈ + C q̇ = 0 conserves the kinetic energy; PyBullet's
     # default link damping (0.04) would remove ~9 % of it in this second, its default motors all of it.

@@ -1,0 +1,114 @@
+"""The one state gate (dcreact_ros.gate) that the observer, the monitor, the controller and lwr_sim share."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers.model import JOINTS
+
+from dcreact_ros.gate import PlausibleBounds, StateGate, StreamSupervisor, SupervisionConfig
+from dcreact_ros.joint_state import JointStateCodec
+
+CODEC = JointStateCodec(JOINTS)
+ZEROS = np.zeros(7)
+
+
+def state(stamp_ns: int, q=ZEROS, dq=ZEROS, effort=ZEROS) -> bytes:
+    return CODEC.encode(stamp_ns, q, dq, effort)
+
+
+def test_new_repeat_and_out_of_order() -> None:
+    gate = StateGate(JOINTS, ("position", "velocity"))
+    first = gate.admit(state(10), now_s=1.0)
+    assert first is not None and not first.repeat and not gate.started
+    again = gate.admit(state(10), now_s=1.1)
+    assert again is not None and again.repeat and gate.repeats == 1 and not gate.started
+    assert gate.admit(state(20), now_s=1.2) is not None and gate.started
+    assert gate.admit(state(15), now_s=1.3) is None
+    assert gate.last_reason == "stamp_not_increasing" and gate.rejects["stamp_not_increasing"] == 1
+    assert gate.last_stamp_ns == 20 and gate.last_accept_s == 1.2  # the rejected sample dates nothing
+    assert gate.age_s(1.5) == pytest.approx(0.3)
+
+
+def test_invalid_samples_are_counted_by_reason() -> None:
+    gate = StateGate(JOINTS, ("position", "velocity"))
+    nan = ZEROS.copy()
+    nan[3] = np.nan
+    assert gate.admit(state(1, q=nan)) is None and gate.last_reason == "position_not_finite"
+    assert gate.admit(b"\x00\x01\x00\x00garbage") is None and gate.last_reason == "malformed"
+    short = JointStateCodec(JOINTS[:6]).encode(2, ZEROS[:6], ZEROS[:6])
+    assert gate.admit(short) is None and gate.last_reason == "missing_joints"
+    assert gate.rejects.total == 3 and gate.last_stamp_ns is None
+
+
+def test_permuted_names_are_read_by_name() -> None:
+    gate = StateGate(JOINTS, ("position",))
+    order = list(reversed(JOINTS))
+    sample = gate.admit(JointStateCodec(order).encode(5, np.arange(7.0)))
+    np.testing.assert_array_equal(sample.fields["position"], np.arange(7.0)[::-1])
+
+
+def test_plausibility() -> None:
+    bounds = PlausibleBounds.from_limits(-np.ones(7), np.ones(7), np.full(7, 2.0), 0.2, 3.0)
+    gate = StateGate(JOINTS, ("position", "velocity"), bounds=bounds)
+    assert gate.admit(state(1, q=np.full(7, 1.19), dq=np.full(7, 5.9))) is not None
+    assert gate.admit(state(2, q=np.full(7, 1.21))) is None and gate.last_reason == "implausible_state"
+    assert gate.admit(state(3, dq=np.full(7, -6.1))) is None and gate.last_reason == "implausible_state"
+    with pytest.raises(ValueError, match="position and velocity"):
+        StateGate(JOINTS, ("effort",), bounds=bounds)
+
+
+def test_unordered_gate_leaves_the_stamp_to_the_caller() -> None:
+    gate = StateGate(JOINTS, ("effort",), allow_extra=False, ordered=False)
+    assert not gate.admit(state(10)).repeat
+    assert gate.admit(state(5)) is not None  # lwr_sim matches the stamp to the state it waits for
+    extra = JointStateCodec((*JOINTS, "gripper")).encode(6, effort=np.zeros(8))
+    assert gate.admit(extra) is None and gate.last_reason == "extra_joints"
+
+
+def _supervised(**config) -> tuple[StateGate, StateGate, StreamSupervisor]:
+    states = StateGate(JOINTS, ("position", "velocity"))
+    residuals = StateGate(JOINTS, ("effort",))
+    return states, residuals, StreamSupervisor(states, residuals, SupervisionConfig(**config))
+
+
+def test_state_timeout_and_startup_grace() -> None:
+    states, _, supervisor = _supervised(state_timeout_s=0.5, startup_state_timeout_s=3.0, self_stall_s=100.0)
+    assert supervisor.check(0.0) is None  # nothing seen yet: nothing to time out
+    states.admit(state(1), now_s=0.0)
+    assert supervisor.check(2.9) is None  # one stamp so far: the source has not started
+    assert "had not started" in supervisor.check(3.1)
+    states.admit(state(2), now_s=3.2)
+    assert supervisor.check(3.6) is None
+    assert "no valid joint state for 0.6" in supervisor.check(3.8)
+
+
+def test_a_lagging_observer_faults_once_seen() -> None:
+    states, residuals, supervisor = _supervised(observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0)
+    states.admit(state(1), now_s=0.0)
+    supervisor.after_state(0.0)
+    assert supervisor.check(0.6) is None  # never seen: not required yet
+    residuals.admit(state(1), now_s=0.7)
+    supervisor.after_residual(0.7)
+    states.admit(state(2), now_s=0.8)
+    supervisor.after_state(0.8)
+    assert supervisor.check(1.2) is None
+    assert "lag the states" in supervisor.check(1.31)
+    residuals.admit(state(2), now_s=1.4)
+    supervisor.after_residual(1.4)
+    states.admit(state(3), now_s=1.4)
+    supervisor.after_state(1.4)
+    supervisor.config = SupervisionConfig(
+        observer_timeout_s=0.5, state_timeout_s=100.0, require_observer=False, self_stall_s=100.0
+    )
+    assert supervisor.check(2.5) is None  # not required: no fault
+
+
+def test_a_self_stall_skips_one_check() -> None:
+    """A gap between two checks longer than self_stall_s means this process did not run: judge nothing then."""
+    states, _, supervisor = _supervised(state_timeout_s=0.5, self_stall_s=0.1)
+    states.admit(state(1), now_s=0.0)
+    states.admit(state(2), now_s=0.0)
+    assert supervisor.check(0.05) is None
+    assert supervisor.check(1.0) is None and supervisor.self_stalls == 1  # stalled: skipped
+    assert supervisor.check(1.02) is not None  # the next regular check judges the stream

@@ -1,0 +1,289 @@
+"""lwr_sim's stepping policy (sim_bridge.stepper), without DDS or PyBullet: a fake world and a fake wall clock.
+
+The policy decides what the simulation does; the clock only decides when. So every test drives the
+wall clock by hand, and the lockstep tests check that the course of the run (what is stepped with which
+command, the counters) does not depend on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from sim_bridge.faults import FaultConfig, FaultInjector
+from sim_bridge.stepper import NEVER, REPUBLISH_S, Stepper, StepperConfig
+
+N = 7
+DT_NS = 1_000_000
+
+
+@dataclass
+class FakeState:
+    t_ns: int
+    q: np.ndarray
+    dq: np.ndarray
+    tau_measured: np.ndarray
+    q_true: np.ndarray
+    dq_true: np.ndarray
+
+    @property
+    def t(self) -> float:
+        return self.t_ns * 1e-9
+
+
+class FakeModel:
+    velocity_limit = np.full(N, 2.0)
+
+
+class FakeWorld:
+    """Steps t by 1 ms; q̇ = the command (so a test chooses the speed); records every command applied."""
+
+    n = N
+    model = FakeModel()
+    joint_names = tuple(f"j{i}" for i in range(N))
+
+    def __init__(self) -> None:
+        self.q0 = np.zeros(N)
+        self.braked = False
+        self.applied: list[np.ndarray | None] = []
+        self.state = self._state(0, np.zeros(N))
+
+    def _state(self, t_ns: int, dq: np.ndarray) -> FakeState:
+        return FakeState(t_ns, np.full(N, t_ns * 1e-9), dq, np.zeros(N), np.full(N, t_ns * 1e-9), dq)
+
+    @property
+    def t_ns(self) -> int:
+        return self.state.t_ns
+
+    @property
+    def t(self) -> float:
+        return self.state.t
+
+    def brake(self, on: bool) -> None:
+        self.braked = on
+
+    def step(self, tau: np.ndarray) -> FakeState:
+        self.applied.append(None if self.braked else np.array(tau))
+        dq = np.zeros(N) if self.braked else np.array(tau, dtype=float)
+        self.state = self._state(self.state.t_ns + DT_NS, dq)
+        return self.state
+
+    def reset(self, q0, keep_time: bool = False) -> FakeState:
+        self.braked = False
+        self.state = self._state(self.state.t_ns + DT_NS if keep_time else 0, np.zeros(N))
+        return self.state
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.ns = 10**12
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def advance(self, seconds: float) -> None:
+        self.ns += round(seconds * 1e9)
+
+
+def make(faults: FaultConfig | None = None, **config) -> tuple[Stepper, FakeWorld, Clock, list[tuple[str, str]]]:
+    world, clock, log = FakeWorld(), Clock(), []
+    stepper = Stepper(
+        world,
+        StepperConfig(**config),
+        FaultInjector(faults or FaultConfig()),
+        log=lambda level, text: log.append((level, text)),
+        clock_ns=clock,
+    )
+    stepper.first_output()
+    return stepper, world, clock, log
+
+
+def command(value: float = 0.0) -> np.ndarray:
+    return np.full(N, value)
+
+
+def answer(stepper: Stepper, clock: Clock, value: float = 0.0, delay_s: float = 2e-4) -> list:
+    """The controller's answer to the newest state, ``delay_s`` after it was published."""
+    clock.advance(delay_s)
+    assert stepper.expected_ns is not None, "nothing answerable was published"
+    outputs, refusal = stepper.on_command(stepper.expected_ns, command(value), readers=3)
+    assert refusal is None
+    return outputs
+
+
+def test_lockstep_steps_only_on_the_command_for_its_state() -> None:
+    stepper, world, clock, _ = make()
+    assert stepper.on_command(5 * DT_NS, command(), 3) == ([], "stale")  # not the state it waits for
+    assert world.applied == []
+    for k in range(10):
+        outputs = answer(stepper, clock, value=0.1 * k)
+        assert [o.state.t_ns for o in outputs] == [(k + 1) * DT_NS]
+        clock.advance(0.3)  # any pause of the controller: lockstep waits (well under the 2 s deadline)
+        assert stepper.on_timer() == []
+    assert stepper.steps == 10 and stepper.late == 0 and stepper.missed == 0
+    np.testing.assert_array_equal(np.array(world.applied)[:, 0], 0.1 * np.arange(10))
+
+
+def test_nothing_moves_before_the_readers_are_matched() -> None:
+    stepper, _, clock, _ = make(min_subscribers=3)
+    outputs, refusal = stepper.on_command(0, command(), readers=2)
+    assert (outputs, refusal, stepper.started) == ([], None, False)
+    clock.advance(REPUBLISH_S)
+    (again,) = stepper.on_timer()
+    assert not again.stepped and again.state.t_ns == 0  # state 0 published again for late joiners
+    outputs, _ = stepper.on_command(0, command(), readers=3)
+    assert stepper.started and [o.state.t_ns for o in outputs] == [DT_NS]
+
+
+def _drop_run(jitter: np.random.Generator | None) -> tuple:
+    """A lockstep run with 30 % of the states dropped; the controller answers what arrives, with jitter."""
+    stepper, world, clock, _ = make(FaultConfig(drop_probability=0.3, seed=4))
+    published = []
+    while stepper.world.t_ns < 300 * DT_NS:
+        delay = 1e-4 if jitter is None else float(jitter.uniform(0, 0.5))  # up to 0.5 s of scheduling stall
+        outputs = answer(stepper, clock, value=stepper.world.t_ns * 1e-9, delay_s=delay)
+        published += [s.t_ns for o in outputs for s in o.samples]
+        clock.advance(0.0 if jitter is None else float(jitter.uniform(0, 0.2)))
+        for o in stepper.on_timer():
+            published += [s.t_ns for s in o.samples]
+    counters = (stepper.steps, stepper.late, stepper.missed, stepper.watchdog_trips, stepper.commander_losses)
+    return counters, published, [None if a is None else a[0] for a in world.applied]
+
+
+def test_dropped_states_are_stepped_over_at_once_whatever_the_load() -> None:
+    """A dropped state cannot be answered: lockstep steps on without waiting (missed, not late), and the
+    run is the same with an idle controller and one that stalls up to 0.5 s per state."""
+    quiet = _drop_run(None)
+    loaded = _drop_run(np.random.default_rng(1))
+    assert quiet == loaded
+    (steps, late, missed, _trips, losses), published, _applied = quiet
+    assert late == 0 and losses == 0
+    assert 0.2 * steps < missed < 0.4 * steps
+    assert len(published) == steps - missed  # every state not dropped was published once, and answered
+
+
+def test_the_watchdog_counts_missed_steps_in_simulated_time() -> None:
+    """Five consecutive states lost (5 ms at 1 kHz, the default watchdog_timeout_s) hold the robot; the next
+    valid command releases it. Driven from the injected fault, not from a wall-clock timeout."""
+    stepper, world, clock, _ = make()
+    answer(stepper, clock)
+    stepper.faults.configure(FaultConfig(drop_probability=1.0))
+    clock.advance(1e-4)
+    stepper.on_command(stepper.expected_ns, command(), 3)  # the last answerable state: stepped, then 1 s dropped
+    assert stepper.watchdog_trips == 1 and world.braked
+    assert stepper.missed == 1000  # at most one second of simulated time per call
+    stepper.faults.configure(FaultConfig())
+    clock.advance(REPUBLISH_S)
+    stepper.on_timer()  # nothing answerable pending: it goes on stepping until a state is published
+    answer(stepper, clock)
+    assert not world.braked and stepper.watchdog_trips == 1 and stepper.late == 0
+
+
+def test_nan_corrupted_states_are_not_waited_for() -> None:
+    """A state with NaN cannot be answered: stepped over at once (one second of them per call), never late."""
+    stepper, world, clock, _ = make(FaultConfig(corrupt_probability=1.0, corrupt_kind="nan"))
+    answer(stepper, clock)  # state 0 is published clean; every later one is corrupted
+    assert stepper.expected_ns is None
+    assert (stepper.steps, stepper.missed, stepper.late) == (1001, 1000, 0)
+    assert world.t_ns == 1001 * DT_NS
+
+
+def test_a_lost_commander_is_an_error_then_free_run_then_lockstep_again() -> None:
+    stepper, world, clock, log = make(command_timeout_s=2.0)
+    answer(stepper, clock)
+    clock.advance(1.9)
+    assert stepper.on_timer() == [] and not stepper.free_running  # a long stall is not a lost commander
+    clock.advance(0.2)
+    stepper.on_timer()
+    assert stepper.free_running and stepper.commander_losses == 1
+    assert any(level == "error" and "commander is lost" in text for level, text in log)
+    assert stepper.needs_fast_timer()
+    clock.advance(0.010)
+    outputs = stepper.on_timer()
+    assert len(outputs) == 10  # 10 ms of wall time at 1 kHz, without commands
+    assert stepper.late == stepper.missed == 11 and world.braked  # the watchdog held the robot
+    answer(stepper, clock)
+    assert not stepper.free_running and not world.braked and not stepper.needs_fast_timer()
+
+
+def test_pause_stops_and_publishes_the_last_state_again() -> None:
+    stepper, world, clock, _ = make(pause_at_s=0.005)
+    for _ in range(5):
+        answer(stepper, clock)
+    assert world.t_ns == 5 * DT_NS
+    assert answer(stepper, clock) == [] and stepper.paused
+    samples = stepper.latency.count
+    clock.advance(REPUBLISH_S)
+    (again,) = stepper.on_timer()
+    assert not again.stepped and again.state.t_ns == 5 * DT_NS
+    assert stepper.steps == 5 and stepper.latency.count == samples  # a re-publication is no loop cycle
+
+
+def test_speed_stop_brakes_until_reset() -> None:
+    stepper, world, clock, _ = make(velocity_stop_factor=1.2)
+    answer(stepper, clock, value=2.3)  # q̇ = 2.3 rad/s, under 1.2 × 2 rad/s: no stop
+    assert stepper.safety_stop_ns is None
+    answer(stepper, clock, value=2.5)  # over it
+    assert stepper.safety_stop_ns == 2 * DT_NS and world.braked and stepper.safety_stops == 1
+    answer(stepper, clock)
+    assert world.braked  # a valid command does not release a safety stop
+    stepper.reset(np.zeros(N))
+    assert stepper.safety_stop_ns is None and not world.braked
+
+
+def test_realtime_steps_on_its_tick_with_the_newest_command() -> None:
+    stepper, world, clock, _ = make(lockstep=False)
+    stepper.on_command(0, command(1.0), 3)
+    assert stepper.needs_fast_timer()
+    clock.advance(1e-3)
+    stepper.on_timer()
+    assert stepper.steps == 1 and stepper.late == 0
+    clock.advance(1e-3)
+    stepper.on_timer()  # no new command: missed and late, the last command held
+    assert (stepper.steps, stepper.late, stepper.missed) == (2, 1, 1)
+    stepper.on_command(DT_NS, command(2.0), 3)  # the answer to state 1 arrives after state 2 was published
+    clock.advance(1e-3)
+    stepper.on_timer()
+    assert stepper.late == 2 and world.applied[-1][0] == 2.0
+
+
+def test_latency_of_every_step_late_ones_included() -> None:
+    """The latency of a state is the arrival of its command, however late; one that never arrives is NEVER."""
+    stepper, world, clock, _ = make(lockstep=False)
+    stepper.on_command(0, command(), 3)
+    for k in range(100):
+        clock.advance(1e-3)
+        stepper.on_timer()
+        if k % 10 == 3:
+            continue  # this state is never answered
+        clock.advance(0.0)
+        stepper.on_command(world.t_ns, command(), 3)
+        if k % 10 == 5:
+            clock.advance(1.5e-3)  # (a late answer is still recorded: see below)
+    latency = stepper.latency
+    summary = latency.summary(1e-3)
+    for _ in range(100):  # the unanswered states fall out of the window as NEVER
+        clock.advance(1e-3)
+        stepper.on_timer()
+    summary = latency.summary(1e-3)
+    assert summary["samples"] >= 100
+    assert summary["never_fraction"] > 0
+    assert sum(summary["histogram_us"].values()) == min(latency.count, latency.samples_us().size)
+    assert np.isinf(latency.samples_us()).sum() >= 10
+
+
+def test_latency_record_counts_late_arrivals() -> None:
+    from sim_bridge.stepper import LatencyRecord
+
+    record = LatencyRecord(pending_limit=4)
+    record.published(1, 0)
+    record.published(2, 1_000_000)
+    record.arrived(1, 1_500_000)  # 1.5 ms: late, recorded as it is
+    for stamp in range(3, 9):
+        record.published(stamp, stamp * 1_000_000)  # state 2 is never answered and falls out
+    values = record.samples_us()
+    assert values[0] == pytest.approx(1500.0)
+    assert NEVER in values
+    assert record.summary(1e-3)["over_period_fraction"] == pytest.approx(1.0)
