@@ -155,6 +155,9 @@ class ReactionControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
+        # The residuals' news, at every state, a repeated one too: a paused simulator repeats its last state,
+        # and the residual of that state must still reach the supervisor (else it counts as lagging).
+        take_polled(self._residual_sub)
         if sample.repeat:
             # The same state again (the simulator re-publishes it while it waits to start): the source is
             # alive, and it gets the same answer, so that a lost command cannot deadlock it.
@@ -163,7 +166,6 @@ class ReactionControllerNode(Node):
                 self.commands += 1  # messages published, re-sends included
             return
         self.supervisor.after_state(now)
-        take_polled(self._residual_sub)
         fields = sample.fields
         tau = self.controller.update(sample.stamp_ns * 1e-9, fields["position"], fields["velocity"], check=False)
         self._publish_state()

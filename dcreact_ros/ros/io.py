@@ -32,11 +32,13 @@ __all__ = [
     "to_double_array",
 ]
 
-#: Control streams (states, commands, residuals): the newest sample matters; reliable so
-#: that lockstep never loses the one command it waits for.
+#: Control streams (states, commands, residuals): reliable so that lockstep never loses the one command
+#: it waits for, with 0.1 s of history at 1 kHz (KEEP_LAST 100) so that a reader the machine's load holds
+#: back for a while (the observer, a recorder: lockstep does not wait for them) loses nothing. With 10, a
+#: loaded machine made the observer lose a state (a different residual than on an idle one).
 CONTROL_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -324,7 +324,8 @@ def test_reactions_at_singular_configurations(ros: RosHarness, model: RobotModel
     """The three task-space laws triggered at a singular configuration, in turn, closed loop on lwr_sim.
 
     Pass: no exception escapes; the simulated arm never diverges (no numerical reset); every command is
-    finite, within the limits and within the rate limit; the controller never faults. Not a criterion,
+    finite, within the limits and within the rate limit; the controller never faults; setting the strategy
+    before each reaction moves the flange by at most 1 mm in the next 50 ms and trips no speed stop. Not a criterion,
     reported: whether lwr_sim's joint-speed monitor stopped the arm (a reaction started exactly at a
     singularity may drive a joint past 1.2 × its speed limit; the monitor is the hardware's answer to that).
     """
@@ -351,7 +352,17 @@ def test_reactions_at_singular_configurations(ros: RosHarness, model: RobotModel
     restarts: list[int] = []
     ros.spin_until(lambda: probe.sim_time >= 0.02, 60.0, "the suite to run")
     for k, strategy in enumerate(("projected", "unprojected", "projected_exact")):
+        set_at = probe.states[-1].stamp_ns
+        stops = sim.stepper.safety_stops
         assert controller.set_parameters([Parameter("strategy", value=strategy)])[0].successful
+        # The change itself moves nothing (issue 13: a strategy change in IMPEDANCE reset the set-point and
+        # threw the arm into lwr_sim's speed stop 1 ms later, which the criteria below could not see).
+        end = probe.sim_time + 0.05
+        ros.spin_until(lambda e=end: probe.sim_time >= e, 30.0, "50 ms after the parameter change")
+        flange = [model.frame_pose(x.position)[1] for x in probe.states if x.stamp_ns >= set_at]
+        moved = max(np.linalg.norm(p - flange[0]) for p in flange)
+        assert moved <= 1e-3, f"setting strategy {strategy} moved the flange {moved * 1e3:.1f} mm"
+        assert sim.stepper.safety_stops == stops, f"setting strategy {strategy} tripped the speed stop"
         probe.trigger()
         ros.spin_until(lambda k=k: len(probe.active) > k, 30.0, f"the {strategy} reaction")
         ros.spin_until(lambda: probe.controller_states[-1:] == ["POST_REACTION"], 60.0, f"the end of {strategy}")

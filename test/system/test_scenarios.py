@@ -32,6 +32,10 @@ def _run(name: str, out: Path, labels: list[str] | None = None, **options: objec
         assert (out / figure).stat().st_size > 10_000
     for run in planned:
         assert (run.bag_dir / "metadata.yaml").is_file()
+    for row in document["runs"]:
+        # Not even at the end, when lwr_sim has paused and repeats its last state (a residual not taken
+        # on a repeated state once faulted every run 0.5 s after its pause).
+        assert "FAULT" not in row["extra"]["controller_states"], row["extra"]["label"]
     return {row["extra"]["label"]: row for row in document["runs"]}
 
 

@@ -1,0 +1,103 @@
+"""Lockstep is deterministic whatever the machine's load (issue 15).
+
+The same ``dcreact run`` twice, once alone and once beside a CPU-bound process at normal priority
+taking a core of the two: the metrics must be equal in every key but the wall-clock ones, and the
+bags' ``/joint_states`` and ``/torque_command`` identical in content and stamps once consecutive
+exact repeats are collapsed (lwr_sim re-publishes a state while it waits for its readers and while
+paused, and the controller answers each copy: how many copies there are depends on wall time, what
+they hold does not). Before issue 15 a loaded run stepped without a command on a 0.1 s wall-clock
+timeout and held one command more (1504 against 1503): this comparison fails on that.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from helpers.ros import BIN
+
+from dcreact_ros.bag.reader import iter_messages
+
+#: Keys of a run's metrics that measure wall time or the run's own set-up, not the simulation.
+WALL_KEYS = {"wall_time_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states"}
+#: Diagnostics that count wall-time things: re-published states and their answers, rates, latencies.
+WALL_DIAGNOSTICS = ("commands", "realtime_factor", "latency", "rejected", "self_stalls", "refused")
+STREAMS = ("/joint_states", "/torque_command")
+
+
+def _run(out: Path) -> dict:
+    result = subprocess.run(
+        [
+            str(BIN / "dcreact"),
+            "run",
+            "sim_sec4",
+            "--strategy",
+            "projected_exact",
+            "--duration",
+            "0.4",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    return json.loads((out / "metrics.json").read_text())
+
+
+def _streams(bag: Path) -> dict[str, list[bytes]]:
+    """Each stream's messages (CDR bytes, stamps included) in order, consecutive exact repeats collapsed."""
+    out: dict[str, list[bytes]] = {topic: [] for topic in STREAMS}
+    for message in iter_messages(bag, list(STREAMS)):
+        stream = out[message.topic]
+        if not stream or stream[-1] != message.data:
+            stream.append(bytes(message.data))
+    return out
+
+
+def _residuals(bag: Path) -> list[bytes]:
+    out: list[bytes] = []
+    for message in iter_messages(bag, ["/observer/external_torque"]):
+        if not out or out[-1] != message.data:
+            out.append(bytes(message.data))
+    return out
+
+
+def _without_wall(metrics: dict) -> dict:
+    runs = []
+    for run in metrics["runs"]:
+        extra = {k: v for k, v in run["extra"].items() if k not in WALL_KEYS}
+        extra["diagnostics"] = {
+            node: {k: v for k, v in values.items() if not k.startswith(WALL_DIAGNOSTICS)}
+            for node, values in extra["diagnostics"].items()
+        }
+        runs.append({**run, "extra": extra})
+    return {**metrics, "runs": runs}
+
+
+def test_a_run_beside_a_cpu_hog_equals_the_run_alone(tmp_path: Path) -> None:
+    quiet = _run(tmp_path / "quiet")
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        loaded = _run(tmp_path / "loaded")
+    finally:
+        hog.kill()
+        hog.wait()
+    assert _without_wall(loaded) == _without_wall(quiet)
+    a = _streams(tmp_path / "quiet" / "projected_exact" / "bag")
+    b = _streams(tmp_path / "loaded" / "projected_exact" / "bag")
+    for topic in STREAMS:
+        assert len(a[topic]) == len(b[topic]), topic
+        assert a[topic] == b[topic], topic
+    # The observer's residuals too: it reads every state, however far the load holds it back.
+    residuals = [_residuals(tmp_path / name / "projected_exact" / "bag") for name in ("quiet", "loaded")]
+    assert residuals[0] == residuals[1]
+    assert len(a["/joint_states"]) == 401  # state 0 and 400 steps: 0.4 s at 1 kHz
+    assert len(a["/torque_command"]) == 401
+    (run,) = quiet["runs"]
+    assert run["late_cycles"] == 0 and "FAULT" not in run["extra"]["controller_states"]
+    assert pytest.approx(run["trigger_time_s"]) == 0.1
