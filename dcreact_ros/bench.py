@@ -1,22 +1,26 @@
-"""``dcreact bench``: how fast the core is, and how the whole suite keeps a 1 kHz loop.
+"""``dcreact bench``: how fast the core is, and how the whole suite keeps a 1 kHz loop, against its floor.
 
-Figures (all measured on the machine the command runs on; see BENCHMARKS.md for the method):
+Figures (all measured on the machine the command runs on, in one run; see BENCHMARKS.md for the method):
 
 * ``control_law_us``: per task strategy, the median and p99 of one control cycle in REACTION
   (validation, dynamics terms, law, profile, limiter) next to ``floor_us``, the bare
-  Pinocchio calls the law needs, and their ratio;
-* ``observer_us``: one momentum-observer update;
-* ``lockstep_rtf``: simulated seconds per wall second of the full suite (lwr_sim, observer,
-  monitor, controller, recorder as processes) in lockstep at 1 kHz;
-* ``realtime``: the full suite with lwr_sim stepping on a 1 kHz wall clock: the fraction of
-  cycles whose command missed its step, and the loop latency from publishing a state to
-  receiving its command (measured inside lwr_sim). lwr_sim and the controller run under
-  SCHED_FIFO (``realtime_priority``, as a 1 kHz robot PC would); ``realtime_default_scheduling``
-  and ``lockstep_rtf_default_scheduling`` are the same without it;
-* ``lockstep_rtf_by_executor``: ``lockstep_rtf`` (default scheduling) with each executor:
-  rclpy's SingleThreadedExecutor, its experimental EventsExecutor and our WaitSetExecutor;
-* ``bag_dropped``: states and commands published in that run but missing from its bag;
-* ``rss_growth_mb``: resident-memory growth of every process over the memory run.
+  Pinocchio calls the law needs, and their ratio; ``observer_us``: one observer update;
+* ``floor.pingpong_us``: a raw 7-joint JointState round trip between two processes with the suite's
+  executor, codec and QoS and nothing else (:mod:`dcreact_ros.ros.pingpong`), the floor of every loop
+  figure; ``floor.pingpong_priority_us`` the same under SCHED_FIFO;
+* ``lockstep_trivial_controller_steps_per_s``: lwr_sim answered by a bare zero-torque node;
+* ``lockstep_rtf_default_scheduling`` and ``lockstep_rtf`` (with the priority option): simulated
+  seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
+  processes) in lockstep at 1 kHz; ``lockstep_rtf_by_placement`` and ``lockstep_rtf_by_executor``
+  the same with lwr_sim and the controller pinned to one core or two, and with each executor;
+* ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
+  clock: late fraction, latency of every step (late ones included) with its histogram;
+* ``realtime_floor_rate`` {``default``, ``priority``}: the same at the largest multiple of 100 Hz the
+  floor allows (≤ 1e6 / (3 × the pingpong median)), with the priority run's effect on a normal process;
+* ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
+  real-time run at the floor rate;
+* ``run_overhead``: ``dcreact run sim_sec4``'s wall time outside the simulation (start-up, closing);
+* ``ratios``: the targets' ratios to the floor.
 """
 
 from __future__ import annotations
@@ -51,17 +55,28 @@ class BenchConfig:
     """Lengths of the benchmark runs."""
 
     law_calls: int = 20_000
+    pingpong_count: int = 5_000
     lockstep_s: float = 10.0
     realtime_s: float = 30.0
     memory_s: float = 300.0
     memory_warmup_s: float = 20.0
     realtime_priority: int = 40
+    #: Simulated time of each sim_sec4 run of ``run_overhead``; None = the scenario's own (1.5 s).
+    sim_sec4_duration_s: float | None = None
     work_dir: Path | None = None
 
     @classmethod
     def quick(cls) -> BenchConfig:
         """A smoke run: every figure, measured for seconds instead of minutes (not for BENCHMARKS.md)."""
-        return cls(law_calls=2_000, lockstep_s=0.5, realtime_s=2.0, memory_s=6.0, memory_warmup_s=2.0)
+        return cls(
+            law_calls=2_000,
+            pingpong_count=200,
+            lockstep_s=0.5,
+            realtime_s=1.0,
+            memory_s=4.0,
+            memory_warmup_s=1.0,
+            sim_sec4_duration_s=0.2,
+        )
 
 
 def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
@@ -77,6 +92,8 @@ def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
             "median": float(sim.get("latency_us_median", "nan")),
             "p99": float(sim.get("latency_us_p99", "nan")),
             "samples": _int(sim, "latency_samples"),
+            "over_period_fraction": float(sim.get("latency_over_period_fraction", "nan")),
+            "never_fraction": float(sim.get("latency_never_fraction", "nan")),
         },
     }
 
@@ -101,12 +118,18 @@ def machine_description() -> str:
 
 
 def _suite_run(
-    label: str, work: Path, duration: float, realtime: bool, priority: int = 0, rss_period_s: float = 0.0
+    label: str, work: Path, duration: float, realtime: bool, priority: int = 0, placement: str = "none"
 ) -> tuple:
     """The Sec. IV projected run of the full suite, for ``duration`` seconds."""
-    options = RunOptions(strategies=["projected"], duration_s=duration, realtime=realtime, realtime_priority=priority)
+    options = RunOptions(
+        strategies=["projected"],
+        duration_s=duration,
+        realtime=realtime,
+        realtime_priority=priority,
+        placement=placement,
+    )
     run = plan_runs("sim_sec4", work / label, options)[0]
-    facts = execute_run(run, progress=lambda line: None, rss_period_s=rss_period_s)
+    facts = execute_run(run, progress=lambda line: None)
     return run, facts
 
 
@@ -195,10 +218,10 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     return figures
 
 
-def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[int, dict[str, int]]:
+def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]], rate_hz: float = 1000.0) -> tuple[int, dict]:
     """Messages the suite published that the bag lacks.
 
-    lwr_sim publishes one state per 1 ms step (``steps`` + the initial one, consecutive stamps), the
+    lwr_sim publishes one state per step (``steps`` + the initial one, consecutive stamps), the
     controller counts the commands it published (``commands``); both counters are read from their
     last ``/diagnostics`` status, taken after lwr_sim paused at the run's end. A state missing from
     the 1 ms sequence, or fewer commands in the bag than the controller published, is a loss.
@@ -231,8 +254,67 @@ def _int(values: dict[str, str], key: str) -> int:
     return int(float(values.get(key, "0") or 0))
 
 
+def _latency(facts: dict[str, Any]) -> dict[str, Any]:
+    """The latency histogram lwr_sim reports ('<=100:5,<=200:7,...') as a dict [µs bin → steps]."""
+    text = facts["diagnostics"].get("lwr_sim", {}).get("latency_histogram_us", "")
+    out: dict[str, int] = {}
+    for entry in filter(None, text.split(",")):
+        key, _, count = entry.rpartition(":")
+        out[key] = int(count)
+    return out
+
+
+def floor_rate(pingpong_median_us: float) -> int:
+    """The largest multiple of 100 Hz ≤ min(1000, 1e6 / (3 × the round-trip median)) (at least 100)."""
+    return int(max(100, min(1000.0, 1e6 / (3.0 * pingpong_median_us)) // 100 * 100))
+
+
+class _Responsiveness:
+    """A normal-priority thread of this process asks for a 10 ms sleep, over and over: how late it wakes [ms]."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.delays: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            start = time.perf_counter()
+            time.sleep(0.01)
+            self.delays.append((time.perf_counter() - start - 0.01) * 1e3)
+
+    def stop(self) -> dict[str, float]:
+        self._stop.set()
+        self._thread.join()
+        delays = np.array(self.delays or [np.nan])
+        return {"wakeup_delay_ms_median": float(np.median(delays)), "wakeup_delay_ms_max": float(np.max(delays))}
+
+
+def _realtime_run(label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0) -> dict[str, Any]:
+    options = RunOptions(
+        strategies=["projected"], duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz
+    )
+    run = plan_runs("sim_sec4", work / label, options)[0]
+    watch = _Responsiveness()
+    try:
+        facts = execute_run(run, progress=lambda line: None)
+    finally:
+        responsiveness = watch.stop()
+    figures = _realtime_figures(facts, duration)
+    figures["rate_hz"] = rate_hz
+    figures["latency_histogram_us"] = _latency(facts)
+    figures["realtime_priority"] = priority
+    figures["responsiveness"] = responsiveness
+    return figures
+
+
 def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None] = print) -> dict[str, Any]:
     """Measure everything; returns the JSON document of ``dcreact bench``."""
+    from dcreact_ros.ros.pingpong import round_trips
+
     config = config or BenchConfig()
     work = Path(config.work_dir or tempfile.mkdtemp(prefix="dcreact_bench_"))
     if work.exists():
@@ -248,34 +330,48 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     result["observer_us"] = observer_cost(model, config.law_calls)
 
     priority = config.realtime_priority
+    progress("the floor: JointState round trips between two processes ...")
+    pings = round_trips(config.pingpong_count)
+    result["floor"] = {
+        "pingpong_us": _stats(pings),
+        "pingpong_priority_us": _stats(round_trips(config.pingpong_count, priority=priority)),
+    }
     progress("lwr_sim in lockstep with a trivial controller ...")
-    result["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(
-        min(config.lockstep_s, 5.0) + 1.0, priority
-    )
+    trivial = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
+    result["lockstep_trivial_controller_steps_per_s"] = trivial
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
-    _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
-    result["lockstep_rtf"] = facts["rtf"]
     _, facts = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
     result["lockstep_rtf_default_scheduling"] = facts["rtf"]
+    _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
+    result["lockstep_rtf"] = facts["rtf"]
 
-    executor_s = min(config.lockstep_s, 3.0)
-    progress(f"full suite in lockstep per executor, {executor_s:g} s each ...")
-    result["lockstep_rtf_by_executor"] = executor_comparison(work, executor_s)
+    short = min(config.lockstep_s, 3.0)
+    progress(f"full suite in lockstep per CPU placement and per executor, {short:g} s each ...")
+    result["lockstep_rtf_by_placement"] = {
+        placement: _suite_run(f"placement_{placement}", work, short, realtime=False, placement=placement)[1]["rtf"]
+        for placement in ("none", "same-core", "two-cores")
+    }
+    result["lockstep_rtf_by_executor"] = executor_comparison(work, short)
 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
-    run, facts = _suite_run("realtime", work, config.realtime_s, realtime=True, priority=priority)
-    result["realtime"] = _realtime_figures(facts, config.realtime_s)
-    result["realtime"]["realtime_priority"] = priority
-    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"])
+    result["realtime"] = _realtime_run("realtime", work, config.realtime_s, priority)
+    result["realtime_default_scheduling"] = _realtime_run("realtime_default", work, config.realtime_s, 0)
+    rate = floor_rate(result["floor"]["pingpong_us"]["median"])
+    progress(f"full suite in real time at the floor rate, {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
+    result["realtime_floor_rate"] = {
+        "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate),
+        "priority": _realtime_run("floor_priority", work, config.realtime_s, priority, rate),
+    }
 
-    short = min(config.realtime_s, 10.0)
-    progress(f"the same with default scheduling, {short:g} s ...")
-    _, facts_default = _suite_run("realtime_default", work, short, realtime=True)
-    result["realtime_default_scheduling"] = _realtime_figures(facts_default, short)
-
-    progress(f"memory over {config.memory_s:g} s of the full suite at 1 kHz ...")
+    progress(f"bag and memory over {config.memory_s:g} s of the full suite in real time at {rate} Hz ...")
     period = max(config.memory_s / 60.0, 1.0)
-    _, facts = _suite_run("memory", work, config.memory_s, realtime=True, priority=priority, rss_period_s=period)
+    options = RunOptions(
+        strategies=["projected"], duration_s=config.memory_s, realtime=True, realtime_priority=priority, rate_hz=rate
+    )
+    run = plan_runs("sim_sec4", work / "memory", options)[0]
+    facts = execute_run(run, progress=lambda line: None, rss_period_s=period)
+    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"], rate)
+    result["bag_counts"]["rate_hz"] = rate
     growth: dict[str, float] = {}
     for name, samples in facts["rss_mb"].items():
         warm = [mb for t, mb in samples if t >= config.memory_warmup_s]
@@ -283,10 +379,54 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
             growth[name] = float(warm[-1] - warm[0])
     result["rss_growth_mb"] = growth
     result["rss_mb_final"] = {name: samples[-1][1] for name, samples in facts["rss_mb"].items() if samples}
+
+    progress("dcreact run sim_sec4: its time outside the simulation ...")
+    result["run_overhead"] = run_overhead(work / "sim_sec4", config.sim_sec4_duration_s)
+    result["ratios"] = _ratios(result)
     result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     if config.work_dir is None:
         shutil.rmtree(work, ignore_errors=True)
     return _finite(result)
+
+
+def _stats(samples: np.ndarray) -> dict[str, float]:
+    return {"median": float(np.median(samples)), "p99": float(np.percentile(samples, 99)), "count": int(samples.size)}
+
+
+def run_overhead(out: Path, duration_s: float | None) -> dict[str, float]:
+    """``dcreact run sim_sec4`` (every run, the report too): wall time, and the share outside the simulation."""
+    from dcreact_ros.scenarios.report import report_runs
+
+    options = RunOptions(duration_s=duration_s)
+    start = time.monotonic()
+    planned = plan_runs("sim_sec4", out, options)
+    facts = [execute_run(run, progress=lambda line: None) for run in planned]
+    report_runs(planned, facts, out, progress=lambda line: None)
+    wall = time.monotonic() - start
+    phases = [f["phases_s"] for f in facts]
+    running = sum(p["running"] for p in phases)
+    startup = sum(p["startup"] for p in phases)
+    closing = sum(p["closing"] for p in phases)
+    return {
+        "runs": len(planned),
+        "wall_s": wall,
+        "startup_s": startup,
+        "running_s": running,
+        "closing_s": closing,
+        "report_s": wall - startup - running - closing,
+        "overhead_fraction": (startup + closing) / wall,
+    }
+
+
+def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
+    floor = result["floor"]["pingpong_us"]
+    trivial = result["lockstep_trivial_controller_steps_per_s"]
+    p99 = result["realtime"]["latency_us"]["p99"]
+    return {
+        "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
+        "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
+        "realtime_p99_over_pingpong_p99": p99 / floor["p99"] if np.isfinite(p99) else None,
+    }
 
 
 def _finite(value: Any) -> Any:

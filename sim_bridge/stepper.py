@@ -18,8 +18,8 @@ with two exceptions that do not depend on timing:
 * the commander is lost: no command for ``command_timeout_s`` of wall time (a generous deadline,
   2 s by default, far beyond any scheduling stall). That is an error, logged and counted: from then on
   the simulator runs at ``rate_hz`` of wall time without commands (every such step *late* and
-  missed; the watchdog holds the arm, as the hardware's would) until a command for its newest state
-  arrives, and lockstep resumes. A study whose run shows a late step is not a reproduction.
+  missed; the watchdog holds the arm, as the hardware's would) until a command for one of its
+  recent states arrives, and lockstep resumes. A study whose run shows a late step is not a reproduction.
 
 Real time
 ---------
@@ -70,6 +70,8 @@ __all__ = [
 REPUBLISH_S = 0.05
 #: The latency of a state whose command never arrived.
 NEVER = math.inf
+#: A free-running lockstep takes a command for one of this many newest states as its commander's return.
+RECENT_STEPS = 100
 #: Upper edges of the latency histogram's bins [µs]; the last bin holds everything above, NEVER included.
 LATENCY_BINS_US = (100, 200, 300, 400, 500, 750, 1000, 2000, 5000, 10000)
 
@@ -282,13 +284,18 @@ class Stepper:
         now = self._clock_ns()
         self.latency.arrived(stamp_ns, now)
         if self.config.lockstep:
+            if self.free_running and self._recent(stamp_ns):
+                # The commander is back: it answers the states of the free run, a little behind them. Its
+                # command holds from now on, and lockstep waits again, for the newest state's command.
+                self.free_running = False
+                self._accept(tau, stamp_ns)
+                self._waiting_since_ns = now
+                self._log("info", "commands are back: lockstep again")
+                return [], None
             if self.expected_ns is None or stamp_ns != self.expected_ns:
                 return [], "stale"
             if not self._begin(readers, now):
                 return [], None
-            if self.free_running:
-                self.free_running = False
-                self._log("info", "a command for the newest state arrived: lockstep again")
             return self._advance_answering(tau, stamp_ns, now), None
         self._pending = (stamp_ns, tau)
         self._begin(readers, now)
@@ -297,9 +304,11 @@ class Stepper:
     def on_timer(self) -> list[Output]:
         """A tick of the node's timer (at least every REPUBLISH_S, and at rate_hz in real time or free run)."""
         now = self._clock_ns()
-        if not self.started:
-            return self._republish(now)
-        if self.paused:
+        # While held, and in lockstep until the first step after a resume (its command may have come, and been
+        # held, before the resume): the last state again, so that the controller answers it; nothing is waited
+        # for meanwhile, so the command deadline starts at the resume.
+        if not self.started or self._held_by_pause() or (self.paused and self.config.lockstep):
+            self._waiting_since_ns = now
             return self._republish(now)
         if not self.config.lockstep:
             return self._realtime_ticks(now)
@@ -322,7 +331,11 @@ class Stepper:
 
     def needs_fast_timer(self) -> bool:
         """Whether the node's timer must tick at rate_hz now (real time or a lockstep free run)."""
-        return self.started and not self.paused and (not self.config.lockstep or self.free_running)
+        return self.started and not self._held_by_pause() and (not self.config.lockstep or self.free_running)
+
+    def _held_by_pause(self) -> bool:
+        """Paused, and pause_at_s still says so (a later pause_at_s set at run time resumes the run)."""
+        return self.paused and self._pause_ns_reached()
 
     def reset(self, q0: np.ndarray) -> Output:
         """The robot back at rest at ``q0``; releases holds and the safety stop. Returns the state to publish."""
@@ -402,17 +415,14 @@ class Stepper:
                 self.latency.forget()
                 self._log("info", f"paused at t = {world.t:.4f} s (pause_at_s)")
             return []
-        self.paused = False
-        self.paused_wall_ns = None
+        if self.paused:
+            # Resumed (pause_at_s moved on): the wall time spent paused is not part of the real-time factor.
+            self.paused = False
+            self.wall_start_ns += self._clock_ns() - self.paused_wall_ns
+            self.paused_wall_ns = None
+            self._log("info", f"resumed at t = {world.t:.4f} s")
         if tau is not None:
-            self._last_cmd = tau
-            self.last_valid_ns = stamp
-            self._steps_without_cmd = 0
-            if world.braked and self.safety_stop_ns is None:
-                world.brake(False)
-                held = (world.t_ns - self.hold_since_ns) * 1e-9 if self.hold_since_ns is not None else 0.0
-                self.hold_since_ns = None
-                self._log("info", f"valid commands are back after {held:.3f} s of hold: torque mode")
+            self._accept(tau, stamp)
         else:
             self.missed += 1
             self._steps_without_cmd += 1
@@ -441,6 +451,22 @@ class Stepper:
             self._log("warning", f"fault injection: stalling {stall * 1e3:.0f} ms at t = {state.t:.4f} s")
             time.sleep(stall)
         return [self._publish(state, stepped=True)]
+
+    def _accept(self, tau: np.ndarray, stamp: int | None) -> None:
+        """A valid command holds from now on; it releases the watchdog's hold (not a safety stop)."""
+        world = self.world
+        self._last_cmd = tau
+        self.last_valid_ns = stamp
+        self._steps_without_cmd = 0
+        if world.braked and self.safety_stop_ns is None:
+            world.brake(False)
+            held = (world.t_ns - self.hold_since_ns) * 1e-9 if self.hold_since_ns is not None else 0.0
+            self.hold_since_ns = None
+            self._log("info", f"valid commands are back after {held:.3f} s of hold: torque mode")
+
+    def _recent(self, stamp_ns: int) -> bool:
+        """Whether a stamp is one of the last RECENT_STEPS states published."""
+        return self.last_published_ns - RECENT_STEPS * self._dt_ns <= stamp_ns <= self.last_published_ns
 
     def _check_speed(self, state: SimState) -> None:
         if self.config.velocity_stop_factor <= 0.0 or self.safety_stop_ns is not None:

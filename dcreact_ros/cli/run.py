@@ -44,6 +44,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="SCHED_FIFO priority of lwr_sim and the controller (1-99, needs root); 0 = default scheduling",
     )
     parser.add_argument(
+        "--placement",
+        choices=("none", "same-core", "two-cores"),
+        default="none",
+        help="CPUs of the 1 kHz loop: lwr_sim and the controller on CPU 0 (same-core), on CPUs 0 and 1 "
+        "(two-cores), or wherever the scheduler puts them (none, the default)",
+    )
+    parser.add_argument(
         "--seed",
         type=int,
         default=None,
@@ -66,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         realtime_priority=args.rt_priority,
         seed=args.seed,
+        placement=args.placement,
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")

@@ -22,7 +22,8 @@ the outputs. Parameter changes are validated as a batch and applied between two 
 FAULT (no command is published, so the hardware watchdog holds the arm; leave it with
 ``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states'
 stamps first advance); residuals that lag the states without progress for ``observer_timeout_s``
-once the observer was seen; or the collision monitor's liveliness lost once it was seen.
+once the observer was seen; or the collision monitor's liveliness lost once it was seen (judged
+from the moment the states' stamps advance).
 """
 
 from __future__ import annotations
@@ -92,6 +93,7 @@ class ReactionControllerNode(Node):
         self.input_rejects = RejectCounter()
         self.commands = 0
         self._monitor_seen = False
+        self._monitor_lost = False
         self._published_state: ControllerState | None = None
         self._published_reactions = 0
         self._writer = JointStateWriter(self.model.joint_names)
@@ -196,7 +198,15 @@ class ReactionControllerNode(Node):
     def _on_monitor_liveliness(self, event: Any) -> None:
         if event.alive_count > 0:
             self._monitor_seen = True
-        elif self._monitor_seen and self.params["require_monitor"]:
+            self._monitor_lost = False
+        elif self._monitor_seen:
+            self._monitor_lost = True
+            self._supervise_monitor()
+
+    def _supervise_monitor(self) -> None:
+        # Judged once the states have started: before that there is nothing to command, and the start-up of
+        # a whole suite on a loaded machine can hold a monitor back past its lease for nothing.
+        if self._monitor_lost and self.params["require_monitor"] and self.states.started:
             self._fault("collision monitor lost (liveliness)")
 
     def _on_trigger(self, msg: Empty) -> None:
@@ -260,6 +270,7 @@ class ReactionControllerNode(Node):
         reason = self.supervisor.check(time.monotonic())
         if reason is not None:
             self._fault(reason)
+        self._supervise_monitor()
 
     def _publish_state(self) -> None:
         state = self.controller.state

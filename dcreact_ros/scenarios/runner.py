@@ -1,11 +1,12 @@
 """``dcreact run``: the whole node suite, launch-free, once per run of a scenario.
 
 For every run the runner claims a ROS domain of its own, writes the run's parameter
-file, starts the recorder, the observer, the monitor and the controller from their
-installed executables, waits until they see each other, starts ``lwr_sim`` last (it
-does not step before its readers are matched, so the bag misses nothing), follows
-the simulated time (publishing ``/reaction/trigger`` for the paper's
-manual trigger), and stops everything with SIGINT once the run's duration is over.
+file, starts the recorder, the observer, the monitor, the controller and ``lwr_sim`` at once
+from their installed executables, with lwr_sim holding at t = 0 (``pause_at_s`` 0) until they
+all see each other; then it sets lwr_sim's ``pause_at_s`` to the run's duration (the bag misses
+nothing, and no start-up waits for another), follows the simulated time (publishing
+``/reaction/trigger`` for the paper's manual trigger), and stops everything with SIGINT once
+lwr_sim has paused at the run's end and every node has sent its last status.
 """
 
 from __future__ import annotations
@@ -61,6 +62,19 @@ class RunOptions:
     realtime: bool = False
     realtime_priority: int = 0
     seed: int | None = None
+    #: Simulation (and control) rate [Hz]; None = lwr_sim's default, 1 kHz.
+    rate_hz: float | None = None
+    #: Where the 1 kHz loop runs: ``none`` (the scheduler decides), ``same-core`` (lwr_sim and the
+    #: controller on CPU 0), ``two-cores`` (lwr_sim on CPU 0, the controller on CPU 1).
+    placement: str = "none"
+
+
+#: CPUs of lwr_sim and the controller for each ``RunOptions.placement``.
+PLACEMENTS: dict[str, dict[str, tuple[int, ...]]] = {
+    "none": {},
+    "same-core": {"lwr_sim": (0,), "reaction_controller": (0,)},
+    "two-cores": {"lwr_sim": (0,), "reaction_controller": (1,)},
+}
 
 
 @dataclass
@@ -72,6 +86,8 @@ class PlannedRun:
     a_des0: float
     out_dir: Path
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: CPUs each node process is pinned to (none: the scheduler decides).
+    cpus: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -136,6 +152,15 @@ def _scenario_with_options(scenario: Scenario, options: RunOptions, model: Robot
         if not (math.isfinite(options.duration_s) and options.duration_s > 0):
             raise RunError(f"--duration must be positive, got {options.duration_s}")
         changes["duration_s"] = float(options.duration_s)
+    if options.rate_hz is not None and not (math.isfinite(options.rate_hz) and 100.0 <= options.rate_hz <= 10000.0):
+        raise RunError(f"the rate must be within 100 to 10000 Hz, got {options.rate_hz}")
+    if options.placement not in PLACEMENTS:
+        raise RunError(f"placement must be one of {', '.join(PLACEMENTS)}, got {options.placement!r}")
+    needed = max((max(c) for c in PLACEMENTS[options.placement].values()), default=-1) + 1
+    if needed > len(os.sched_getaffinity(0)):
+        raise RunError(
+            f"placement {options.placement} needs {needed} CPUs, this process may use {len(os.sched_getaffinity(0))}"
+        )
     if options.seed is not None and not 0 <= options.seed < 2**31:
         raise RunError(f"--seed must be in 0..{2**31 - 1}, got {options.seed}")
     if options.strategies:
@@ -181,6 +206,7 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
                 a_des0 = a_ref / initial_acceleration_gain(model, q0, direction, basis, spec.strategy)
         run = PlannedRun(scenario, spec, float(a_des0), Path(out_dir) / spec.label)
         run.params = _node_parameters(scenario, spec, run.a_des0, options or RunOptions(), run)
+        run.cpus = dict(PLACEMENTS[(options or RunOptions()).placement])
         planned.append(run)
     return planned
 
@@ -203,6 +229,9 @@ def _node_parameters(
     sim["pause_at_s"] = float(scenario.duration_s)
     if options.realtime:
         sim["mode"] = "realtime"
+    if options.rate_hz is not None:
+        sim["rate_hz"] = float(options.rate_hz)
+        params["momentum_observer"]["nominal_dt_s"] = 1.0 / float(options.rate_hz)
     if options.realtime_priority:
         # The 1 kHz loop itself: the simulator and the controller pre-empt the observer, monitor, recorder.
         sim["realtime_priority"] = options.realtime_priority
@@ -240,19 +269,33 @@ def params_yaml(params: dict[str, dict[str, Any]]) -> str:
 
 # ---------------------------------------------------------------------------------------------- execution
 class _Process:
-    def __init__(self, name: str, params_file: Path, log_dir: Path) -> None:
+    def __init__(
+        self, name: str, params_file: Path, log_dir: Path, cpus: Sequence[int] = (), extra: Sequence[str] = ()
+    ) -> None:
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
-        cmd = [str(find_executable(name)), "--ros-args", "--params-file", str(params_file)]
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ))
+        cmd = [str(find_executable(name)), "--ros-args", "--params-file", str(params_file), *extra]
+        # Pinned before exec, so that every thread the process starts (DDS's too) inherits the CPU set.
+        pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
+        self.proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ), preexec_fn=pin
+        )
+        self._interrupted = False
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self, timeout_s: float = 20.0) -> int:
-        if self.alive():
+    def interrupt(self) -> None:
+        """Ask the process to stop (SIGINT, once: a second one interrupts its clean stop)."""
+        if self.alive() and not self._interrupted:
+            self._interrupted = True
             self.proc.send_signal(signal.SIGINT)
+
+    def stop(self, timeout_s: float = 20.0) -> int:
+        """Stop it (SIGINT, then SIGKILL after ``timeout_s``); its exit code."""
+        if self.alive():
+            self.interrupt()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -308,6 +351,8 @@ class _Follower:
         self.node.create_subscription(String, "/reaction/active", self._on_reaction, LATCHED_LOG_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
+        #: Wall time at which each node's status last arrived.
+        self.status_wall: dict[str, float] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
 
     def _on_reaction(self, msg: Any) -> None:
@@ -322,6 +367,7 @@ class _Follower:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             self.diagnostics[status.name] = values
+            self.status_wall[status.name] = time.monotonic()
             if status.name == "lwr_sim" and not self._follow_clock and values.get("started") == "true":
                 self.sim_time = max(self.sim_time, float(values.get("sim_time_s", "-1")))
 
@@ -339,10 +385,40 @@ class _Follower:
             and n.count_publishers("/collision/detected") >= 1
             and n.count_subscribers("/torque_command") >= 1  # the recorder
             and n.count_subscribers("/reaction/trigger") >= 2  # the controller and the recorder
+            and n.count_publishers("/joint_states") >= 1
+            and n.count_subscribers("/observer/external_torque") >= 3  # the monitor, the controller, the recorder
         )
 
     def trigger(self) -> None:
         self.trigger_pub.publish(self._empty())
+
+    def set_parameter(self, node: str, name: str, value: Any, timeout_s: float = 30.0) -> None:
+        """A SetParameters call to ``/node``; raises RunError when it is not answered or refused."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+        try:
+            end = time.monotonic() + timeout_s
+            while not client.service_is_ready():
+                if time.monotonic() > end:
+                    raise RunError(f"/{node}/set_parameters not available after {timeout_s:g} s")
+                self.spin(0.02)
+            request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+            future = client.call_async(request)
+            while not future.done():
+                if time.monotonic() > end:
+                    raise RunError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
+                self.spin(0.02)
+            result = future.result().results[0]
+            if not result.successful:
+                raise RunError(f"{node} refused {name} = {value!r}: {result.reason}")
+        finally:
+            self.node.destroy_client(client)
+
+    def sim_paused(self) -> bool:
+        values = self.diagnostics.get("lwr_sim", {})
+        return values.get("started") == "true" and values.get("paused") == "true"
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -390,11 +466,20 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
         processes: dict[str, _Process] = {}
         started = time.monotonic()
         try:
-            for name in SUITE_NODES:
-                processes[name] = _Process(name, params_file, log_dir)
-            _wait(follower, processes, follower.graph_ready, 60.0, "the nodes to discover each other")
-            follower.spin(0.5)  # let the nodes' own discovery of each other settle too
-            processes["lwr_sim"] = _Process("lwr_sim", params_file, log_dir)
+            # Every node at once; lwr_sim holds at t = 0 (pause_at_s = 0) until every node is up and the run's
+            # duration is set: the bag misses nothing, and no start-up waits for another.
+            for name in (*SUITE_NODES, "lwr_sim"):
+                extra = ("-p", "pause_at_s:=0.0") if name == "lwr_sim" else ()
+                processes[name] = _Process(name, params_file, log_dir, run.cpus.get(name, ()), extra)
+            _wait(
+                follower,
+                processes,
+                lambda: follower.graph_ready() and follower.sim_paused(),
+                60.0,
+                "the nodes to discover each other and lwr_sim to hold at t = 0",
+            )
+            follower.spin(START_SETTLE_S)  # the nodes' own discovery of each other, beyond the follower's view
+            follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
             _wait(follower, processes, lambda: follower.sim_time >= 0.0, 60.0, "lwr_sim to start")
             triggers_sent, last_trigger = 0, -math.inf
             last_report = last_progress = running_since = last_rss = time.monotonic()
@@ -445,8 +530,17 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                     last_report = now
                     rate = follower.sim_time / max(now - started, 1e-9)
                     progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
-            rtf = (follower.sim_time - first_time) / max(time.monotonic() - running_since, 1e-9)
-            follower.spin(1.2)  # one more /diagnostics round from every node
+            running_until = time.monotonic()
+            rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
+            # One more status from every node, all of it after the end (they publish at 2 to 10 Hz).
+            _wait(
+                follower,
+                processes,
+                lambda: all(follower.status_wall.get(n, 0.0) > running_until for n in STATUS_NODES),
+                STATUS_WAIT_S,
+                "the last status of every node",
+                fail=False,
+            )
             diagnostics = {name: dict(values) for name, values in follower.diagnostics.items()}
             # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
             # follower's view of the simulated time can lag or jump when a status sample is late.
@@ -457,14 +551,10 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             # The controller first (the simulator's watchdog then holds the arm; the controller never
             # sees its states stop, so the bag does not end on a FAULT), then the simulator, the rest,
             # and the recorder last, once the last messages reached it.
-            codes = {}
-            for name in ("reaction_controller", "lwr_sim"):
-                if name in processes:
-                    codes[name] = processes.pop(name).stop()
-            follower.spin(0.3)
-            for name in ("collision_monitor", "momentum_observer", "bag_recorder"):
-                if name in processes:
-                    codes[name] = processes.pop(name).stop()
+            # lwr_sim has paused (the run's end) and every node has sent its last status since: the bag holds
+            # the run; all processes stop together.
+            codes: dict[str, int] = {}
+            _stop_together(processes, ("reaction_controller", "lwr_sim", *SUITE_NODES), codes)
             controller_states = list(follower.states)
             follower.close()
     wall = time.monotonic() - started
@@ -484,6 +574,13 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
         progress(f"  recovered {report.message_count} messages from {run.bag_dir}")
         recovered_bag = True
     facts: dict[str, Any] = {
+        # Wall time of the run's phases: start-up (processes, discovery, until lwr_sim runs), the simulation,
+        # and closing (the last statuses, stopping every process, the bag's end).
+        "phases_s": {
+            "startup": running_since - started,
+            "running": running_until - running_since,
+            "closing": wall - (running_until - started),
+        },
         "recovered_bag": recovered_bag,
         "triggers_sent": triggers_sent,
         "exit_codes": codes,
@@ -503,14 +600,41 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
 TRIGGER_RETRY_S = 0.05
 
 
+#: The nodes that publish a status on /diagnostics.
+STATUS_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
+#: Longest wait for their last statuses after a run [s]: the slowest publishes at 2 Hz.
+STATUS_WAIT_S = 1.2
+
+
+#: After every node is up and discovered by the runner: time for their discovery of each other [s].
+START_SETTLE_S = 0.2
+
+
+def _stop_together(processes: dict[str, _Process], names: Sequence[str], codes: dict[str, int]) -> None:
+    """SIGINT to all of ``names`` at once, then wait for each (their exit codes into ``codes``)."""
+    stopping = [processes.pop(name) for name in names if name in processes]
+    for process in stopping:
+        process.interrupt()
+    for process in stopping:
+        codes[process.name] = process.stop()
+
+
 def _wait(
-    follower: _Follower, processes: dict[str, _Process], ready: Callable[[], bool], timeout_s: float, what: str
+    follower: _Follower,
+    processes: dict[str, _Process],
+    ready: Callable[[], bool],
+    timeout_s: float,
+    what: str,
+    fail: bool = True,
 ) -> None:
+    """Spin until ``ready()``; after ``timeout_s`` raise RunError (or, with ``fail=False``, return)."""
     end = time.monotonic() + timeout_s
     while not ready():
         if time.monotonic() > end:
+            if not fail:
+                return
             raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}\n" + _tails(processes))
-        follower.spin(0.05)
+        follower.spin(0.02)
         _check_alive(processes)
 
 

@@ -32,17 +32,38 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert entry["p99"] >= entry["median"]
     assert _number(doc["observer_us"]["median"])
     assert _number(doc["lockstep_rtf"]) and doc["lockstep_rtf"] > 0
-    realtime = doc["realtime"]
-    assert realtime["rate_hz"] == 1000 and realtime["duration_s"] == 2.0
-    assert 0.0 <= realtime["late_fraction"] <= 1.0
-    assert realtime["steps"] > 100
-    assert realtime["latency_us"]["samples"] > 0 and _number(realtime["latency_us"]["median"])
+    for key in ("pingpong_us", "pingpong_priority_us"):
+        floor = doc["floor"][key]
+        assert floor["count"] == 200 and 0 < floor["median"] <= floor["p99"]
+    for realtime in (doc["realtime"], doc["realtime_default_scheduling"], *doc["realtime_floor_rate"].values()):
+        assert realtime["duration_s"] == 1.0
+        assert 0.0 <= realtime["late_fraction"] <= 1.0
+        assert realtime["steps"] > 50
+        latency = realtime["latency_us"]
+        assert latency["samples"] > 0 and _number(latency["median"])
+        # Every step's latency is recorded, the late ones too: the histogram holds them all.
+        assert sum(realtime["latency_histogram_us"].values()) == min(latency["samples"], 1 << 17)
+        assert _number(realtime["responsiveness"]["wakeup_delay_ms_max"])
+    assert doc["realtime"]["rate_hz"] == 1000
+    rate = doc["realtime_floor_rate"]["default"]["rate_hz"]
+    assert rate % 100 == 0 and 100 <= rate <= 1000
+    assert rate == doc["realtime_floor_rate"]["priority"]["rate_hz"] == doc["bag_counts"]["rate_hz"]
+    assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores"}
+    assert all(_number(v) and v > 0 for v in doc["lockstep_rtf_by_placement"].values())
+    overhead = doc["run_overhead"]
+    assert overhead["runs"] == 3 and 0.0 < overhead["overhead_fraction"] < 1.0
+    assert overhead["startup_s"] + overhead["running_s"] + overhead["closing_s"] <= overhead["wall_s"]
+    assert set(doc["ratios"]) == {
+        "trivial_step_over_pingpong",
+        "suite_over_trivial_rtf",
+        "realtime_p99_over_pingpong_p99",
+    }
+    assert all(v is None or _number(v) for v in doc["ratios"].values())
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
     counts = doc["bag_counts"]
     assert counts["states"] > 100 and counts["commands"] > 100
     assert counts["states_published"] >= counts["states"] - 1 and counts["commands_published"] > 100
     assert doc["bag_dropped"] == counts["missing_states"] + counts["missing_commands"]
-    assert doc["realtime_default_scheduling"]["steps"] > 100
     assert _number(doc["lockstep_rtf_default_scheduling"])
     by_executor = doc["lockstep_rtf_by_executor"]
     assert set(by_executor) == {"waitset", "single", "events"}

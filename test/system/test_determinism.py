@@ -22,7 +22,7 @@ from helpers.ros import BIN
 from dcreact_ros.bag.reader import iter_messages
 
 #: Keys of a run's metrics that measure wall time or the run's own set-up, not the simulation.
-WALL_KEYS = {"wall_time_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states"}
+WALL_KEYS = {"wall_time_s", "phases_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states"}
 #: Diagnostics that count wall-time things: re-published states and their answers, rates, latencies.
 WALL_DIAGNOSTICS = ("commands", "realtime_factor", "latency", "rejected", "self_stalls", "refused")
 STREAMS = ("/joint_states", "/torque_command")

@@ -208,6 +208,28 @@ def test_a_lost_commander_is_an_error_then_free_run_then_lockstep_again() -> Non
     assert not stepper.free_running and not world.braked and not stepper.needs_fast_timer()
 
 
+def test_a_commander_that_answers_behind_the_free_run_ends_it() -> None:
+    """The free run publishes a state every 1 ms; a returning controller answers each a little later. Its
+    answer to a recent (not the newest) state ends the free run; the newest state's command steps again."""
+    stepper, world, clock, _ = make(command_timeout_s=2.0)
+    answer(stepper, clock)
+    clock.advance(2.1)
+    stepper.on_timer()
+    clock.advance(0.010)
+    stepper.on_timer()
+    assert stepper.free_running
+    behind = stepper.last_published_ns - 3 * DT_NS
+    outputs, refusal = stepper.on_command(behind, command(0.5), 3)
+    assert (outputs, refusal) == ([], None) and not stepper.free_running and not world.braked
+    steps = stepper.steps
+    clock.advance(0.010)
+    assert stepper.on_timer() == []  # lockstep: no step without the command
+    assert stepper.on_command(behind + DT_NS, command(), 3) == ([], "stale")  # its next answer, still behind
+    answer(stepper, clock)  # the newest
+    assert stepper.steps == steps + 1
+    assert stepper.on_command(stepper.last_published_ns - 500 * DT_NS, command(), 3) == ([], "stale")
+
+
 def test_pause_stops_and_publishes_the_last_state_again() -> None:
     stepper, world, clock, _ = make(pause_at_s=0.005)
     for _ in range(5):
@@ -287,3 +309,35 @@ def test_latency_record_counts_late_arrivals() -> None:
     assert values[0] == pytest.approx(1500.0)
     assert NEVER in values
     assert record.summary(1e-3)["over_period_fraction"] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_a_later_pause_set_at_run_time_resumes_the_run(lockstep: bool) -> None:
+    """Held at t = 0 (pause_at_s = 0, how `dcreact run` starts lwr_sim), then pause_at_s moved on: it runs to it,
+    and the wall time spent held is not in the real-time factor."""
+    stepper, world, clock, _ = make(lockstep=lockstep, pause_at_s=0.0)
+    stepper.on_command(0, command(), 3)
+    if lockstep:
+        assert stepper.paused
+    else:
+        clock.advance(1e-3)
+        stepper.on_timer()
+    assert stepper.paused and stepper.steps == 0 and not stepper.needs_fast_timer()
+    clock.advance(5.0)  # held for 5 s of wall time, longer than the command deadline
+    stepper.on_timer()
+    stepper.reconfigure(StepperConfig(lockstep=lockstep, pause_at_s=0.01))
+    clock.advance(0.1)
+    again = stepper.on_timer()
+    assert not stepper.free_running and stepper.commander_losses == 0  # the deadline starts at the resume
+    if lockstep:
+        # The command for the held state came while held: the state is published again, to be answered again.
+        assert [o.stepped for o in again] == [False] and again[0].state.t_ns == 0
+    for _ in range(20):
+        clock.advance(1e-3)
+        if lockstep:
+            stepper.on_command(stepper.expected_ns, command(), 3)
+        else:
+            stepper.on_timer()
+            stepper.on_command(world.t_ns, command(), 3)
+    assert stepper.steps == 10 and stepper.paused and world.t_ns == 10 * DT_NS
+    assert stepper.realtime_factor() > 0.4  # 10 ms in about 10-20 ms, not in 5 s

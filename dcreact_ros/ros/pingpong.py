@@ -1,0 +1,115 @@
+"""The floor of a 1 kHz loop over DDS: a raw 7-joint JointState round trip between two processes.
+
+Both ends use what the suite's nodes use and nothing else: the WaitSetExecutor, raw subscriptions,
+the CDR codec of :mod:`dcreact_ros.joint_state`, ``CONTROL_QOS``. ``python -m dcreact_ros.ros.pingpong``
+is the echo end (it answers every ``/ping`` with the same bytes on ``/pong``);
+:func:`round_trips` is the measuring end. Every figure of ``dcreact bench`` about the loop is set
+against this floor, measured in the same run, so that a slower machine or a busier day moves the
+floor and the figure together.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["round_trips"]
+
+PING = "dcreact_ping"
+PONG = "dcreact_pong"
+
+
+def _echo() -> int:
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from dcreact_ros.ros.executor import WaitSetExecutor
+    from dcreact_ros.ros.io import CONTROL_QOS
+    from dcreact_ros.ros.node_runner import apply_realtime_priority
+
+    priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
+    apply_realtime_priority(priority)  # before rclpy.init, as the suite's nodes do
+    rclpy.init()
+    node = Node("dcreact_pingpong_echo")
+    publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
+    node.create_subscription(JointState, PING, publisher.publish, CONTROL_QOS, raw=True)
+    executor = WaitSetExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def round_trips(count: int = 5000, warmup: int = 500, priority: int = 0) -> np.ndarray:
+    """Wall time [µs] of ``count`` sequential round trips of a 7-joint JointState to an echo process.
+
+    ``priority``: SCHED_FIFO priority of both ends (0 = default scheduling), set before their rclpy.init.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from dcreact_ros.joint_state import JointStateCodec, header_stamp_ns
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.ros.executor import WaitSetExecutor
+    from dcreact_ros.ros.io import CONTROL_QOS
+
+    codec = JointStateCodec([f"joint_{i}" for i in range(1, 8)])
+    values = np.linspace(-1.0, 1.0, 7)
+    with claim_domain() as domain:
+        echo = subprocess.Popen(
+            [sys.executable, "-m", "dcreact_ros.ros.pingpong", str(priority)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node = Node("dcreact_pingpong", context=context)
+            publisher = node.create_publisher(JointState, PING, CONTROL_QOS)
+            received: list[int] = []
+            node.create_subscription(
+                JointState, PONG, lambda data: received.append(header_stamp_ns(data)), CONTROL_QOS, raw=True
+            )
+            executor = WaitSetExecutor(context=context)
+            executor.add_node(node)
+            deadline = time.monotonic() + 60.0
+            while publisher.get_subscription_count() == 0 or node.count_publishers(PONG) == 0:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the echo process did not come up within 60 s")
+                executor.spin_once(timeout_sec=0.05)
+            samples = np.empty(count)
+            clock = time.perf_counter_ns
+            for k in range(-warmup, count):
+                stamp = k + warmup + 1
+                start = clock()
+                publisher.publish(codec.encode(stamp, values, values, values))
+                while not received or received[-1] != stamp:
+                    executor.spin_once(timeout_sec=1.0)
+                    if clock() - start > 5e9:
+                        raise RuntimeError(f"no answer to ping {stamp} within 5 s")
+                if k >= 0:
+                    samples[k] = clock() - start
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+            echo.terminate()
+            echo.wait(timeout=20)
+    return samples * 1e-3
+
+
+if __name__ == "__main__":
+    raise SystemExit(_echo())
