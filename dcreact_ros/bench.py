@@ -218,31 +218,30 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     return figures
 
 
-def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]], rate_hz: float = 1000.0) -> tuple[int, dict]:
+def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[int, dict]:
     """Messages the suite published that the bag lacks.
 
     lwr_sim publishes one state per step (``steps`` + the initial one, consecutive stamps), the
-    controller counts the commands it published (``commands``); both counters are read from their
-    last ``/diagnostics`` status, taken after lwr_sim paused at the run's end. A state missing from
-    the 1 ms sequence, or fewer commands in the bag than the controller published, is a loss.
-    (In real time the controller may skip a state when it falls behind: ``states_not_answered``
-    counts those, which are not losses.)
+    controller one command per control cycle (``cycles``; its re-sends for repeated states carry a stamp
+    already answered); both counters are read from their last ``/diagnostics`` status, taken after lwr_sim
+    paused at the run's end. A state stamp missing from the bag, or fewer distinct command stamps in the
+    bag than the controller's cycles, is a loss. (In real time the controller may skip a state when it
+    falls behind: ``states_not_answered`` counts those, which are not losses.)
     """
     stamps: dict[str, set[int]] = {"/joint_states": set(), "/torque_command": set()}
-    recorded_commands = 0
     for message in iter_messages(bag_dir, topics=list(stamps)):
         stamps[message.topic].add(message.publish_time_ns)
-        recorded_commands += message.topic == "/torque_command"
     states = len(stamps["/joint_states"])
+    commands = len(stamps["/torque_command"])
     published_states = _int(diagnostics.get("lwr_sim", {}), "steps") + 1
-    published_commands = _int(diagnostics.get("reaction_controller", {}), "commands")
+    published_commands = _int(diagnostics.get("reaction_controller", {}), "cycles")
     missing_states = max(published_states - states, 0)
-    missing_commands = max(published_commands - recorded_commands, 0)
+    missing_commands = max(published_commands - commands, 0)
     counts = {
         "states_published": published_states,
         "states": states,
         "commands_published": published_commands,
-        "commands": recorded_commands,
+        "commands": commands,
         "missing_states": missing_states,
         "missing_commands": missing_commands,
         "states_not_answered": states - len(stamps["/torque_command"] & stamps["/joint_states"]),
@@ -370,7 +369,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     )
     run = plan_runs("sim_sec4", work / "memory", options)[0]
     facts = execute_run(run, progress=lambda line: None, rss_period_s=period)
-    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"], rate)
+    result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"])
     result["bag_counts"]["rate_hz"] = rate
     growth: dict[str, float] = {}
     for name, samples in facts["rss_mb"].items():

@@ -186,7 +186,7 @@ class LatencyRecord:
             "over_period_fraction": float(np.mean(samples > period_s * 1e6)),
             "never_fraction": float(np.mean(np.isinf(samples))),
             "histogram_us": {
-                f"<={edge}" if np.isfinite(edge) else f">{LATENCY_BINS_US[-1]}": int(c)
+                f"<={edge:g}" if np.isfinite(edge) else f">{LATENCY_BINS_US[-1]}": int(c)
                 for edge, c in zip(edges, counts, strict=True)
             },
         }
@@ -285,13 +285,14 @@ class Stepper:
         self.latency.arrived(stamp_ns, now)
         if self.config.lockstep:
             if self.free_running and self._recent(stamp_ns):
-                # The commander is back: it answers the states of the free run, a little behind them. Its
-                # command holds from now on, and lockstep waits again, for the newest state's command.
+                # The commander is back, answering the free run's states. Lockstep again: a command for the newest
+                # state steps at once; one for an older state holds, and lockstep waits for the newest's.
                 self.free_running = False
-                self._accept(tau, stamp_ns)
-                self._waiting_since_ns = now
                 self._log("info", "commands are back: lockstep again")
-                return [], None
+                if stamp_ns != self.expected_ns:
+                    self._accept(tau, stamp_ns)
+                    self._waiting_since_ns = now
+                    return [], None
             if self.expected_ns is None or stamp_ns != self.expected_ns:
                 return [], "stale"
             if not self._begin(readers, now):
@@ -304,10 +305,9 @@ class Stepper:
     def on_timer(self) -> list[Output]:
         """A tick of the node's timer (at least every REPUBLISH_S, and at rate_hz in real time or free run)."""
         now = self._clock_ns()
-        # While held, and in lockstep until the first step after a resume (its command may have come, and been
-        # held, before the resume): the last state again, so that the controller answers it; nothing is waited
-        # for meanwhile, so the command deadline starts at the resume.
-        if not self.started or self._held_by_pause() or (self.paused and self.config.lockstep):
+        # While waiting to start or held by the pause: the last state again, for late joiners and so that the
+        # controller answers it; nothing is waited for meanwhile, so the command deadline starts at the resume.
+        if not self.started or self._held_by_pause():
             self._waiting_since_ns = now
             return self._republish(now)
         if not self.config.lockstep:
@@ -316,6 +316,11 @@ class Stepper:
             return self._free_run(now)
         if self.expected_ns is None:
             return self._advance_answering(None, None, now)  # still nothing answerable published
+        out: list[Output] = []
+        if self.paused:
+            # Resumed, not stepped yet: the held state's command may have come (and been held) before the
+            # resume, so the state goes out again, to be answered again.
+            out = self._republish(now)
         if now - self._waiting_since_ns > self.config.command_timeout_s * 1e9:
             self.commander_losses += 1
             self.free_running = True
@@ -326,8 +331,8 @@ class Stepper:
                 f"{self.config.command_timeout_s:g} s of wall time: the commander is lost; running at rate_hz without "
                 "commands (the watchdog holds) until one arrives",
             )
-            return self._free_run(now)
-        return []
+            return out + self._free_run(now)
+        return out
 
     def needs_fast_timer(self) -> bool:
         """Whether the node's timer must tick at rate_hz now (real time or a lockstep free run)."""

@@ -18,10 +18,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--realtime-s", type=float, default=None, help="seconds of the 1 kHz realtime run")
     parser.add_argument("--memory-s", type=float, default=None, help="seconds of the memory-growth run")
     parser.add_argument("--work-dir", type=Path, default=None, help="where the runs' bags and logs go")
+    parser.add_argument(
+        "--markdown",
+        type=Path,
+        default=None,
+        metavar="BENCH_JSON",
+        help="print the targets (met or not) and the latency histograms of an earlier run's JSON as Markdown, and exit",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.markdown is not None:
+        from dcreact_ros.bench_report import markdown_report
+        from dcreact_ros.cli.main import CliError
+
+        try:
+            document = json.loads(args.markdown.read_text())
+        except (OSError, ValueError) as exc:
+            raise CliError(f"cannot read {args.markdown}: {exc}") from exc
+        print(markdown_report(document), end="")
+        return 0
     from dcreact_ros.bench import BenchConfig, run_bench
 
     config = BenchConfig.quick() if args.quick else BenchConfig()

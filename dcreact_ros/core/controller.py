@@ -521,7 +521,8 @@ class SwitchingController:
         keeps its last command, so the next one joins it within the rate limit), the speed guard's
         limit. Kept: the state, the set-points, a running reaction (which keeps its own settings), a
         pending request, the collision latch, a direction set with :meth:`set_direction`.
-        ``initial_mode`` applies at the next :meth:`reset`; the reaction settings at the next reaction.
+        ``initial_mode`` applies at the next :meth:`reset`; the reaction settings at the next reaction; a
+        changed ``trigger_at_s`` fires once more, at its new time.
 
         Raises
         ------
@@ -530,6 +531,8 @@ class SwitchingController:
             nothing changes then.
         """
         check_config(self.model, config)
+        if config.trigger_at_s != self.config.trigger_at_s:
+            self._scheduled_done = False  # a new scripted trigger time: it fires once more
         old_ramp = self.config.ramp
         same_ramp = config.ramp.same_as(old_ramp) if config.ramp is not None else old_ramp is None
         if not same_ramp:

@@ -127,7 +127,8 @@ class TorqueLimiter:
         Returns
         -------
         (n,) array
-            The command to send: finite, within the limits, within the rate limit.
+            The command to send: finite, within the limits, within the rate limit (except when the
+            limits were lowered below the last command: then the limit wins, and it drops to them).
 
         Raises
         ------
@@ -160,5 +161,8 @@ class TorqueLimiter:
             elif np.any(np.abs(step) > max_step):
                 out = previous + np.clip(step, -max_step, max_step)
                 self.rate_limited_count += 1
+            if np.any(np.abs(out) > limit):
+                # The limits were lowered below the last command: the limit wins over the rate limit.
+                out = saturate(out, limit, self.preserve_direction)
         self._previous = out
         return out

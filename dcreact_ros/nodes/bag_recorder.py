@@ -495,6 +495,7 @@ class BagRecorder(Node):
         """Finish the bag (once; later calls return the same summary) and log what it holds."""
         if self._closed:
             return self._summary
+        self._drain()
         self._closed = True
         self._timer.cancel()
         writer = self._writer
@@ -527,6 +528,22 @@ class BagRecorder(Node):
         for note in summary.notes:
             self._say("warning", note)
         return summary
+
+    def _drain(self) -> None:
+        """Record what is still queued on the subscriptions: it arrived before the stop."""
+        for record in self._records.values():
+            subscription = record.subscription
+            if subscription is None:
+                continue
+            try:
+                handle = subscription.handle
+                with handle:
+                    while (taken := handle.take_message(record.msg_class, True)) is not None:
+                        if record.topic_id is None:
+                            self._register(record)
+                        self._store(record, taken[0], taken[1])
+            except InvalidHandle:
+                continue
 
     def _say(self, level: str, text: str) -> None:
         if self.context.ok():

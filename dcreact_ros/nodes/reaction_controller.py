@@ -91,7 +91,9 @@ class ReactionControllerNode(Node):
         self.params.on_change(self._on_params)
         #: Inputs other than the states refused, by reason (the states' own are in ``self.states.rejects``).
         self.input_rejects = RejectCounter()
+        #: Commands published (re-sends for repeated states included), and control cycles run.
         self.commands = 0
+        self.cycles = 0
         self._monitor_seen = False
         self._monitor_lost = False
         self._published_state: ControllerState | None = None
@@ -161,13 +163,18 @@ class ReactionControllerNode(Node):
         # and the residual of that state must still reach the supervisor (else it counts as lagging).
         take_polled(self._residual_sub)
         if sample.repeat:
-            # The same state again (the simulator re-publishes it while it waits to start): the source is
-            # alive, and it gets the same answer, so that a lost command cannot deadlock it.
+            # The same state again (the simulator re-publishes it while it waits to start or is paused): the
+            # source is alive, and it gets the same answer, so that a lost command cannot deadlock it. After a
+            # reset there is no answer to repeat: the state gets a fresh one below (the same stamp gives the
+            # limiter no time, so the command holds the last torque); in FAULT nothing is published.
             if self._last_command is not None:
                 self._pub_command.publish(self._last_command)
                 self.commands += 1  # messages published, re-sends included
-            return
-        self.supervisor.after_state(now)
+                return
+            if self.controller.state is ControllerState.FAULT:
+                return
+        else:
+            self.supervisor.after_state(now)
         fields = sample.fields
         tau = self.controller.update(sample.stamp_ns * 1e-9, fields["position"], fields["velocity"], check=False)
         self._publish_state()
@@ -179,6 +186,7 @@ class ReactionControllerNode(Node):
         self._pub_command.publish(command)
         self._last_command = command
         self.commands += 1
+        self.cycles += 1
 
     # ------------------------------------------------------------------ other inputs
     def _on_residual(self, data: bytes) -> None:
@@ -262,6 +270,7 @@ class ReactionControllerNode(Node):
 
     # ------------------------------------------------------------------ supervision and outputs
     def _fault(self, reason: str) -> None:
+        self._last_command = None  # nothing is published in FAULT, not even a re-send
         last = self.states.last_stamp_ns
         self.controller.fault(reason, 0.0 if last is None else last * 1e-9)
         self._publish_state()
@@ -301,6 +310,7 @@ class ReactionControllerNode(Node):
             state.value if state is not ControllerState.FAULT else f"FAULT: {controller.fault_reason}",
             {
                 "commands": self.commands,
+                "cycles": self.cycles,
                 "rejected": rejects.total,
                 "rejected_by_reason": rejects.summary(),
                 "ignored_triggers": controller.ignored_requests,

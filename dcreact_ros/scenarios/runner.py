@@ -276,11 +276,11 @@ class _Process:
         self.log_path = log_dir / f"{name}.log"
         self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
         cmd = [str(find_executable(name)), "--ros-args", "--params-file", str(params_file), *extra]
-        # Pinned before exec, so that every thread the process starts (DDS's too) inherits the CPU set.
-        pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
-        self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ), preexec_fn=pin
-        )
+        if cpus:
+            # Pinned from its start (taskset execs it), so that every thread it starts, DDS's too, inherits the
+            # CPU set (a preexec_fn is unsafe in this process, which runs DDS threads).
+            cmd = ["taskset", "-c", ",".join(str(c) for c in cpus), *cmd]
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ))
         self._interrupted = False
 
     def alive(self) -> bool:
@@ -383,7 +383,9 @@ class _Follower:
             and n.count_publishers("/torque_command") >= 1
             and n.count_publishers("/observer/external_torque") >= 1
             and n.count_publishers("/collision/detected") >= 1
-            and n.count_subscribers("/torque_command") >= 1  # the recorder
+            and n.count_subscribers("/torque_command") >= 2  # lwr_sim and the recorder
+            and n.count_subscribers("/sim/external_torque") >= 1  # the recorder (lwr_sim publishes it only then)
+            and n.count_subscribers("/collision/event") >= 1  # the recorder
             and n.count_subscribers("/reaction/trigger") >= 2  # the controller and the recorder
             and n.count_publishers("/joint_states") >= 1
             and n.count_subscribers("/observer/external_torque") >= 3  # the monitor, the controller, the recorder
@@ -480,7 +482,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             )
             follower.spin(START_SETTLE_S)  # the nodes' own discovery of each other, beyond the follower's view
             follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
-            _wait(follower, processes, lambda: follower.sim_time >= 0.0, 60.0, "lwr_sim to start")
+            _wait(follower, processes, lambda: not follower.sim_paused(), 60.0, "lwr_sim to resume")
             triggers_sent, last_trigger = 0, -math.inf
             last_report = last_progress = running_since = last_rss = time.monotonic()
             last_time = first_time = follower.sim_time
@@ -551,10 +553,11 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
             # The controller first (the simulator's watchdog then holds the arm; the controller never
             # sees its states stop, so the bag does not end on a FAULT), then the simulator, the rest,
             # and the recorder last, once the last messages reached it.
-            # lwr_sim has paused (the run's end) and every node has sent its last status since: the bag holds
-            # the run; all processes stop together.
+            # lwr_sim has paused (the run's end) and every node has sent its last status since. The loop stops
+            # first (its last messages, answers to the paused state, still reach the recorder), then the rest.
             codes: dict[str, int] = {}
-            _stop_together(processes, ("reaction_controller", "lwr_sim", *SUITE_NODES), codes)
+            _stop_together(processes, ("reaction_controller", "lwr_sim"), codes)
+            _stop_together(processes, SUITE_NODES, codes)
             controller_states = list(follower.states)
             follower.close()
     wall = time.monotonic() - started

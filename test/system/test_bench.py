@@ -80,6 +80,12 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         "bag_recorder",
     }
     assert all(_number(v) for v in doc["rss_growth_mb"].values())
+    report = subprocess.run(
+        [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
+    )
+    assert report.returncode == 0, report.stderr
+    assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == 7
+    assert "Latency of every step, floor rate, priority option" in report.stdout
     # The runs it measured left their bags and logs where asked.
     assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()
 

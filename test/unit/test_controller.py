@@ -315,3 +315,20 @@ def test_reset_keeps_the_command_continuous(model: RobotModel) -> None:
     ctl.fault("test", 0.05)
     ctl.reset(0.06)
     assert np.abs(ctl.update(0.061, Q0_SIM, ZERO, r)).max() <= 1e-9
+
+
+def test_a_changed_trigger_time_fires_once_more(model: RobotModel) -> None:
+    controller = SwitchingController(model, ControllerConfig(trigger_at_s=0.01))
+    zero = np.zeros(model.n)
+    for k in range(20):
+        controller.update(k * 1e-3, Q0_SIM, zero)
+    assert controller.reactions == 1
+    controller.reset(0.02)
+    controller.reconfigure(replace(controller.config, trigger_at_s=0.03))
+    for k in range(20, 40):
+        controller.update(k * 1e-3, Q0_SIM, zero)
+    assert controller.reactions == 2 and controller.session.start_time == pytest.approx(0.03)
+    controller.reset(0.04)
+    for k in range(40, 60):
+        controller.update(k * 1e-3, Q0_SIM, zero)
+    assert controller.reactions == 2  # once per time set

@@ -88,3 +88,17 @@ def test_rate_limit_can_be_reassigned() -> None:
     limiter.reset(np.zeros(2))
     limiter.rate_limit = np.full(2, 10.0)  # what the controller node does on a parameter change
     np.testing.assert_allclose(limiter.apply(np.array([5.0, 0.0]), 0.1), [1.0, 0.0])
+
+
+def test_lowered_limits_win_over_the_rate_limit() -> None:
+    """A limit lowered below the last command (limit_fraction at run time): the next command is within the
+    new limit at once, even though that cuts it faster than the rate limit."""
+    limiter = TorqueLimiter(np.full(3, 100.0), rate_limit=1000.0, preserve_direction=True)
+    limiter.apply(np.array([0.0, 0.0, 0.0]), 1e-3)
+    for _ in range(200):
+        out = limiter.apply(np.array([90.0, 45.0, 0.0]), 1e-3)
+    np.testing.assert_allclose(out, [90.0, 45.0, 0.0])
+    limiter.limit = np.full(3, 50.0)
+    out = limiter.apply(np.array([90.0, 45.0, 0.0]), 1e-3)
+    assert np.abs(out).max() <= 50.0 + 1e-12
+    np.testing.assert_allclose(out / np.abs(out).max(), [1.0, 0.5, 0.0])  # the direction kept

@@ -341,3 +341,30 @@ def test_a_later_pause_set_at_run_time_resumes_the_run(lockstep: bool) -> None:
             stepper.on_command(world.t_ns, command(), 3)
     assert stepper.steps == 10 and stepper.paused and world.t_ns == 10 * DT_NS
     assert stepper.realtime_factor() > 0.4  # 10 ms in about 10-20 ms, not in 5 s
+
+
+def test_a_prompt_commander_steps_at_once_when_it_returns() -> None:
+    """Its answer to the newest state of the free run ends the free run and steps (not once per deadline)."""
+    stepper, _, clock, _ = make(command_timeout_s=2.0)
+    answer(stepper, clock)
+    clock.advance(2.1)
+    stepper.on_timer()
+    clock.advance(0.005)
+    stepper.on_timer()
+    assert stepper.free_running
+    steps = stepper.steps
+    for _ in range(5):
+        answer(stepper, clock)  # each answer, for the newest state, steps once
+    assert not stepper.free_running and stepper.steps == steps + 5 and stepper.commander_losses == 1
+
+
+def test_after_a_resume_nobody_answering_is_still_a_lost_commander() -> None:
+    stepper, _, clock, log = make(pause_at_s=0.0, command_timeout_s=2.0)
+    stepper.on_command(0, command(), 3)
+    assert stepper.paused
+    stepper.reconfigure(StepperConfig(pause_at_s=1.0, command_timeout_s=2.0))
+    for _ in range(30):  # 3 s of republishing the held state, unanswered
+        clock.advance(0.1)
+        stepper.on_timer()
+    assert stepper.commander_losses == 1 and stepper.free_running
+    assert any("commander is lost" in text for _, text in log)

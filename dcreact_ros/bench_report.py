@@ -1,0 +1,152 @@
+"""The targets of the real-time issue judged on a ``dcreact bench`` document, as Markdown (ROS-free).
+
+``dcreact bench --markdown BENCH_JSON`` prints the tables that BENCHMARKS.md holds: every target as a
+ratio to the floor measured in the same run, met or not, and the latency histograms.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = ["RESPONSIVE_WAKEUP_MS", "markdown_report", "targets"]
+
+#: The machine counts as responsive while a normal-priority 10 ms sleep never wakes later than this [ms].
+RESPONSIVE_WAKEUP_MS = 50.0
+
+
+def _get(doc: dict[str, Any], *keys: str) -> Any:
+    value: Any = doc
+    for key in keys:
+        if not isinstance(value, dict) or key not in value:
+            return None
+        value = value[key]
+    return value
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return "inf" if math.isinf(value) else f"{value:.{digits}f}"
+    return str(value)
+
+
+def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
+    """(figure, target, measured, met) for every target; met is None where the figure is only reported."""
+    rows: list[tuple[str, str, str, bool | None]] = []
+    floor = _get(doc, "floor", "pingpong_us") or {}
+    ratios = doc.get("ratios", {})
+    trivial = ratios.get("trivial_step_over_pingpong")
+    rows.append(
+        (
+            "lwr_sim + trivial controller, per step / pingpong median",
+            "≤ 1.5",
+            f"{_fmt(trivial)} ({_fmt(1e6 / doc['lockstep_trivial_controller_steps_per_s'], 0)} µs per step, "
+            f"pingpong {_fmt(floor.get('median'), 0)} µs)",
+            None if trivial is None else trivial <= 1.5,
+        )
+    )
+    suite = ratios.get("suite_over_trivial_rtf")
+    rows.append(
+        (
+            "full suite lockstep RTF (default scheduling) / trivial pair's RTF",
+            "≥ 0.75",
+            f"{_fmt(suite)} ({_fmt(doc.get('lockstep_rtf_default_scheduling'))} against "
+            f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)})",
+            None if suite is None else suite >= 0.75,
+        )
+    )
+    realtime = doc.get("realtime", {})
+    rows.append(
+        (
+            "real time at 1 kHz, full suite (priority option)",
+            "reported",
+            f"late {_fmt(100 * realtime.get('late_fraction', math.nan), 1)} %, latency median "
+            f"{_fmt(_get(realtime, 'latency_us', 'median'), 0)} µs, "
+            f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs",
+            None,
+        )
+    )
+    for kind in ("default", "priority"):
+        run = _get(doc, "realtime_floor_rate", kind) or {}
+        late = run.get("late_fraction")
+        p99 = _get(run, "latency_us", "p99")
+        bound = 2.5 * floor.get("p99", math.nan)
+        met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound
+        rows.append(
+            (
+                f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {kind} scheduling",
+                f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
+                f"late {_fmt(100 * late if late is not None else None, 2)} %, p99 {_fmt(p99, 0)} µs "
+                f"({run.get('steps')} steps)",
+                met,
+            )
+        )
+    default_steps = _get(doc, "realtime_floor_rate", "default", "steps")
+    priority_steps = _get(doc, "realtime_floor_rate", "priority", "steps")
+    wakeup = _get(doc, "realtime_floor_rate", "priority", "responsiveness", "wakeup_delay_ms_max")
+    rows.append(
+        (
+            "the priority option: steps against default scheduling, responsiveness",
+            f"≥ default's steps; a normal 10 ms sleep wakes ≤ {RESPONSIVE_WAKEUP_MS:g} ms late",
+            f"{priority_steps} against {default_steps} steps; wake-up up to {_fmt(wakeup, 1)} ms late",
+            None
+            if priority_steps is None or default_steps is None or wakeup is None
+            else priority_steps >= default_steps and wakeup <= RESPONSIVE_WAKEUP_MS,
+        )
+    )
+    counts = doc.get("bag_counts", {})
+    growth = doc.get("rss_growth_mb", {})
+    largest = max(growth.values()) if growth else None
+    lost = (counts.get("missing_states"), counts.get("missing_commands"))
+    rows.append(
+        (
+            f"bag of a {_fmt(_get(doc, 'config', 'memory_s'), 0)} s real-time run at {counts.get('rate_hz')} Hz",
+            "0 states and 0 commands lost; memory growth ≤ 10 MB per process",
+            f"{lost[0]} states and {lost[1]} commands lost; largest growth {_fmt(largest, 2)} MB",
+            None if None in lost or largest is None else lost == (0, 0) and largest <= 10.0,
+        )
+    )
+    overhead = doc.get("run_overhead", {})
+    fraction = overhead.get("overhead_fraction")
+    rows.append(
+        (
+            "dcreact run sim_sec4: start-up and closing / wall time",
+            "≤ 25 %",
+            f"{_fmt(100 * fraction if fraction is not None else None, 0)} % "
+            f"(start-up {_fmt(overhead.get('startup_s'), 1)} s, closing {_fmt(overhead.get('closing_s'), 1)} s, "
+            f"running {_fmt(overhead.get('running_s'), 1)} s, report {_fmt(overhead.get('report_s'), 1)} s "
+            f"of {_fmt(overhead.get('wall_s'), 1)} s)",
+            None if fraction is None else fraction <= 0.25,
+        )
+    )
+    return rows
+
+
+def _histogram(run: dict[str, Any]) -> str:
+    histogram = run.get("latency_histogram_us") or {}
+    total = sum(histogram.values()) or 1
+    cells = " | ".join(f"{key} µs" for key in histogram)
+    values = " | ".join(f"{100 * count / total:.1f} %" for count in histogram.values())
+    return f"| {cells} |\n|{'---|' * len(histogram)}\n| {values} |\n"
+
+
+def markdown_report(doc: dict[str, Any]) -> str:
+    """The targets table and the latency histograms of one bench document."""
+    lines = ["| figure | target | measured | |", "|---|---|---|---|"]
+    for figure, target, measured, met in targets(doc):
+        verdict = "reported" if met is None else ("met" if met else "**not met**")
+        lines.append(f"| {figure} | {target} | {measured} | {verdict} |")
+    out = "\n".join(lines) + "\n"
+    for title, keys in (
+        ("1 kHz, priority option", ("realtime",)),
+        ("1 kHz, default scheduling", ("realtime_default_scheduling",)),
+        ("floor rate, default scheduling", ("realtime_floor_rate", "default")),
+        ("floor rate, priority option", ("realtime_floor_rate", "priority")),
+    ):
+        run = _get(doc, *keys)
+        if run:
+            out += f"\nLatency of every step, {title} ({_fmt(run.get('rate_hz'), 0)} Hz, {run.get('steps')} steps):\n\n"
+            out += _histogram(run)
+    return out
