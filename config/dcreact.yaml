@@ -131,6 +131,13 @@ reaction_controller:
     direction_frame: 'lwr_flange'
     # distance to retreat along the direction before coming to rest [m]
     retreat_distance: 0.2
+    # a_des profile: 'retreat' (a_des0 first, then a braking curve to rest at retreat_distance under the speed
+    # cap max_speed), 'linear' (a_des falls linearly with the travel from a_des0 to 0 at retreat_distance),
+    # 'pulse' (a_des0 for pulse_duration_s, then 0); after linear and pulse the arm is brought to rest as
+    # after any reaction
+    profile: 'retreat'
+    # length of the 'pulse' profile (time of the state stamps) [s]
+    pulse_duration_s: 0.05
     # speed cap of the retreat along the direction [m/s]
     max_speed: 0.4
     # deceleration of the retreat's braking curve [m/s²]

@@ -151,6 +151,8 @@ class RunAnalysis:
         Rotation angle of the flange from its orientation at the reference sample [rad].
     joint_names : tuple of str
         The model's joints: the order of the joint arrays below.
+    speed_ratio : (N, n) array
+        |q̇_j| / q̇_max,j of every state (the URDF's speed limits).
     torque_ratio : (M, n) array
         ``/torque_command`` over the URDF effort limits, τ_j / τ_max,j (signed).
     residual : (K, n) array
@@ -178,6 +180,7 @@ class RunAnalysis:
     torque_ratio: np.ndarray
     residual: np.ndarray
     thresholds: np.ndarray
+    speed_ratio: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     metrics: dict[str, Any] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
 
@@ -329,6 +332,7 @@ def analyze_run(
         torque_ratio=run.command[:, columns] / model.effort_limit,
         residual=run.residual[:, columns],
         thresholds=run.thresholds[columns],
+        speed_ratio=np.abs(dq) / model.velocity_limit,
     )
     analysis.metrics = _metrics(analysis)
     analysis.extras = compute_extras(analysis)
@@ -441,6 +445,16 @@ def compute_extras(
         The band and the skipped onset [Hz], [s].
     max_residual_ratio : float or None
         Largest |r_j| / r_limit,j over the bag.
+    reaction_end_s : float or None
+        When the reaction ended (the first POST_REACTION after the switch): where a_des reached zero
+        for the ``linear`` and ``pulse`` profiles, where the flange came to rest for ``retreat`` [s].
+    travel_at_reaction_end_m, off_axis_at_reaction_end_m : float, list of 2 floats, or None
+        Displacement along the direction and across it at that moment [m].
+    final_off_axis_m : list of 2 floats or None
+        Displacement across the direction at the end of the window (at rest, if it came to rest) [m].
+    peak_joint_speed_ratio, peak_joint_speed_joint : float or None, str or None
+        Largest |q̇_j| / q̇_max,j in the window, and the joint: above 1 no real LWR could have done it
+        (its speed monitoring stops the arm at 1.2).
     thresholds_nm, thresholds_source : list of float, str
         The collision thresholds used and where they came from.
     late_cycles_source, states_without_command : str, int
@@ -478,6 +492,20 @@ def compute_extras(
     residual_ratio = None
     if a.residual.size:
         residual_ratio = float((np.abs(a.residual) / a.thresholds).max())
+    end_s = next(
+        (
+            c.time_s
+            for c in run.controller_states
+            if c.state == "POST_REACTION" and c.time_s is not None and c.time_s >= t[s]
+        ),
+        None,
+    )
+    at_end = None if end_s is None else min(int(np.searchsorted(t, end_s - _STAMP_TOLERANCE_S)), t.size - 1)
+    peak_speed = peak_joint = None
+    if a.speed_ratio.size and e > s:
+        window = a.speed_ratio[s:e]
+        row, joint = np.unravel_index(int(np.argmax(window)), window.shape)
+        peak_speed, peak_joint = float(window[row, joint]), a.joint_names[joint]
     _late, late_source = _late_cycles(run)
     return {
         "run": run.name,
@@ -488,6 +516,14 @@ def compute_extras(
         "frame": a.basis.frame,
         "axes": list(a.basis.axes),
         "max_speed_mps": float(a.velocity[s:e, 0].max()) if directional else None,
+        "reaction_end_s": end_s,
+        "travel_at_reaction_end_m": float(a.displacement[at_end, 0]) if directional and at_end is not None else None,
+        "off_axis_at_reaction_end_m": a.displacement[at_end, 1:].tolist()
+        if directional and at_end is not None
+        else None,
+        "final_off_axis_m": a.displacement[e - 1, 1:].tolist() if directional else None,
+        "peak_joint_speed_ratio": peak_speed,
+        "peak_joint_speed_joint": peak_joint,
         "final_travel_m": float(a.displacement[e - 1, 0]) if directional else None,
         "time_to_rest_s": rest,
         "contact_onset_s": onset,

@@ -44,11 +44,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="SCHED_FIFO priority of lwr_sim and the controller (1-99, needs root); 0 = default scheduling",
     )
     parser.add_argument(
+        "--profile",
+        choices=("retreat", "linear", "pulse"),
+        default=None,
+        help="the reactions' a_des profile: retreat (ours, the default), linear (falls with the travel to 0 at "
+        "the retreat distance), pulse (a_des0 for the controller's pulse_duration_s)",
+    )
+    parser.add_argument(
+        "--model",
+        choices=("gaz", "piaggio", "isir"),
+        default="gaz",
+        help="the arm's inertia set, for lwr_sim and every node: gaz (Gaz 2016, Table L-B, the default), piaggio "
+        "(CentroEPiaggio, L-A) or isir (ISIR, L-C) of the fact sheet",
+    )
+    parser.add_argument(
         "--placement",
         choices=("none", "same-core", "two-cores"),
         default="none",
         help="CPUs of the 1 kHz loop: lwr_sim and the controller on CPU 0 (same-core), on CPUs 0 and 1 "
         "(two-cores), or wherever the scheduler puts them (none, the default)",
+    )
+    parser.add_argument(
+        "--sweep",
+        action="store_true",
+        help="sim_sec4 only: every reading of its direction × a_des profile × inertia set (54 runs), one table "
+        "and a figure of the off-axis drift against travel",
     )
     parser.add_argument(
         "--seed",
@@ -74,10 +94,24 @@ def run(args: argparse.Namespace) -> int:
         realtime_priority=args.rt_priority,
         seed=args.seed,
         placement=args.placement,
+        profile=args.profile,
+        model=args.model,
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")
     out = args.out or Path("out") / args.scenario
+    if args.sweep:
+        if args.scenario != "sim_sec4":
+            raise CliError("--sweep is for sim_sec4 (the paper's Sec. IV)")
+        if args.model != "gaz" or args.profile is not None or args.strategy:
+            raise CliError("--sweep runs every model, profile and strategy itself: drop --model, --profile, --strategy")
+        from dcreact_ros.scenarios.sweep import run_sweep
+
+        try:
+            run_sweep(out, options)
+        except RunError as exc:
+            raise CliError(str(exc)) from exc
+        return 0
     try:
         planned = plan_runs(args.scenario, out, options)
         run_and_report(planned, out)

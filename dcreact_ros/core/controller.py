@@ -53,7 +53,7 @@ from dcreact_ros.core.impedance import CartesianImpedance, ImpedanceGains, Joint
 from dcreact_ros.core.limits import TorqueLimiter
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
 from dcreact_ros.core.observer import flange_wrench
-from dcreact_ros.core.profiles import RetreatProfile, scale_a_des0
+from dcreact_ros.core.profiles import PROFILES, LinearProfile, PulseProfile, RetreatProfile, make_profile, scale_a_des0
 from dcreact_ros.core.reaction import (
     STRATEGIES,
     TASK_STRATEGIES,
@@ -146,6 +146,12 @@ class ReactionConfig:
         Closed-loop frequency of the ``stop`` hold [Hz].
     post_reaction : str
         ``hold`` (hold the final configuration) or ``zero_gravity``.
+    profile : str
+        The a_des profile (:data:`~dcreact_ros.core.profiles.PROFILES`): ``retreat`` (to rest at
+        ``retreat_distance`` under the speed cap), ``linear`` (falling with the travel to 0 at
+        ``retreat_distance``) or ``pulse`` (a_des,0 for ``pulse_duration_s``).
+    pulse_duration_s : float
+        Length of the ``pulse`` profile [s].
     direction : (3,) tuple
         Default direction, in ``direction_frame`` axes; all zero = not set (then the request's, the
         last one set, or away from the estimated contact force).
@@ -167,17 +173,28 @@ class ReactionConfig:
     nullspace_damping: float = 20.0
     stop_frequency_hz: float = 8.0
     post_reaction: str = "hold"
+    profile: str = "retreat"
+    pulse_duration_s: float = 0.05
     direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
     direction_frame: str = "lwr_flange"
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
+        if self.profile not in PROFILES:
+            raise ValueError(f"unknown profile {self.profile!r}; choose one of {', '.join(PROFILES)}")
         if self.post_reaction not in ("hold", "zero_gravity"):
             raise ValueError(f"post_reaction must be 'hold' or 'zero_gravity', got {self.post_reaction!r}")
         if not 0.0 <= self.torque_fraction <= 1.0:
             raise ValueError(f"torque_fraction must be in [0, 1], got {self.torque_fraction}")
-        for name in ("a_des0", "reaction_timeout_s", "drift_frequency_hz", "drift_damping_ratio", "stop_frequency_hz"):
+        for name in (
+            "a_des0",
+            "reaction_timeout_s",
+            "drift_frequency_hz",
+            "drift_damping_ratio",
+            "stop_frequency_hz",
+            "pulse_duration_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value}")
@@ -194,19 +211,21 @@ class ReactionConfig:
             unit_direction(direction)  # raises when it is too short to normalise
         object.__setattr__(self, "direction", tuple(direction.tolist()))
         # The reaction's a_des profile, built once per configuration.
-        object.__setattr__(self, "_profile", self.profile())
+        object.__setattr__(self, "_profile", self.a_des_profile())
 
     @property
     def has_direction(self) -> bool:
         return any(self.direction)
 
-    def profile(self, a_des0: float | None = None) -> RetreatProfile:
+    def a_des_profile(self, a_des0: float | None = None) -> RetreatProfile | LinearProfile | PulseProfile:
         """The a_des profile (with a scaled a_des,0 when given)."""
-        return RetreatProfile(
-            a_des0=self.a_des0 if a_des0 is None else a_des0,
-            retreat_distance=self.retreat_distance,
-            max_speed=self.max_speed,
-            braking=self.braking,
+        return make_profile(
+            self.profile,
+            self.a_des0 if a_des0 is None else a_des0,
+            self.retreat_distance,
+            self.max_speed,
+            self.braking,
+            self.pulse_duration_s,
         )
 
 
@@ -281,7 +300,7 @@ class ReactionSession:
                 raise ValueError(f"strategy {self.strategy!r} needs a direction")
             if config.torque_fraction > 0:
                 self.a_des0 = self._scaled_a_des0(terms, effort_limit)
-                self.profile: RetreatProfile | None = config.profile(self.a_des0)
+                self.profile: RetreatProfile | LinearProfile | PulseProfile | None = config.a_des_profile(self.a_des0)
             else:
                 self.profile = config._profile
         else:
@@ -314,6 +333,7 @@ class ReactionSession:
             "cause": self.cause,
             "time_s": self.start_time,
             "retreat_distance": self.config.retreat_distance,
+            "profile": self.config.profile if task else None,
             "frame": (resolved.frame or base_frame) if resolved is not None else base_frame,
             "axes": list(resolved.axes) if resolved is not None else ["x", "y", "z"],
         }
@@ -342,7 +362,7 @@ class ReactionSession:
         flange_velocity = terms.J[:3] @ terms.dq
         self.travel = float(self.direction @ displacement)
         self.speed = float(self.direction @ flange_velocity)
-        self.a_des = self.profile.a_des(self.travel, self.speed)
+        self.a_des = self.profile.a_des(self.travel, self.speed, time - self.start_time)
         split = split_task(terms, self.direction, self.basis)
         self.min_eigenvalue_R = split.min_eigenvalue_R
         if strategy == "projected":
@@ -378,7 +398,7 @@ class ReactionSession:
         """Whether the reaction is over at ``time`` [s]."""
         if self.timed_out(time):
             return True
-        return self.profile is not None and self.profile.finished(self.travel, self.speed)
+        return self.profile is not None and self.profile.finished(self.travel, self.speed, time - self.start_time)
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,6 +19,16 @@ the law's actual gain (the ``projected`` law accelerates by less than a_des):
 
 :func:`scale_a_des0` implements the paper's other suggestion: scale a_des,0 so
 that the largest |τ_j| / τ_max,j reaches a chosen fraction.
+
+Two literal readings of the paper's sentence, for its Sec. IV study (``profile`` parameter):
+
+* :class:`LinearProfile` (``linear``): a_des falls linearly with the travel, from a_des,0 at the switch
+  to 0 at ``retreat_distance``: a_des = a_des,0 (1 − s/d);
+* :class:`PulseProfile` (``pulse``): a_des = a_des,0 for ``pulse_duration_s``, then 0.
+
+Both end the reaction where a_des reaches zero; the controller then brings the arm to rest, as after
+any reaction (POST_REACTION). Every profile answers ``a_des(s, v, t)`` and ``finished(s, v, t)`` with the
+travel s [m], the speed v [m/s] along the direction and the time since the switch t [s].
 """
 
 from __future__ import annotations
@@ -28,7 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RetreatProfile", "scale_a_des0"]
+__all__ = ["PROFILES", "LinearProfile", "PulseProfile", "RetreatProfile", "make_profile", "scale_a_des0"]
+
+#: The a_des profiles a reaction can follow (the ``profile`` parameter).
+PROFILES = ("retreat", "linear", "pulse")
 
 
 @dataclass(frozen=True)
@@ -94,16 +107,74 @@ class RetreatProfile:
             return -self.end_gain
         return -self.braking / brake
 
-    def a_des(self, s: float, v: float) -> float:
+    def a_des(self, s: float, v: float, t: float = 0.0) -> float:
         """Desired acceleration [m/s²] at travel s [m] and speed v [m/s] along the direction."""
         v_ref = self.reference_speed(s)
         feedforward = self._reference_slope(s) * max(v, 0.0)
         command = feedforward + self.speed_gain * (v_ref - v)
         return float(min(max(command, -self.a_des0), self.a_des0))
 
-    def finished(self, s: float, v: float) -> bool:
+    def finished(self, s: float, v: float, t: float = 0.0) -> bool:
         """Whether the retreat is over: the flange is at rest near or beyond d."""
         return abs(v) < self.settle_speed and s >= 0.95 * self.retreat_distance
+
+
+@dataclass(frozen=True)
+class LinearProfile:
+    """a_des = a_des,0 (1 − s/d) until the travel reaches d = ``retreat_distance`` (then 0, and finished) [m/s²]."""
+
+    a_des0: float
+    retreat_distance: float
+
+    def __post_init__(self) -> None:
+        for name in ("a_des0", "retreat_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"profile {name} must be positive and finite, got {value}")
+
+    def a_des(self, s: float, v: float, t: float = 0.0) -> float:
+        return float(self.a_des0 * min(max(1.0 - s / self.retreat_distance, 0.0), 1.0))
+
+    def finished(self, s: float, v: float, t: float = 0.0) -> bool:
+        return s >= self.retreat_distance
+
+
+@dataclass(frozen=True)
+class PulseProfile:
+    """a_des = a_des,0 for ``pulse_duration_s`` after the switch, then 0 (and finished) [m/s²]."""
+
+    a_des0: float
+    pulse_duration_s: float
+
+    def __post_init__(self) -> None:
+        for name in ("a_des0", "pulse_duration_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"profile {name} must be positive and finite, got {value}")
+
+    def a_des(self, s: float, v: float, t: float = 0.0) -> float:
+        return self.a_des0 if t < self.pulse_duration_s - 1e-12 else 0.0
+
+    def finished(self, s: float, v: float, t: float = 0.0) -> bool:
+        return t >= self.pulse_duration_s - 1e-12
+
+
+def make_profile(
+    kind: str,
+    a_des0: float,
+    retreat_distance: float,
+    max_speed: float = 0.4,
+    braking: float = 5.0,
+    pulse_duration_s: float = 0.05,
+) -> RetreatProfile | LinearProfile | PulseProfile:
+    """The profile named ``kind`` (one of :data:`PROFILES`) with these settings."""
+    if kind == "retreat":
+        return RetreatProfile(a_des0=a_des0, retreat_distance=retreat_distance, max_speed=max_speed, braking=braking)
+    if kind == "linear":
+        return LinearProfile(a_des0=a_des0, retreat_distance=retreat_distance)
+    if kind == "pulse":
+        return PulseProfile(a_des0=a_des0, pulse_duration_s=pulse_duration_s)
+    raise ValueError(f"unknown profile {kind!r}; choose one of {', '.join(PROFILES)}")
 
 
 def scale_a_des0(

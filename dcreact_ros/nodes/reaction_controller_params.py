@@ -9,6 +9,7 @@ import numpy as np
 
 from dcreact_ros.core.controller import ControllerConfig, ReactionConfig, check_config
 from dcreact_ros.core.impedance import ImpedanceGains, TargetRamp
+from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES
 from dcreact_ros.gate import PlausibleBounds, SupervisionConfig
 from dcreact_ros.schema import (
@@ -56,6 +57,24 @@ _REACTION = [
         min=0.0,
         exclusive_min=True,
         max=2.0,
+    ),
+    Param(
+        "profile",
+        "retreat",
+        "a_des profile: 'retreat' (a_des0 first, then a braking curve to rest at retreat_distance under the "
+        "speed cap max_speed), 'linear' (a_des falls linearly with the travel from a_des0 to 0 at "
+        "retreat_distance), 'pulse' (a_des0 for pulse_duration_s, then 0); after linear and pulse the arm is "
+        "brought to rest as after any reaction",
+        choices=PROFILES,
+    ),
+    Param(
+        "pulse_duration_s",
+        0.05,
+        "length of the 'pulse' profile (time of the state stamps)",
+        unit="s",
+        min=0.0,
+        exclusive_min=True,
+        max=100.0,
     ),
     Param(
         "max_speed",
@@ -341,6 +360,8 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
             nullspace_damping=v["nullspace_damping"],
             stop_frequency_hz=v["stop_frequency_hz"],
             post_reaction=v["post_reaction"],
+            profile=v["profile"],
+            pulse_duration_s=v["pulse_duration_s"],
             direction=tuple(v["direction"]),
             direction_frame=v["direction_frame"],
         ),

@@ -73,6 +73,11 @@ class RunSpec:
         Extra reaction_controller parameters.
     sim : mapping
         Extra lwr_sim parameters.
+    direction, frame : optional
+        This run's reaction direction and its URDF frame (a reading of the scenario's direction); by
+        default the scenario's.
+    reference : str, optional
+        Label of the run whose initial acceleration this one matches; by default the scenario's reference.
     """
 
     label: str
@@ -80,6 +85,9 @@ class RunSpec:
     a_des0: float | None = None
     controller: Mapping[str, Any] = field(default_factory=dict)
     sim: Mapping[str, Any] = field(default_factory=dict)
+    direction: tuple[float, float, float] | None = None
+    frame: str | None = None
+    reference: str | None = None
 
 
 @dataclass(frozen=True)
@@ -138,21 +146,42 @@ _IMPEDANCE = {"initial_mode": "impedance"}
 SCENARIOS: dict[str, Scenario] = {
     "sim_sec4": Scenario(
         name="sim_sec4",
-        title="Sec. IV: at rest at q0_sim under PD+, triggered at t = 0.1 s along x of the flange",
+        title=(
+            "Sec. IV: at rest at q0_sim under PD+, triggered at t = 0.1 s along 'the Cartesian x-direction at the "
+            "end-effector', read two ways: x of the flange frame (flange_*), and the base's x at the flange (base_*)"
+        ),
         q0=Q0_SIM,
         direction=(1.0, 0.0, 0.0),
         frame="lwr_flange",
         duration_s=1.5,
         trigger="scheduled",
+        # The paper's Sec. IV is an ideal simulation: no speed limits. The study (only) turns off the
+        # controller's speed guard and lwr_sim's speed stop; the report gives every run's peak joint speed
+        # against the limits, so that a reader sees what a real arm could not have done.
+        controller={"speed_guard_fraction": 0.0},
+        sim={"velocity_stop_factor": 0.0},
         runs=(
-            RunSpec("projected", "projected", 30.0),
-            RunSpec("unprojected", "unprojected", None),
-            RunSpec("projected_exact", "projected_exact", None),
+            *(
+                RunSpec(
+                    f"{reading}_{strategy}",
+                    strategy,
+                    a_des0,
+                    direction=(1.0, 0.0, 0.0),
+                    frame=frame,
+                    reference=f"{reading}_projected",
+                )
+                for reading, frame in (("flange", "lwr_flange"), ("base", "lwr_link_0"))
+                for strategy, a_des0 in (("projected", 30.0), ("unprojected", None), ("projected_exact", None))
+            ),
         ),
         reference="projected",
         paper={
-            "projected": {"travel_m": 0.2, "off_axis_max_m": [0.002, 0.004]},
-            "unprojected": {"travel_m": 0.2, "off_axis_max_m": [0.028, 0.060]},
+            f"{reading}_{strategy}": numbers
+            for reading in ("flange", "base")
+            for strategy, numbers in (
+                ("projected", {"travel_m": 0.2, "off_axis_max_m": [0.002, 0.004]}),
+                ("unprojected", {"travel_m": 0.2, "off_axis_max_m": [0.028, 0.060]}),
+            )
         },
         notes=(
             "The paper does not publish its a_des profile; ours (dcreact_ros.core.profiles.RetreatProfile) starts at "

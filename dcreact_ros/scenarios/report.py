@@ -42,8 +42,8 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> list[str]:
     """Markdown table of the runs: ours next to the paper's numbers where it has them."""
     lines = [
         "| run | strategy | a_des0 [m/s²] | travel [m] | off-axis 1 [mm] | off-axis 2 [mm] | rotation [mrad] "
-        "| peak accel [m/s²] | max τ/τmax | contact [N] | paper travel [m] | paper off-axis [mm] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| peak accel [m/s²] | max τ/τmax | max q̇/q̇max | contact [N] | paper travel [m] | paper off-axis [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         m, paper = row["metrics"], row.get("paper") or {}
@@ -53,6 +53,7 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> list[str]:
             f"| {row['label']} | {m.get('strategy') or '–'} | {_num(m.get('a_des0'), 2)} | {_num(m.get('travel_m'))} "
             f"| {_mm(off[0])} | {_mm(off[1])} | {_mm(m.get('rotation_max_rad'))} "
             f"| {_num(m.get('peak_accel_mps2'), 2)} | {_num(m.get('max_torque_ratio'), 2)} "
+            f"| {_num(row['extra'].get('peak_joint_speed_ratio'), 2)} "
             f"| {_num(m.get('max_contact_force_N'), 1)} | {_num(paper.get('travel_m'), 2)} "
             f"| {' / '.join(_mm(v) for v in paper_off) if paper_off else '–'} |"
         )
@@ -69,16 +70,26 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
         row = by_label.get(label)
         return None if row is None else row["metrics"].get("off_axis_max_m")
 
-    pairs = [("projected", "unprojected"), ("projected_imperfect", "unprojected_imperfect")]
+    # projected against unprojected in each set-up: "projected", "flange_projected", "projected_imperfect", ...
+    pairs = [
+        (label, label.replace("projected", "unprojected", 1))
+        for label in by_label
+        if "projected" in label and "exact" not in label and "unprojected" not in label
+    ]
     for proj, unproj in pairs:
         a, b = drift(proj), drift(unproj)
         if a is None or b is None:
             continue
         ratios = [x / y if y else math.inf for x, y in zip(a, b, strict=True)]
-        verdict = "reduces" if max(ratios) < 1 else "does not reduce"
+        if max(ratios) <= 0.5:
+            verdict = "the projection at most halves the coupling in both axes (the paper's ordering)"
+        elif max(ratios) < 1:
+            verdict = "the projection reduces the coupling in both axes, but not to half in both"
+        else:
+            verdict = "the projection does not reduce the coupling in both axes"
         lines.append(
             f"- `{proj}` / `{unproj}` off-axis drift: {_mm(a[0])} / {_mm(b[0])} mm and {_mm(a[1])} / {_mm(b[1])} mm "
-            f"(ratios {ratios[0]:.2f} and {ratios[1]:.2f}: the projection {verdict} the coupling in both axes)."
+            f"(ratios {ratios[0]:.2f} and {ratios[1]:.2f}: {verdict})."
         )
         for label in (proj, unproj):
             paper = scenario.paper.get(label, {}).get("off_axis_max_m")
@@ -179,6 +190,29 @@ def _residual_lines(rows: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _limit_lines(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The study's speed limits, when it turns them off, and every run's peak joint speed against them."""
+    params = planned[0].params
+    guard = params.get("reaction_controller", {}).get("speed_guard_fraction")
+    stop = params.get("lwr_sim", {}).get("velocity_stop_factor")
+    if guard != 0.0 and stop != 0.0:
+        return []
+    lines = [
+        "",
+        "The study's limits: this scenario runs without the controller's speed guard and lwr_sim's joint-speed "
+        "stop (a setting of the study, not of the nodes), as the paper's Sec. IV is an ideal simulation. The "
+        "peak joint speed of every run against the URDF's limits (a real LWR stops the arm at 1.2 ×):",
+    ]
+    for row in rows:
+        extra = row["extra"]
+        ratio = extra.get("peak_joint_speed_ratio")
+        if ratio is None:
+            continue
+        note = " — more than a real arm could do" if ratio > 1.2 else (" — above the limit" if ratio > 1.0 else "")
+        lines.append(f"- `{row['label']}`: {ratio:.2f} × the limit of {extra.get('peak_joint_speed_joint')}{note}")
+    return lines
+
+
 def write_scenario_report(
     planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]], out_dir: Path, figures: Sequence[str]
 ) -> Path:
@@ -205,6 +239,7 @@ def write_scenario_report(
         if "note" in paper:
             lines.append(f"- paper, `{label}`: {paper['note']}")
     lines += _residual_lines(rows)
+    lines += _limit_lines(planned, rows)
     lines += ["", "## How this differs from the paper, and why", "", scenario.notes, ""]
     lines += ["## Runs", ""]
     for run, row in zip(planned, rows, strict=True):
@@ -250,12 +285,14 @@ def report_runs(
     facts: Sequence[dict[str, Any]],
     out_dir: Path,
     progress: Callable[[str], None] = print,
+    analyses_out: list[RunAnalysis] | None = None,
 ) -> dict[str, Any]:
     """Analyse the bags of executed runs (``facts``: what :func:`execute_run` returned for each), then write
-    metrics.json, the figures and report.md, and print the table."""
+    metrics.json, the figures and report.md, and print the table (``analyses_out`` receives the analyses)."""
     out_dir = Path(out_dir)
     scenario = planned[0].scenario
-    model = RobotModel.from_urdf(urdf_path())
+    # Every run of a study loads one URDF (the inertia set of `--model`); the analysis uses the same.
+    model = RobotModel.from_urdf(planned[0].params["reaction_controller"].get("urdf_path") or urdf_path())
     analyses: list[RunAnalysis] = []
     rows = []
     for run, fact in zip(planned, facts, strict=True):
@@ -282,8 +319,15 @@ def report_runs(
             extra["residual_max_nm"] = np.abs(analysis.residual).max(axis=0).round(4).tolist()
             extra["proposed_thresholds_nm"] = propose_thresholds(analysis.residual, 3.0, 0.1).round(3).tolist()
         rows.append(
-            {"label": run.label, "metrics": analysis.metrics, "extra": extra, "paper": scenario.paper.get(run.label)}
+            {
+                "label": run.label,
+                "metrics": analysis.metrics,
+                "extra": extra,
+                "paper": scenario.paper.get(run.spec.label),
+            }
         )
+    if analyses_out is not None:
+        analyses_out.extend(analyses)
     figures = save_figures(analyses, out_dir)
     document = {"scenario": scenario.name, "runs": [dict(row["metrics"], extra=row["extra"]) for row in rows]}
     (out_dir / "metrics.json").write_text(json.dumps(document, indent=2, default=str) + "\n", encoding="utf-8")

@@ -29,13 +29,15 @@ import yaml
 from dcreact_ros.bag.recover import recover_bag
 from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES, split_task
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.resources import config_path, urdf_path
+from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
 from dcreact_ros.ros.domains import claim_domain
 from dcreact_ros.scenarios.catalog import SCENARIOS, RunSpec, Scenario
 
-__all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executable", "plan_runs"]
+__all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executable", "plan_runs", "run_urdf"]
 
 #: Nodes started for every run, in start order (lwr_sim comes last, see the module docstring).
 SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reaction_controller")
@@ -64,6 +66,12 @@ class RunOptions:
     seed: int | None = None
     #: Simulation (and control) rate [Hz]; None = lwr_sim's default, 1 kHz.
     rate_hz: float | None = None
+    #: The reactions' a_des profile (the controller's ``profile``); None = the scenario's (``retreat``).
+    profile: str | None = None
+    #: The inertia set of the arm, for lwr_sim and every node (:data:`dcreact_ros.robot_models.MODELS`).
+    model: str = "gaz"
+    #: Put before every run's label (and output folder): set-ups of a sweep side by side.
+    label_prefix: str = ""
     #: Where the 1 kHz loop runs: ``none`` (the scheduler decides), ``same-core`` (lwr_sim and the
     #: controller on CPU 0), ``two-cores`` (lwr_sim on CPU 0, the controller on CPU 1).
     placement: str = "none"
@@ -88,10 +96,12 @@ class PlannedRun:
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: CPUs each node process is pinned to (none: the scheduler decides).
     cpus: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    prefix: str = ""
 
     @property
     def label(self) -> str:
-        return self.spec.label
+        """The run's name: the scenario's run label, after the sweep's prefix."""
+        return self.prefix + self.spec.label
 
     @property
     def bag_dir(self) -> Path:
@@ -139,6 +149,9 @@ def _scenario_with_options(scenario: Scenario, options: RunOptions, model: Robot
                 f"--q0 is outside the joint limits at joints {[int(j) + 1 for j in np.flatnonzero(outside)]}"
             )
         changes["q0"] = tuple(float(v) for v in q0)
+    if options.frame is not None or options.direction is not None:
+        # A direction given on the command line is every run's: the runs' own readings give way.
+        changes["runs"] = tuple(replace(r, direction=None, frame=None) for r in scenario.runs)
     if options.frame is not None:
         if options.frame not in model.frame_names():
             raise RunError(f"--frame {options.frame!r} is not a frame of the URDF")
@@ -154,6 +167,8 @@ def _scenario_with_options(scenario: Scenario, options: RunOptions, model: Robot
         changes["duration_s"] = float(options.duration_s)
     if options.rate_hz is not None and not (math.isfinite(options.rate_hz) and 100.0 <= options.rate_hz <= 10000.0):
         raise RunError(f"the rate must be within 100 to 10000 Hz, got {options.rate_hz}")
+    if options.profile is not None and options.profile not in PROFILES:
+        raise RunError(f"--profile must be one of {', '.join(PROFILES)}, got {options.profile!r}")
     if options.placement not in PLACEMENTS:
         raise RunError(f"placement must be one of {', '.join(PLACEMENTS)}, got {options.placement!r}")
     needed = max((max(c) for c in PLACEMENTS[options.placement].values()), default=-1) + 1
@@ -187,28 +202,49 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
     """
     if name not in SCENARIOS:
         raise RunError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
-    model = RobotModel.from_urdf(urdf_path())
-    scenario = _scenario_with_options(SCENARIOS[name], options or RunOptions(), model)
+    options = options or RunOptions()
+    if options.model not in MODELS:
+        raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
+    model = RobotModel.from_urdf(run_urdf(options))
+    scenario = _scenario_with_options(SCENARIOS[name], options, model)
     q0 = np.array(scenario.q0)
-    direction = basis = None
-    if scenario.direction is not None:
-        direction, basis = resolve_direction(model, q0, np.array(scenario.direction), scenario.frame)
-    reference = next((r for r in scenario.runs if r.label == scenario.reference), None)
+    by_label = {r.label: r for r in scenario.runs}
     planned = []
     for spec in scenario.runs:
         a_des0 = spec.a_des0
+        vector, frame = _reading(scenario, spec)
+        reference = by_label.get(spec.reference or scenario.reference)
         if a_des0 is None:
-            if reference is None or reference.a_des0 is None or direction is None:
+            if reference is None or reference.a_des0 is None or vector is None:
                 a_des0 = 30.0  # no reference to match (e.g. reflex): a_des0 is unused or the default
             else:
                 # Same initial acceleration along the direction as the reference run (paper Sec. IV).
+                direction, basis = resolve_direction(model, q0, np.array(vector), frame)
                 a_ref = reference.a_des0 * initial_acceleration_gain(model, q0, direction, basis, reference.strategy)
                 a_des0 = a_ref / initial_acceleration_gain(model, q0, direction, basis, spec.strategy)
-        run = PlannedRun(scenario, spec, float(a_des0), Path(out_dir) / spec.label)
-        run.params = _node_parameters(scenario, spec, run.a_des0, options or RunOptions(), run)
-        run.cpus = dict(PLACEMENTS[(options or RunOptions()).placement])
+        run = PlannedRun(
+            scenario,
+            spec,
+            float(a_des0),
+            Path(out_dir) / (options.label_prefix + spec.label),
+            prefix=options.label_prefix,
+        )
+        run.params = _node_parameters(scenario, spec, run.a_des0, options, run)
+        run.cpus = dict(PLACEMENTS[options.placement])
         planned.append(run)
     return planned
+
+
+def run_urdf(options: RunOptions) -> str:
+    """The URDF every node of a run loads: the package's default file, or the inertia set's variant."""
+    return str(urdf_path() if options.model == DEFAULT_MODEL else model_urdf_path(options.model))
+
+
+def _reading(scenario: Scenario, spec: RunSpec) -> tuple[tuple[float, float, float] | None, str]:
+    """A run's reaction direction and its frame: its own reading, else the scenario's."""
+    if spec.direction is not None:
+        return spec.direction, spec.frame or scenario.frame
+    return scenario.direction, scenario.frame
 
 
 def _node_parameters(
@@ -242,13 +278,19 @@ def _node_parameters(
         sim["seed"] = int(options.seed)
     controller = params["reaction_controller"]
     controller.update(scenario.controller)
-    controller.update({"strategy": spec.strategy, "a_des0": a_des0, "direction_frame": scenario.frame})
-    controller["direction"] = list(scenario.direction) if scenario.direction is not None else [0.0, 0.0, 0.0]
+    vector, frame = _reading(scenario, spec)
+    controller.update({"strategy": spec.strategy, "a_des0": a_des0, "direction_frame": frame})
+    controller["direction"] = list(vector) if vector is not None else [0.0, 0.0, 0.0]
     if scenario.trigger == "scheduled":
         controller["trigger_at_s"] = scenario.trigger_time_s
     if scenario.trigger == "none":
         controller["trigger_on_collision"] = False  # a detection is only counted (a false positive)
     controller.update(spec.controller)
+    if options.profile is not None:
+        controller["profile"] = options.profile
+    if options.model != DEFAULT_MODEL:
+        for node in ("lwr_sim", "momentum_observer", "reaction_controller"):
+            params[node]["urdf_path"] = run_urdf(options)
     params["bag_recorder"]["output"] = str(run.bag_dir.resolve())
     return params
 
@@ -351,8 +393,9 @@ class _Follower:
         self.node.create_subscription(String, "/reaction/active", self._on_reaction, LATCHED_LOG_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
-        #: Wall time at which each node's status last arrived.
+        #: Wall time at which each node's status last arrived, and every status with its arrival.
         self.status_wall: dict[str, float] = {}
+        self.status_history: dict[str, list[tuple[float, dict[str, str]]]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
 
     def _on_reaction(self, msg: Any) -> None:
@@ -368,6 +411,7 @@ class _Follower:
             values = {kv.key: kv.value for kv in status.values}
             self.diagnostics[status.name] = values
             self.status_wall[status.name] = time.monotonic()
+            self.status_history.setdefault(status.name, []).append((time.monotonic(), values))
             if status.name == "lwr_sim" and not self._follow_clock and values.get("started") == "true":
                 self.sim_time = max(self.sim_time, float(values.get("sim_time_s", "-1")))
 
@@ -393,6 +437,15 @@ class _Follower:
 
     def trigger(self) -> None:
         self.trigger_pub.publish(self._empty())
+
+    def statuses_settled(self, since: float) -> bool:
+        """Whether every node has sent two statuses since ``since`` [wall time] with the same counters: it has
+        taken everything queued for it (a node the machine's load held back may still be catching up)."""
+        for name in STATUS_NODES:
+            after = [values for t, values in self.status_history.get(name, []) if t > since]
+            if len(after) < 2 or _counters(after[-1]) != _counters(after[-2]):
+                return False
+        return True
 
     def set_parameter(self, node: str, name: str, value: Any, timeout_s: float = 30.0) -> None:
         """A SetParameters call to ``/node``; raises RunError when it is not answered or refused."""
@@ -534,11 +587,11 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                     progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
             running_until = time.monotonic()
             rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
-            # One more status from every node, all of it after the end (they publish at 2 to 10 Hz).
+            # The last statuses: every node has taken all that was queued for it (they publish at 2 to 10 Hz).
             _wait(
                 follower,
                 processes,
-                lambda: all(follower.status_wall.get(n, 0.0) > running_until for n in STATUS_NODES),
+                lambda: follower.statuses_settled(running_until),
                 STATUS_WAIT_S,
                 "the last status of every node",
                 fail=False,
@@ -605,8 +658,14 @@ TRIGGER_RETRY_S = 0.05
 
 #: The nodes that publish a status on /diagnostics.
 STATUS_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
-#: Longest wait for their last statuses after a run [s]: the slowest publishes at 2 Hz.
-STATUS_WAIT_S = 1.2
+#: Longest wait for their last statuses after a run [s]: the slowest publishes at 2 Hz, two are needed.
+STATUS_WAIT_S = 3.0
+#: Status keys that change while a paused run stands still (re-sends, rates, latencies): not counters.
+_VOLATILE_STATUS_KEYS = ("commands", "realtime_factor", "latency", "self_stalls", "rejected")
+
+
+def _counters(values: dict[str, str]) -> dict[str, str]:
+    return {k: v for k, v in values.items() if not k.startswith(_VOLATILE_STATUS_KEYS)}
 
 
 #: After every node is up and discovered by the runner: time for their discovery of each other [s].

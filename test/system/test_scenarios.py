@@ -40,20 +40,34 @@ def _run(name: str, out: Path, labels: list[str] | None = None, **options: objec
 
 
 def test_sim_sec4_shortened(tmp_path: Path) -> None:
+    """Both readings of the direction (x of the flange; the base's x at the flange), each with the three laws.
+
+    Per reading: the scheduled switch at 0.1 s, no detection, no late cycle, at least 0.15 m of travel in 0.9 s;
+    unprojected's a_des0 calibrated to projected's initial acceleration (peaks within 2 %); projected_exact
+    under 1 mm off-axis, unprojected more than 10 × that. The study runs without speed limits (the report gives
+    every run's peak joint speed instead): no speed stop, no speed guard.
+    """
     runs = _run("sim_sec4", tmp_path, duration_s=1.0)
-    projected, unprojected, exact = runs["projected"], runs["unprojected"], runs["projected_exact"]
-    for row in runs.values():
-        assert row["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
-        assert row["detection_time_s"] is None
-        assert row["travel_m"] >= 0.15
-        assert row["late_cycles"] == 0
-        assert row["max_contact_force_N"] is None
-    # unprojected's a_des0 is calibrated so that its initial acceleration matches projected's at 30 m/s².
-    assert projected["a_des0"] == 30.0
-    assert unprojected["a_des0"] < 30.0
-    assert unprojected["peak_accel_mps2"] == pytest.approx(projected["peak_accel_mps2"], rel=0.02)
-    assert max(exact["off_axis_max_m"]) < 1e-3
-    assert max(unprojected["off_axis_max_m"]) > 10 * max(exact["off_axis_max_m"])
+    assert len(runs) == 6
+    for reading in ("flange", "base"):
+        projected, unprojected, exact = (
+            runs[f"{reading}_{s}"] for s in ("projected", "unprojected", "projected_exact")
+        )
+        for row in (projected, unprojected, exact):
+            assert row["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
+            assert row["detection_time_s"] is None
+            assert row["travel_m"] >= 0.15
+            assert row["late_cycles"] == 0
+            assert row["max_contact_force_N"] is None
+            assert row["extra"]["safety_stop_s"] is None and row["extra"]["speed_guard_stop_s"] is None
+            assert row["extra"]["peak_joint_speed_ratio"] > 0
+            assert row["extra"]["frame"] == ("lwr_flange" if reading == "flange" else "lwr_link_0")
+        assert projected["a_des0"] == 30.0
+        assert unprojected["peak_accel_mps2"] == pytest.approx(projected["peak_accel_mps2"], rel=0.02)
+        assert max(exact["off_axis_max_m"]) < 1e-3
+        assert max(unprojected["off_axis_max_m"]) > 10 * max(exact["off_axis_max_m"])
+    report = (tmp_path / "report.md").read_text()
+    assert "without the controller's speed guard and lwr_sim's joint-speed stop" in report
 
 
 def test_exp1_shortened(tmp_path: Path) -> None:
@@ -217,7 +231,9 @@ def test_stability_verdict(extra: dict, metrics: dict, verdict: str) -> None:
 
 def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) -> None:
     # lwr_sim stalls for 3 s at t = 0.3 s: the controller sees no state for longer than its 0.5 s timeout.
-    planned = [run for run in plan_runs("sim_sec4", tmp_path, RunOptions(duration_s=1.0)) if run.label == "projected"]
+    planned = [
+        run for run in plan_runs("sim_sec4", tmp_path, RunOptions(duration_s=1.0)) if run.label == "flange_projected"
+    ]
     planned[0].params["lwr_sim"].update({"fault_stall_at_s": 0.3, "fault_stall_ms": 3000.0})
     document = run_and_report(planned, tmp_path, progress=lambda line: None)
     extra = document["runs"][0]["extra"]
@@ -225,4 +241,4 @@ def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) 
     assert extra["controller_fault_s"] == pytest.approx(0.3, abs=0.0015)
     assert "FAULT" in extra["controller_states"]
     report = (tmp_path / "report.md").read_text()
-    assert "`projected`: the controller went to FAULT at about t = " in report
+    assert "`flange_projected`: the controller went to FAULT at about t = " in report

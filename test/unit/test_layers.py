@@ -21,6 +21,8 @@ ROS_FREE_MODULES = [
     "dcreact_ros.gate",
     "dcreact_ros.schema",
     "dcreact_ros.resources",
+    "dcreact_ros.robot_models",
+    "dcreact_ros.bench_report",
     "dcreact_ros.nodes.schemas",
     "dcreact_ros.nodes.reaction_controller_params",
     "dcreact_ros.nodes.momentum_observer_params",

@@ -1,0 +1,60 @@
+"""`dcreact run`'s plan: the options become the nodes' parameters, checked before anything starts."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from dcreact_ros.scenarios.runner import RunError, RunOptions, plan_runs
+
+
+def test_profile_rate_and_placement_reach_the_nodes(tmp_path: Path) -> None:
+    runs = plan_runs(
+        "sim_sec4", tmp_path, RunOptions(strategies=["projected"], profile="linear", rate_hz=500.0, placement="none")
+    )
+    (run,) = runs
+    assert run.params["reaction_controller"]["profile"] == "linear"
+    assert run.params["lwr_sim"]["rate_hz"] == 500.0
+    assert run.params["momentum_observer"]["nominal_dt_s"] == pytest.approx(0.002)
+    assert run.cpus == {}
+    default = plan_runs("sim_sec4", tmp_path / "d", RunOptions(strategies=["projected"]))[0]
+    assert default.params["reaction_controller"]["profile"] == "retreat"
+
+
+def test_placement_pins_the_loop(tmp_path: Path) -> None:
+    """On the project's 2-core machines; with fewer CPUs the plan refuses it (tested below with CPU sets)."""
+    if len(os.sched_getaffinity(0)) >= 2:
+        (run,) = plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], placement="two-cores"))
+        assert run.cpus == {"lwr_sim": (0,), "reaction_controller": (1,)}
+    else:
+        with pytest.raises(RunError, match="needs CPUs"):
+            plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], placement="two-cores"))
+
+
+def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path) -> None:
+    from dcreact_ros.robot_models import model_urdf_path
+
+    gaz = plan_runs("sim_sec4", tmp_path / "g", RunOptions())
+    isir = plan_runs("sim_sec4", tmp_path / "i", RunOptions(model="isir"))
+    assert [r.label for r in gaz][:2] == ["flange_projected", "flange_unprojected"]
+    assert "urdf_path" not in gaz[0].params["lwr_sim"] or gaz[0].params["lwr_sim"]["urdf_path"] == ""
+    for node in ("lwr_sim", "momentum_observer", "reaction_controller"):
+        assert isir[0].params[node]["urdf_path"] == str(model_urdf_path("isir"))
+    # unprojected's a_des0 matches projected's initial acceleration on the run's own model.
+    assert isir[1].a_des0 != pytest.approx(gaz[1].a_des0, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (RunOptions(profile="ramp"), "--profile must be one of"),
+        (RunOptions(rate_hz=50.0), "within 100 to 10000 Hz"),
+        (RunOptions(placement="everywhere"), "placement must be one of"),
+        (RunOptions(model="kuka"), "--model must be one of"),
+    ],
+)
+def test_bad_options_are_refused_before_anything_starts(tmp_path: Path, options: RunOptions, message: str) -> None:
+    with pytest.raises(RunError, match=message):
+        plan_runs("sim_sec4", tmp_path, options)
