@@ -30,6 +30,7 @@ import platform
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -269,27 +270,36 @@ def floor_rate(pingpong_median_us: float) -> int:
 
 
 class _Responsiveness:
-    """A normal-priority thread of this process asks for a 10 ms sleep, over and over: how late it wakes [ms]."""
+    """A process of its own, at normal priority, asks for a 10 ms sleep over and over: how late it wakes [ms].
 
-    def __init__(self) -> None:
-        import threading
+    What a user's other programs see of the machine while the suite runs (a separate process: a thread
+    of this one would measure this process's own GIL).
+    """
 
-        self.delays: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    _PROBE = (
+        "import json, sys, time\n"
+        "delays = []\n"
+        "end = time.monotonic() + float(sys.argv[1])\n"
+        "while time.monotonic() < end:\n"
+        "    start = time.perf_counter(); time.sleep(0.01); delays.append((time.perf_counter() - start - 0.01) * 1e3)\n"
+        "delays.sort()\n"
+        "print(json.dumps({'wakeup_delay_ms_median': delays[len(delays) // 2], 'wakeup_delay_ms_max': delays[-1]}))\n"
+    )
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            start = time.perf_counter()
-            time.sleep(0.01)
-            self.delays.append((time.perf_counter() - start - 0.01) * 1e3)
+    def __init__(self, seconds: float) -> None:
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", self._PROBE, str(seconds)], stdout=subprocess.PIPE, text=True
+        )
 
     def stop(self) -> dict[str, float]:
-        self._stop.set()
-        self._thread.join()
-        delays = np.array(self.delays or [np.nan])
-        return {"wakeup_delay_ms_median": float(np.median(delays)), "wakeup_delay_ms_max": float(np.max(delays))}
+        import json
+
+        try:
+            out, _ = self._proc.communicate(timeout=600)
+            return json.loads(out)
+        except (subprocess.TimeoutExpired, ValueError):
+            self._proc.kill()
+            return {"wakeup_delay_ms_median": float("nan"), "wakeup_delay_ms_max": float("nan")}
 
 
 def _realtime_run(label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0) -> dict[str, Any]:
@@ -297,7 +307,7 @@ def _realtime_run(label: str, work: Path, duration: float, priority: int, rate_h
         strategies=["projected"], duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz
     )
     run = plan_runs("sim_sec4", work / label, options)[0]
-    watch = _Responsiveness()
+    watch = _Responsiveness(duration + 5.0)  # the run, its start-up (about 4 s) included
     try:
         facts = execute_run(run, progress=lambda line: None)
     finally:

@@ -96,6 +96,7 @@ class LwrSimNode(Node):
         )
         self.create_subscription(WrenchStamped, "sim/apply_wrench", self._on_wrench, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
+        self._count_readers()
 
         # Wall-clock timers: the node is the source of simulated time, so they must not follow /clock.
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -180,7 +181,7 @@ class LwrSimNode(Node):
         if sample is None:
             self._log_reject(self.gate.last_reason, f"names={list(self.gate.reader.last_names)[:10]}")
             return
-        readers = self._pub_state.get_subscription_count()
+        readers = self._readers[0]
         outputs, refusal = self.stepper.on_command(sample.stamp_ns, sample.fields["effort"].copy(), readers)
         if refusal is not None:
             self.rejects[refusal] += 1
@@ -200,7 +201,13 @@ class LwrSimNode(Node):
             throttle_duration_sec=1.0,
         )
 
+    def _count_readers(self) -> None:
+        # Matched readers of each output, counted on the timer rather than at every step (4 calls, ~10 µs).
+        publishers = (self._pub_state, self._pub_clock, self._pub_ext, self._pub_wrench)
+        self._readers = tuple(p.get_subscription_count() for p in publishers)
+
     def _on_timer(self) -> None:
+        self._count_readers()
         # Commands already waiting are taken first: a starved process serves an expired timer before them.
         take_polled(self._command_sub)
         self._publish(self.stepper.on_timer())
@@ -258,12 +265,13 @@ class LwrSimNode(Node):
         state = output.state
         t_ns = state.t_ns
         # The other streams are skipped while nobody listens: a publish costs ~50 µs, a third of a step.
-        if self._pub_clock.get_subscription_count():
+        _, clock_readers, ext_readers, wrench_readers = self._readers
+        if clock_readers:
             ns_to_stamp(t_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
-        if self._pub_ext.get_subscription_count():
+        if ext_readers:
             self._pub_ext.publish(self._ext_writer.serialize(t_ns, effort=state.tau_ext_true))
-        if self._pub_wrench.get_subscription_count():
+        if wrench_readers:
             msg = self._wrench_msg
             ns_to_stamp(t_ns, msg.header.stamp)
             force, torque = state.external_force, state.external_torque

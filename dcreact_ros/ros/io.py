@@ -33,12 +33,13 @@ __all__ = [
 ]
 
 #: Control streams (states, commands, residuals): reliable so that lockstep never loses the one command
-#: it waits for, with 0.1 s of history at 1 kHz (KEEP_LAST 100) so that a reader the machine's load holds
-#: back for a while (the observer, a recorder: lockstep does not wait for them) loses nothing. With 10, a
-#: loaded machine made the observer lose a state (a different residual than on an idle one).
+#: it waits for, with 1 s of history at 1 kHz (KEEP_LAST 1000) so that a reader the machine's load holds
+#: back (the observer, a recorder: lockstep does not wait for them; in real time nothing does) loses
+#: nothing for that long. With 10, a loaded machine made the observer lose a state (a different residual
+#: than on an idle one); with 100, a recorder beside a SCHED_FIFO loop lost 158 of 300000 commands in 5 min.
 CONTROL_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

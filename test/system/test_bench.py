@@ -9,6 +9,8 @@ from pathlib import Path
 
 from helpers.ros import BIN
 
+from dcreact_ros.scenarios.runner import RunOptions, plan_runs
+
 
 def _number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
@@ -51,7 +53,8 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores"}
     assert all(_number(v) and v > 0 for v in doc["lockstep_rtf_by_placement"].values())
     overhead = doc["run_overhead"]
-    assert overhead["runs"] == 3 and 0.0 < overhead["overhead_fraction"] < 1.0
+    assert overhead["runs"] == len(plan_runs("sim_sec4", tmp_path / "plan", RunOptions()))
+    assert 0.0 < overhead["overhead_fraction"] < 1.0
     assert overhead["startup_s"] + overhead["running_s"] + overhead["closing_s"] <= overhead["wall_s"]
     assert set(doc["ratios"]) == {
         "trivial_step_over_pingpong",
