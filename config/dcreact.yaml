@@ -28,6 +28,19 @@ lwr_sim:
     watchdog_timeout_s: 0.005
     # URDF of the simulated robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # format of the torque command taken: 'joint_state' (sensor_msgs/JointState, read by name; lockstep
+    # matches its stamp; without a valid one for watchdog_timeout_s the watchdog holds the arm) or
+    # 'float64_multiarray' (std_msgs/Float64MultiArray, data in command_joints order, no stamp, as a
+    # ros2_control effort forward_command_controller takes it; needs mode 'realtime': the newest command at
+    # each tick, and like ros2_control the last command is applied for ever when commands stop, no watchdog
+    # hold; a tick without a new command counts as missed and late, no latency is recorded) (read-only)
+    command_format: 'joint_state'
+    # topic of the torque command, e.g. /effort_controller/commands (a relative name is resolved in the node's
+    # namespace) (read-only)
+    command_topic: 'torque_command'
+    # float64_multiarray: the joint of each entry of data, a permutation of the URDF's actuated joints; [] =
+    # the URDF's order (a joint_state command is read by name) (read-only)
+    command_joints: []
     # open the PyBullet GUI instead of running headless (read-only)
     gui: false
     # YAML list of obstacles in world axes [m, rad, kg]: {type: box, size, position, rpy, mass (0 = fixed),
@@ -44,6 +57,10 @@ lwr_sim:
     # residual link-side joint friction as a fraction of the Jubien 2014 Coulomb/viscous values; 0 = none,
     # 0.05 is representative of the LWR's torque loop [1] (read-only)
     friction_scale: 0.0
+    # each joint's friction is the scaled Jubien value × (1 + friction_error·u), u uniform in [−1, 1] per
+    # joint, seeded by 'seed': a controller's friction compensation from the same values is then off by up to
+    # this fraction, as it would be on a real arm; 0 = exactly the scaled values [1] (read-only)
+    friction_error: 0.0
     # std of Gaussian noise on the measured joint positions [rad]
     noise_q_std: 0.0
     # std of Gaussian noise on the measured joint velocities [rad/s]
@@ -95,6 +112,16 @@ momentum_observer:
     reseed_gap_s: 0.005
     # damping λ of the pseudo-inverse of Jᵀ for the flange wrench [m or rad, as J]
     wrench_damping: 0.01
+    # compensate the joint friction for the measured joint speed (controller: added to the command; observer:
+    # not counted as external torque). Set it on both nodes alike, for a robot with friction only: on a
+    # frictionless arm every compensation is an over-estimate that pushes along the motion (read-only)
+    friction_compensation: false
+    # the friction expected, as a fraction of the Jubien 2014 Coulomb and viscous values of the LWR (the share
+    # its torque loop leaves on the link side); stay at or below the robot's true friction, since an over-
+    # estimate feeds energy in (lwr_sim's hardware-like runs have 0.05 ± friction_error) [1] (read-only)
+    friction_compensation_scale: 0.04
+    # v_s of the Coulomb term Fs·tanh(q̇/v_s): zero at rest, the full Fs beyond a few v_s [rad/s] (read-only)
+    friction_smoothing_speed: 0.02
     # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
@@ -119,6 +146,29 @@ reaction_controller:
   ros__parameters:
     # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # format of the torque command: 'joint_state' (sensor_msgs/JointState, names and effort, stamped with the
+    # state it answers; in FAULT nothing is published, so the hardware's watchdog holds the arm) or
+    # 'float64_multiarray' (std_msgs/Float64MultiArray, data = the torques in command_joints order, no stamp:
+    # the commands of a ros2_control effort forward_command_controller, which applies the last one for ever;
+    # so on entering FAULT one zero-torque command, a float in the hardware's gravity compensation, is
+    # published before falling silent) (read-only)
+    command_format: 'joint_state'
+    # topic of the torque command, e.g. /effort_controller/commands (a relative name is resolved in the node's
+    # namespace) (read-only)
+    command_topic: 'torque_command'
+    # order of the joints in the command, a permutation of the URDF's actuated joints; [] = the URDF's order
+    # (read-only)
+    command_joints: []
+    # compensate the joint friction for the measured joint speed (controller: added to the command; observer:
+    # not counted as external torque). Set it on both nodes alike, for a robot with friction only: on a
+    # frictionless arm every compensation is an over-estimate that pushes along the motion (read-only)
+    friction_compensation: false
+    # the friction expected, as a fraction of the Jubien 2014 Coulomb and viscous values of the LWR (the share
+    # its torque loop leaves on the link side); stay at or below the robot's true friction, since an over-
+    # estimate feeds energy in (lwr_sim's hardware-like runs have 0.05 ± friction_error) [1] (read-only)
+    friction_compensation_scale: 0.04
+    # v_s of the Coulomb term Fs·tanh(q̇/v_s): zero at rest, the full Fs beyond a few v_s [rad/s] (read-only)
+    friction_smoothing_speed: 0.02
     # reaction law (takes effect at the next reaction)
     strategy: 'projected'
     # initial (largest) desired acceleration a_des,0 along the direction [m/s²]

@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["RESPONSIVE_WAKEUP_MS", "markdown_report", "targets"]
+__all__ = ["RESPONSIVE_WAKEUP_RATIO", "markdown_report", "targets"]
 
-#: The machine counts as responsive while a normal-priority 10 ms sleep never wakes later than this [ms].
-RESPONSIVE_WAKEUP_MS = 50.0
+#: The priority option keeps the machine responsive while a normal-priority 10 ms sleep beside it wakes at
+#: worst this many times later than beside the same run under default scheduling (the floor of the same run:
+#: the start-up of five processes alone delays it by up to ~0.1 s on 2 cores, whatever the scheduling).
+RESPONSIVE_WAKEUP_RATIO = 1.5
 
 
 def _get(doc: dict[str, Any], *keys: str) -> Any:
@@ -86,14 +88,18 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     default_steps = _get(doc, "realtime_floor_rate", "default", "steps")
     priority_steps = _get(doc, "realtime_floor_rate", "priority", "steps")
     wakeup = _get(doc, "realtime_floor_rate", "priority", "responsiveness", "wakeup_delay_ms_max")
+    wakeup_default = _get(doc, "realtime_floor_rate", "default", "responsiveness", "wakeup_delay_ms_max")
+    known = None not in (priority_steps, default_steps, wakeup, wakeup_default)
     rows.append(
         (
             "the priority option: steps against default scheduling, responsiveness",
-            f"≥ default's steps; a normal 10 ms sleep wakes ≤ {RESPONSIVE_WAKEUP_MS:g} ms late",
-            f"{priority_steps} against {default_steps} steps; wake-up up to {_fmt(wakeup, 1)} ms late",
+            f"≥ default's steps; a normal 10 ms sleep wakes at worst ≤ {RESPONSIVE_WAKEUP_RATIO:g} × as late as "
+            "under default scheduling",
+            f"{priority_steps} against {default_steps} steps; wake-up up to {_fmt(wakeup, 1)} ms late "
+            f"(default scheduling: {_fmt(wakeup_default, 1)} ms)",
             None
-            if priority_steps is None or default_steps is None or wakeup is None
-            else priority_steps >= default_steps and wakeup <= RESPONSIVE_WAKEUP_MS,
+            if not known
+            else priority_steps >= default_steps and wakeup <= RESPONSIVE_WAKEUP_RATIO * wakeup_default,
         )
     )
     counts = doc.get("bag_counts", {})

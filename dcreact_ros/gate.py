@@ -76,15 +76,16 @@ class Admitted:
 
     Attributes
     ----------
-    stamp_ns : int
-        Its header stamp [ns].
+    stamp_ns : int or None
+        Its header stamp [ns]; None for a command format without one
+        (:class:`~dcreact_ros.commands.ArrayCommandGate`).
     fields : dict of str to (n,) array
         The fields read, in model joint order.
     repeat : bool
         The same stamp as the last accepted sample (nothing new; the source is alive).
     """
 
-    stamp_ns: int
+    stamp_ns: int | None
     fields: dict[str, np.ndarray]
     repeat: bool
 
@@ -148,6 +149,11 @@ class StateGate:
     @property
     def joint_names(self) -> tuple[str, ...]:
         return self.reader.joint_names
+
+    @property
+    def last_names(self) -> tuple[str, ...]:
+        """Joint names of the last message decoded (for logs)."""
+        return self.reader.last_names
 
     def admit(self, data: bytes, now_s: float | None = None) -> Admitted | None:
         """Gate one serialized JointState; ``None`` when it is rejected (counted, reason in :attr:`last_reason`).

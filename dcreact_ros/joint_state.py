@@ -99,6 +99,15 @@ def _align(offset: int, size: int) -> int:
     return (offset + size - 1) & ~(size - 1)
 
 
+def _cdr_payload(data: bytes | memoryview, min_size: int) -> memoryview:
+    """The serialized message as a view, checked to be little-endian CDR of at least ``min_size`` bytes
+    (its payload starts at offset 4, after the encapsulation header)."""
+    buf = memoryview(data)
+    if len(buf) < min_size or bytes(buf[:4]) != _ENCAPSULATION:
+        raise CdrError("not a little-endian CDR message")
+    return buf
+
+
 def _read_u32(buf: memoryview, pos: int) -> int:
     if pos + 4 > len(buf):
         raise CdrError("truncated")
@@ -152,9 +161,7 @@ def decode_joint_state(
     CdrError
         On anything but a well-formed little-endian CDR JointState.
     """
-    buf = memoryview(data)
-    if len(buf) < 24 or bytes(buf[:4]) != _ENCAPSULATION:
-        raise CdrError("not a little-endian CDR message")
+    buf = _cdr_payload(data, 24)
     base = 4
     sec, nanosec = _STAMP.unpack_from(buf, base)
     if nanosec >= 1_000_000_000:

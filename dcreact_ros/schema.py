@@ -35,6 +35,10 @@ __all__ = [
 ]
 
 
+#: The kind of an array of each item type.
+_ARRAY_KINDS = {bool: "bool[]", float: "float[]", int: "int[]", str: "str[]"}
+
+
 class ParameterError(ValueError):
     """A parameter value is invalid; the message names the parameter."""
 
@@ -64,6 +68,9 @@ class Param:
         Allowed values of a string (or of every element of a string array).
     read_only : bool
         Fixed after start-up.
+    item : type, optional
+        Element type (``str``, ``float``, ``int`` or ``bool``) of an array whose default is empty, which
+        leaves the type unknown otherwise.
     """
 
     name: str
@@ -78,6 +85,7 @@ class Param:
     min_length: int | None = None
     choices: Sequence[str] | None = None
     read_only: bool = False
+    item: type | None = None
 
     @property
     def kind(self) -> Any:
@@ -93,7 +101,9 @@ class Param:
             return str
         if isinstance(d, (list, tuple)):
             if not d:
-                raise TypeError(f"parameter {self.name}: an empty default leaves the type unknown")
+                if self.item not in _ARRAY_KINDS:
+                    raise TypeError(f"parameter {self.name}: an empty default needs its item type")
+                return _ARRAY_KINDS[self.item]
             first = d[0]
             if isinstance(first, bool):
                 return "bool[]"

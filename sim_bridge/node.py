@@ -12,7 +12,8 @@ watchdog, pause, speed stop, fault injection and latency record; see that module
   ``/diagnostics`` (status ``lwr_sim``, at ``diagnostics_rate_hz`` of wall time
   and on every watchdog and safety transition);
 * subscribes ``/torque_command`` (torque on top of the hardware's gravity
-  compensation, stamped with the state it was computed from) and
+  compensation, stamped with the state it was computed from; or, with ``command_format:
+  float64_multiarray``, ros2_control's unstamped Float64MultiArray on ``command_topic``) and
   ``/sim/apply_wrench`` (a held push at the origin of link ``header.frame_id``);
 * offers ``~/reset`` (std_srvs/Trigger): the robot back at rest at ``q0``.
 """
@@ -30,8 +31,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from dcreact_ros.commands import ArrayCommandGate
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
@@ -77,7 +80,11 @@ class LwrSimNode(Node):
         world = self.world
         self.params.attach_model(world.model)
         self.stepper = Stepper(world, stepper_config(P), FaultInjector(fault_config(P)), log=self._log)
-        self.gate = StateGate(world.joint_names, ("effort",), allow_extra=False, ordered=False)
+        stamped = P["command_format"] == "joint_state"
+        if stamped:
+            self.gate = StateGate(world.joint_names, ("effort",), allow_extra=False, ordered=False)
+        else:  # ros2_control's commands: neither names nor a stamp, data in command_joints order
+            self.gate = ArrayCommandGate(world.joint_names, P["command_joints"])
         self.wrench_rejects = RejectCounter()  # /sim/apply_wrench, by reason
         self._state_writer = JointStateWriter(world.joint_names)
         self._ext_writer = JointStateWriter(world.joint_names)
@@ -92,7 +99,7 @@ class LwrSimNode(Node):
         self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", CONTROL_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
         self._command_sub = self.create_subscription(
-            JointState, "torque_command", self._on_command, CONTROL_QOS, raw=True
+            JointState if stamped else Float64MultiArray, P["command_topic"], self._on_command, CONTROL_QOS, raw=True
         )
         self.create_subscription(WrenchStamped, "sim/apply_wrench", self._on_wrench, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -109,7 +116,7 @@ class LwrSimNode(Node):
         self.get_logger().info(
             f"{P['mode']} at {P['rate_hz']:g} Hz, q0={np.round(world.q0, 4).tolist()}, "
             f"gravity compensation {'on' if P['gravity_compensation'] else 'off'}, "
-            f"{len(world.obstacle_ids)} obstacle(s); waiting for the first /torque_command"
+            f"{len(world.obstacle_ids)} obstacle(s); waiting for the first command on {self._command_sub.topic_name}"
         )
 
     def _make_world(self) -> LwrWorld:
@@ -131,6 +138,7 @@ class LwrSimNode(Node):
             obstacles=obstacles,
             model_error=P["model_error"],
             friction_scale=P["friction_scale"],
+            friction_error=P["friction_error"],
             noise_q_std=P["noise_q_std"],
             noise_dq_std=P["noise_dq_std"],
             noise_tau_std=P["noise_tau_std"],
@@ -179,7 +187,7 @@ class LwrSimNode(Node):
     def _on_command(self, data: bytes) -> None:
         sample = self.gate.admit(data)
         if sample is None:
-            self._log_reject(self.gate.last_reason, f"names={list(self.gate.reader.last_names)[:10]}")
+            self._log_reject(self.gate.last_reason, f"names={list(self.gate.last_names)[:10]}")
             return
         readers = self._readers[0]
         outputs, refusal = self.stepper.on_command(sample.stamp_ns, sample.fields["effort"].copy(), readers)
@@ -197,7 +205,7 @@ class LwrSimNode(Node):
 
     def _log_reject(self, reason: str, detail: str) -> None:
         self.get_logger().warning(
-            f"rejected /torque_command ({reason}; {self.rejects[reason]} so far) {detail}".rstrip(),
+            f"rejected {self._command_sub.topic_name} ({reason}; {self.rejects[reason]} so far) {detail}".rstrip(),
             throttle_duration_sec=1.0,
         )
 

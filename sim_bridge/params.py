@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from dcreact_ros.commands import check_command_joints, command_params
 from dcreact_ros.schema import Param, ParameterError, Schema, diagnostics_rate_param, realtime_priority_param
 from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
 from sim_bridge.faults import CORRUPT_KINDS, FaultConfig
@@ -39,6 +40,9 @@ def stepper_config(values: Mapping[str, Any]) -> StepperConfig:
         velocity_stop_factor=values["velocity_stop_factor"],
         pause_at_s=values["pause_at_s"],
         min_subscribers=values["min_subscribers"],
+        # ros2_control's commands: no stamp to match, and the last one holds for ever (no watchdog).
+        keep_last_command=values["command_format"] == "float64_multiarray",
+        stamped_commands=values["command_format"] == "joint_state",
     )
 
 
@@ -48,6 +52,12 @@ def _check(values: Mapping[str, Any], model: Any) -> None:
     except ValueError as exc:
         name, _, reason = str(exc).partition(": ")
         raise ParameterError(f"parameter 'fault_{name}': {reason}") from exc
+    if values["command_format"] == "float64_multiarray" and values["mode"] == "lockstep":
+        raise ParameterError(
+            "parameter 'command_format': 'float64_multiarray' needs mode 'realtime' (a Float64MultiArray has no "
+            "stamp, so lockstep cannot tell which state a command answers)"
+        )
+    check_command_joints(values, model)
     if model is not None:
         q0 = np.asarray(values["q0"], dtype=float)
         lo, hi = model.position_lower, model.position_upper
@@ -124,6 +134,16 @@ SCHEMA = Schema(
             max=10.0,
         ),
         Param("urdf_path", "", "URDF of the simulated robot; '' = the package's urdf/lwr4plus.urdf", read_only=True),
+        *command_params(
+            "format of the torque command taken: 'joint_state' (sensor_msgs/JointState, read by name; lockstep "
+            "matches its stamp; without a valid one for watchdog_timeout_s the watchdog holds the arm) or "
+            "'float64_multiarray' (std_msgs/Float64MultiArray, data in command_joints order, no stamp, as a "
+            "ros2_control effort forward_command_controller takes it; needs mode 'realtime': the newest command "
+            "at each tick, and like ros2_control the last command is applied for ever when commands stop, no "
+            "watchdog hold; a tick without a new command counts as missed and late, no latency is recorded)",
+            "float64_multiarray: the joint of each entry of data, a permutation of the URDF's actuated joints; "
+            "[] = the URDF's order (a joint_state command is read by name)",
+        ),
         Param("gui", False, "open the PyBullet GUI instead of running headless", read_only=True),
         Param(
             "obstacles",
@@ -163,6 +183,17 @@ SCHEMA = Schema(
             unit="1",
             min=0.0,
             max=1.0,
+            read_only=True,
+        ),
+        Param(
+            "friction_error",
+            0.0,
+            "each joint's friction is the scaled Jubien value × (1 + friction_error·u), u uniform in [−1, 1] per "
+            "joint, seeded by 'seed': a controller's friction compensation from the same values is then off by up "
+            "to this fraction, as it would be on a real arm; 0 = exactly the scaled values",
+            unit="1",
+            min=0.0,
+            max=0.5,
             read_only=True,
         ),
         Param(

@@ -26,6 +26,12 @@ Real time
 A wall-clock tick at ``rate_hz`` steps with the newest valid command; a command whose stamp is not
 the newest published state's is late, a tick without a new command missed and late.
 
+Commands without a stamp (``stamped_commands`` False: ros2_control's Float64MultiArray) need real
+time: nothing tells which state such a command answers, so a tick with a new command counts as on
+time, one without as missed and late, and no latency is recorded. With ``keep_last_command`` (what a
+ros2_control forward command controller does) the last command is applied for ever when commands
+stop: the watchdog never holds the robot.
+
 Both modes: nothing moves before the first valid command arrives and at least ``min_subscribers``
 readers of ``/joint_states`` are matched; until then state 0 is published again every
 ``REPUBLISH_S``. The watchdog holds the robot (brakes-like) after ``watchdog_timeout_s`` of
@@ -37,7 +43,8 @@ Latency
 -------
 For every published state the wall time until its command arrives is recorded, late arrivals
 included. A state whose command never arrives (a missed step in real time, a lost commander) counts
-as :data:`NEVER`, i.e. more than any period, in the statistics and the histogram.
+as :data:`NEVER`, i.e. more than any period, in the statistics and the histogram. Unstamped commands
+give no latency at all (none names its state).
 """
 
 from __future__ import annotations
@@ -97,6 +104,17 @@ class StepperConfig:
         Simulated time at which to stop stepping [s]; negative = never.
     min_subscribers : int
         Readers of /joint_states to wait for before the first step.
+    keep_last_command : bool
+        Apply the last valid command for ever when commands stop (ros2_control's forward command
+        controller): no watchdog hold. A reset still starts from zero torque.
+    stamped_commands : bool
+        Commands carry the stamp of the state they answer (a JointState). Without (a Float64MultiArray)
+        lockstep is impossible, no latency is recorded and a tick with a new command is on time.
+
+    Raises
+    ------
+    ValueError
+        For lockstep without stamped commands.
     """
 
     lockstep: bool = True
@@ -106,6 +124,12 @@ class StepperConfig:
     velocity_stop_factor: float = 1.2
     pause_at_s: float = -1.0
     min_subscribers: int = 0
+    keep_last_command: bool = False
+    stamped_commands: bool = True
+
+    def __post_init__(self) -> None:
+        if self.lockstep and not self.stamped_commands:
+            raise ValueError("lockstep needs stamped commands: without a stamp no command says which state it answers")
 
 
 @dataclass
@@ -246,7 +270,7 @@ class Stepper:
         self.last_published_ns = -1
         self._last_cmd = np.zeros(world.n)
         self._steps_without_cmd = 0
-        self._pending: tuple[int, np.ndarray] | None = None
+        self._pending: tuple[int | None, np.ndarray] | None = None
         self._waiting_since_ns = 0
         self._last_republish_ns = 0
         self._next_tick_ns = 0
@@ -258,9 +282,11 @@ class Stepper:
         self.reconfigure(config)
 
     def reconfigure(self, config: StepperConfig) -> None:
-        """Use ``config`` from now on (the mode itself cannot change while running)."""
-        if getattr(self, "config", None) is not None and config.lockstep != self.config.lockstep:
-            raise ValueError("the stepping mode cannot change at run time")
+        """Use ``config`` from now on (the mode and the kind of commands cannot change while running)."""
+        old = getattr(self, "config", None)
+        fixed = ("lockstep", "keep_last_command", "stamped_commands")
+        if old is not None and any(getattr(config, name) != getattr(old, name) for name in fixed):
+            raise ValueError("the stepping mode and the kind of commands cannot change at run time")
         self.config = config
         self._dt_ns = round(1e9 / config.rate_hz)
         self._watchdog_steps = max(1, math.ceil(config.watchdog_timeout_s * config.rate_hz - 1e-9))
@@ -272,8 +298,10 @@ class Stepper:
         """State 0, to publish once the node is up (not faulted: it is the one every reader must get)."""
         return self._publish(self.world.state, stepped=False)
 
-    def on_command(self, stamp_ns: int, tau: np.ndarray, readers: int) -> tuple[list[Output], str | None]:
+    def on_command(self, stamp_ns: int | None, tau: np.ndarray, readers: int) -> tuple[list[Output], str | None]:
         """A valid command arrived (``readers``: matched readers of /joint_states).
+
+        ``stamp_ns`` is the stamp of the state it answers, None for an unstamped command (real time only).
 
         Returns
         -------
@@ -282,7 +310,8 @@ class Stepper:
             stamped for another state than the one lockstep waits for), else None.
         """
         now = self._clock_ns()
-        self.latency.arrived(stamp_ns, now)
+        if stamp_ns is not None:
+            self.latency.arrived(stamp_ns, now)
         if self.config.lockstep:
             if self.free_running and self._recent(stamp_ns):
                 # The commander is back, answering the free run's states. Lockstep again: a command for the newest
@@ -382,7 +411,8 @@ class Stepper:
             out = self._advance(None, None, late=True)
         else:
             stamp, tau = pending
-            out = self._advance(tau, stamp, late=stamp != self.last_published_ns)
+            # Unstamped: a new command at the tick is all that can be known, so it is on time.
+            out = self._advance(tau, stamp, late=stamp is not None and stamp != self.last_published_ns)
         # One step per tick: a starved process catches up in simulated time only as fast as it steps.
         self._next_tick_ns = max(self._next_tick_ns + self._dt_ns, now - self._dt_ns)
         return out
@@ -431,7 +461,9 @@ class Stepper:
         else:
             self.missed += 1
             self._steps_without_cmd += 1
-            if not world.braked and self._steps_without_cmd >= self._watchdog_steps:
+            # keep_last_command: the last command goes on acting (world.step below), as on ros2_control.
+            watchdog = not self.config.keep_last_command
+            if watchdog and not world.braked and self._steps_without_cmd >= self._watchdog_steps:
                 world.brake(True)
                 self.watchdog_trips += 1
                 self.hold_since_ns = world.t_ns
@@ -458,10 +490,13 @@ class Stepper:
         return [self._publish(state, stepped=True)]
 
     def _accept(self, tau: np.ndarray, stamp: int | None) -> None:
-        """A valid command holds from now on; it releases the watchdog's hold (not a safety stop)."""
+        """A valid command holds from now on; it releases the watchdog's hold (not a safety stop).
+
+        :attr:`last_valid_ns` becomes its stamp, or for an unstamped command the simulated time it starts acting.
+        """
         world = self.world
         self._last_cmd = tau
-        self.last_valid_ns = stamp
+        self.last_valid_ns = stamp if stamp is not None else world.t_ns
         self._steps_without_cmd = 0
         if world.braked and self.safety_stop_ns is None:
             world.brake(False)
@@ -499,8 +534,9 @@ class Stepper:
             if _answerable(s):
                 answerable = s.t_ns if answerable is None else max(answerable, s.t_ns)
         self.expected_ns = answerable
-        if answerable is not None and stepped:
-            self.latency.published(answerable, now)  # re-publications are not loop cycles
+        if answerable is not None and stepped and self.config.stamped_commands:
+            # Re-publications are not loop cycles; an unstamped command names no state to time.
+            self.latency.published(answerable, now)
         return Output(state, samples, stepped)
 
     # ------------------------------------------------------------------ reporting

@@ -134,6 +134,10 @@ class SimConfig:
         Residual link-side friction as a fraction of the Jubien values
         (Coulomb ``JUBIEN_COULOMB_NM``, viscous ``JUBIEN_VISCOUS_NMS``); 0 = none,
         ``TYPICAL_FRICTION_SCALE`` (0.05) is representative of the LWR.
+    friction_error : float
+        Relative error of each joint's friction against that scaled model: its Coulomb and viscous
+        values are multiplied by 1 + friction_error·u (u uniform in [−1, 1] per joint, seeded), so a
+        controller's friction estimate from the same values is off by up to this fraction. 0 = exact.
     noise_q_std, noise_dq_std, noise_tau_std : float
         Standard deviations of Gaussian noise on the measured q [rad], q̇ [rad/s], τ [Nm].
     command_delay_steps : int
@@ -151,6 +155,7 @@ class SimConfig:
     push_schedule: Sequence[PushSpec] = ()
     model_error: float = 0.0
     friction_scale: float = 0.0
+    friction_error: float = 0.0
     noise_q_std: float = 0.0
     noise_dq_std: float = 0.0
     noise_tau_std: float = 0.0
@@ -165,6 +170,8 @@ class SimConfig:
             raise SimConfigError("model_error", f"must be within [0, 0.5], got {self.model_error!r}")
         if not 0.0 <= self.friction_scale <= 1.0:
             raise SimConfigError("friction_scale", f"must be within [0, 1], got {self.friction_scale!r}")
+        if not 0.0 <= self.friction_error <= 0.5:
+            raise SimConfigError("friction_error", f"must be within [0, 0.5], got {self.friction_error!r}")
         for name in ("noise_q_std", "noise_dq_std", "noise_tau_std"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -414,8 +421,12 @@ class LwrWorld:
         self._q0 = self._check_q0(cfg.q0)
         if self.n != len(JUBIEN_COULOMB_NM) and cfg.friction_scale > 0.0:
             raise SimConfigError("friction_scale", f"the friction values are for 7 joints, the URDF has {self.n}")
-        self._coulomb = cfg.friction_scale * np.array(JUBIEN_COULOMB_NM) if cfg.friction_scale > 0 else self._zeros
-        self._viscous = cfg.friction_scale * np.array(JUBIEN_VISCOUS_NMS) if cfg.friction_scale > 0 else None
+        # The friction's own error stream: seeding it apart keeps the model error and the noise as they were.
+        factor = 1.0 + cfg.friction_error * np.random.default_rng([int(cfg.seed), 3]).uniform(-1.0, 1.0, self.n)
+        self.friction_factor = factor
+        scale = cfg.friction_scale * factor
+        self._coulomb = scale * np.array(JUBIEN_COULOMB_NM) if cfg.friction_scale > 0 else self._zeros
+        self._viscous = scale * np.array(JUBIEN_VISCOUS_NMS) if cfg.friction_scale > 0 else None
         self._delay: deque[np.ndarray] | None = None
         if cfg.command_delay_steps > 0:
             self._delay = deque([self._zeros.copy() for _ in range(int(cfg.command_delay_steps))])
@@ -550,12 +561,12 @@ class LwrWorld:
 
     @property
     def coulomb_friction(self) -> np.ndarray:
-        """Coulomb friction torque per joint [Nm] (friction_scale × Jubien Fs)."""
+        """Coulomb friction torque per joint [Nm] (friction_scale × Jubien Fs × the seeded friction error)."""
         return self._coulomb.copy()
 
     @property
     def viscous_friction(self) -> np.ndarray:
-        """Viscous friction coefficient per joint [Nm·s/rad] (friction_scale × Jubien Fv)."""
+        """Viscous friction coefficient per joint [Nm·s/rad] (friction_scale × Jubien Fv × the friction error)."""
         return self._zeros.copy() if self._viscous is None else self._viscous.copy()
 
     def link_index(self, name: str) -> int:

@@ -58,6 +58,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(CentroEPiaggio, L-A) or isir (ISIR, L-C) of the fact sheet",
     )
     parser.add_argument(
+        "--friction-compensation",
+        type=float,
+        default=None,
+        metavar="SCALE",
+        help="in the runs with lwr_sim's joint friction (the hardware-like ones): the controller compensates, and "
+        "the observer expects, the Jubien friction × SCALE (0-1; the runs' friction is 0.05)",
+    )
+    parser.add_argument(
+        "--friction-error",
+        type=float,
+        default=None,
+        metavar="E",
+        help="in the runs with lwr_sim's joint friction: each joint's friction is off the Jubien values by up to "
+        "± E (0-0.5, seeded by --seed), so a compensation from those values is not exact",
+    )
+    parser.add_argument(
         "--placement",
         choices=("none", "same-core", "two-cores"),
         default="none",
@@ -96,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
         placement=args.placement,
         profile=args.profile,
         model=args.model,
+        friction_compensation=args.friction_compensation,
+        friction_error=args.friction_error,
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")

@@ -13,7 +13,10 @@ States::
   the flange to rest at the retreat distance, or after ``reaction_timeout_s``.
 * ``POST_REACTION``: hold of the final configuration, or zero gravity.
 * ``FAULT``: no torque is produced (the caller publishes nothing, so the
-  hardware's watchdog holds the arm); only a reset leaves it.
+  hardware's watchdog holds the arm); only a reset leaves it. For hardware that
+  applies its last command for ever instead (ros2_control's forward command
+  controller), ``zero_torque_on_fault`` hands out one zero torque on entering it
+  (:meth:`SwitchingController.take_fault_command`).
 
 Every torque leaves through one :class:`~dcreact_ros.core.limits.TorqueLimiter`,
 so it is finite, within the effort limits and within the rate limit.
@@ -49,6 +52,7 @@ from enum import Enum
 import numpy as np
 import pinocchio as pin
 
+from dcreact_ros.core.friction import FrictionModel
 from dcreact_ros.core.impedance import CartesianImpedance, ImpedanceGains, JointHold, TargetRamp
 from dcreact_ros.core.limits import TorqueLimiter
 from dcreact_ros.core.model import DynamicsTerms, RobotModel
@@ -430,6 +434,15 @@ class ControllerConfig:
         A rising edge of the collision state starts a reaction.
     trigger_at_s : float
         A reaction starts at the first state stamped at or after this time (once) [s]; negative = off.
+    zero_torque_on_fault : bool
+        On entering FAULT, hand out one zero torque (:meth:`SwitchingController.take_fault_command`) to
+        send before falling silent: for hardware that applies its last command until the next one, for
+        ever (ros2_control's forward command controller), where silence would leave the last torque
+        acting. False: nothing (the hardware's watchdog holds the arm).
+    friction : FrictionModel or None
+        Friction compensation: the model's torque for the measured joint speed is added to every
+        command (before the limiter), so the law's torque is what the arm gets past its friction
+        (the remedy the paper names for its hardware results, its refs. [25], [26]). None = off.
     """
 
     initial_mode: str = "hold"
@@ -443,6 +456,8 @@ class ControllerConfig:
     speed_guard: float = 1.1
     trigger_on_collision: bool = True
     trigger_at_s: float = -1.0
+    zero_torque_on_fault: bool = False
+    friction: FrictionModel | None = None
 
     def __post_init__(self) -> None:
         if self.initial_mode not in ("hold", "impedance"):
@@ -471,6 +486,10 @@ def check_config(model: RobotModel, config: ControllerConfig) -> None:
     frame = config.reaction.direction_frame
     if frame not in model.frame_names():
         raise ValueError(f"direction_frame {frame!r} is not a frame of the URDF")
+    if config.friction is not None and len(config.friction.coulomb_nm) != model.n:
+        raise ValueError(
+            f"friction compensation has values for {len(config.friction.coulomb_nm)} joints, the URDF has {model.n}"
+        )
 
 
 class SwitchingController:
@@ -494,6 +513,8 @@ class SwitchingController:
         Requests refused because a reaction was running, pending or the controller was in FAULT.
     unusable_states : int
         States the law could not handle (e.g. a finite |q̇| ~ 1e308 that overflows it): each ends in FAULT.
+    safe_commands : int
+        Zero torques handed out on entering FAULT (``zero_torque_on_fault``).
     """
 
     def __init__(self, model: RobotModel, config: ControllerConfig | None = None) -> None:
@@ -524,6 +545,8 @@ class SwitchingController:
         self.reactions = 0
         self.ignored_requests = 0
         self.unusable_states = 0
+        self.safe_commands = 0
+        self._fault_command_due = False
         self.speed_guard_stops = 0
         #: Time [s] at which the speed guard last ended a reaction (None: never).
         self.speed_guard_stop_time: float | None = None
@@ -634,9 +657,24 @@ class SwitchingController:
         """Enter FAULT (no torque until :meth:`reset`)."""
         if self.state is not ControllerState.FAULT:
             self.fault_reason = reason
+            self._fault_command_due = self.config.zero_torque_on_fault
             self._set_state(ControllerState.FAULT, time)
         self.session = None
         self._pending = None
+
+    def take_fault_command(self) -> np.ndarray | None:
+        """The one command to send on entering FAULT, then None until the next FAULT.
+
+        With ``zero_torque_on_fault``: zero torque, once per FAULT (counted in :attr:`safe_commands`); on
+        top of the hardware's gravity compensation it lets the arm float, where the last command, applied
+        for ever by such hardware, could keep driving it. Without it: always None.
+        """
+        if not self._fault_command_due:
+            return None
+        self._fault_command_due = False
+        self.safe_commands += 1
+        self.last_torque = np.zeros(self.model.n)
+        return self.last_torque.copy()
 
     def reset(self, time: float) -> None:
         """Back to the initial mode at the current configuration (clears reactions and faults).
@@ -649,9 +687,10 @@ class SwitchingController:
         self.session = None
         self._pending = None
         self.fault_reason = ""
+        self._fault_command_due = False
         self._started = False
         if self.state is ControllerState.FAULT:
-            # Nothing was commanded in FAULT (the hardware held the arm): start from no torque.
+            # Nothing (or zero torque: zero_torque_on_fault) was commanded in FAULT: start from no torque.
             self.limiter.reset(np.zeros(self.model.n))
             self._last_time = None
         else:
@@ -737,6 +776,9 @@ class SwitchingController:
                 self.session.end_reason = "timeout" if self.session.timed_out(time) else "at_rest"
                 self._enter_post_reaction(terms, time)
         tau = self._law(terms, residual, time)
+        friction = self.config.friction
+        if friction is not None:
+            tau = tau + friction.torque(terms.dq)
         dt = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
         out = self.limiter.apply(tau, dt)
         self._last_time = time

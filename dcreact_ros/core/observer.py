@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from dcreact_ros.core.friction import FrictionModel
 from dcreact_ros.core.model import RobotModel
 
 __all__ = ["MomentumObserver", "ObserverConfig", "flange_wrench"]
@@ -81,12 +82,16 @@ class ObserverConfig:
         torque over it would give a false residual. Keep it at most the hardware's command watchdog.
     wrench_damping : float
         λ of :func:`flange_wrench` [m or rad].
+    friction : FrictionModel or None
+        The joint friction the observer expects (the controller's compensation model): its torque is
+        part of the model's n(q, q̇), so r ≈ τ_ext − (τ_f − τ̂_f) rather than τ_ext − τ_f. None = none.
     """
 
     gains: tuple[float, ...]
     nominal_dt_s: float = 0.001
     reseed_gap_s: float = 0.005
     wrench_damping: float = 0.01
+    friction: FrictionModel | None = None
 
     def __post_init__(self) -> None:
         gains = np.asarray(self.gains, dtype=float)
@@ -162,6 +167,8 @@ class MomentumObserver:
         self._decay_dt = self.dt
         self._nominal_decay = np.exp(-self.gains * self.dt)
         self.config = config or ObserverConfig(tuple(gains.tolist()), self.dt)
+        if self.config.friction is not None and len(self.config.friction.coulomb_nm) != n:
+            raise ValueError(f"observer friction must have {n} values")
         self.reseeds = 0
         self._last_stamp_ns: int | None = None
 
@@ -174,6 +181,8 @@ class MomentumObserver:
             raise ValueError("the observer's nominal_dt_s cannot change at run time")
         if len(config.gains) != self.model.n:
             raise ValueError(f"observer gains must have {self.model.n} values")
+        if config.friction is not None and len(config.friction.coulomb_nm) != self.model.n:
+            raise ValueError(f"observer friction must have {self.model.n} values")
         self.config = config
         self.gains = np.array(config.gains)
 
@@ -247,6 +256,10 @@ class MomentumObserver:
         C = pin.computeCoriolisMatrix(model, data, q, dq)
         g = pin.computeGeneralizedGravity(model, data, q)
         n_term = g - C.T @ dq  # eq. (2): n(q, q̇) = g(q) − C(q, q̇)ᵀ q̇
+        friction = self.config.friction
+        if friction is not None:
+            # M q̈ = τ − τ_f − n + τ_ext: the friction the joints are expected to lose is not external.
+            n_term = n_term + friction.torque(dq)
         return p, n_term
 
     def update(

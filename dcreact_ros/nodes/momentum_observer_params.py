@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from dcreact_ros.core.observer import ObserverConfig
+from dcreact_ros.nodes.friction_params import friction_length_check, friction_model, friction_params
 from dcreact_ros.schema import Param, Schema, built_config_check, diagnostics_rate_param, urdf_path_param
 
 __all__ = ["SCHEMA", "observer_config"]
@@ -18,12 +19,14 @@ def observer_config(values: Mapping[str, Any]) -> ObserverConfig:
         nominal_dt_s=values["nominal_dt_s"],
         reseed_gap_s=values["reseed_gap_s"],
         wrench_damping=values["wrench_damping"],
+        friction=friction_model(values),
     )
 
 
 def _one_gain_per_joint(model: Any, config: ObserverConfig) -> None:
     if len(config.gains) != model.n:
         raise ValueError(f"'gains' must have {model.n} values, one per joint, got {len(config.gains)}")
+    friction_length_check(model, config.friction)
 
 
 SCHEMA = Schema(
@@ -68,6 +71,7 @@ SCHEMA = Schema(
             exclusive_min=True,
             max=1.0,
         ),
+        *friction_params(),
         urdf_path_param(),
         diagnostics_rate_param(2.0),
     ],

@@ -9,7 +9,9 @@ core configuration built from it are in :mod:`dcreact_ros.nodes.reaction_control
   start now), ``/reaction/direction`` (Vector3Stamped in a URDF frame; replaces the
   ``direction`` parameter) and ``/impedance/target`` (PoseStamped in ``lwr_link_0``);
 * publishes ``/torque_command`` (JointState: joint names + ``effort``, stamped with the state
-  it was computed from), ``/controller/state`` (latched, on change) and ``/reaction/active``
+  it was computed from; or, with ``command_format: float64_multiarray``, a Float64MultiArray of the
+  torques in ``command_joints`` order on ``command_topic``, as a ros2_control effort controller takes
+  it), ``/controller/state`` (latched, on change) and ``/reaction/active``
   (latched std_msgs/String with JSON: strategy, a_des0, direction and its basis in base axes,
   cause, time), plus ``/diagnostics``;
 * ``~/reset`` (std_srvs/Trigger) returns to HOLD (or IMPEDANCE) at the current configuration.
@@ -19,8 +21,9 @@ the core (which owns every decision: triggers, the direction, the law, faults of
 the outputs. Parameter changes are validated as a batch and applied between two states with
 ``SwitchingController.reconfigure``.
 
-FAULT (no command is published, so the hardware watchdog holds the arm; leave it with
-``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states'
+FAULT (no command is published, so the hardware watchdog holds the arm; in ``float64_multiarray``
+one zero-torque command first, since a forward command controller applies the last one for ever; leave
+it with ``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states'
 stamps first advance); residuals that lag the states without progress for ``observer_timeout_s``
 once the observer was seen; or the collision monitor's liveliness lost once it was seen (judged
 from the moment the states' stamps advance).
@@ -41,9 +44,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Empty, String
+from std_msgs.msg import Bool, Empty, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from dcreact_ros.commands import CommandEncoder
 from dcreact_ros.core.controller import ControllerState, SwitchingController
 from dcreact_ros.gate import StateGate, StreamSupervisor
 from dcreact_ros.joint_state import RejectCounter
@@ -60,7 +64,6 @@ from dcreact_ros.ros.io import (
     CONTROL_QOS,
     HEARTBEAT_LEASE_S,
     LATCHED_QOS,
-    JointStateWriter,
     heartbeat_qos,
 )
 from dcreact_ros.ros.node_runner import run_node
@@ -91,17 +94,18 @@ class ReactionControllerNode(Node):
         self.params.on_change(self._on_params)
         #: Inputs other than the states refused, by reason (the states' own are in ``self.states.rejects``).
         self.input_rejects = RejectCounter()
-        #: Commands published (re-sends for repeated states included), and control cycles run.
+        #: Commands published (re-sends for repeated states and the zero torque on FAULT included), cycles run.
         self.commands = 0
         self.cycles = 0
         self._monitor_seen = False
         self._monitor_lost = False
         self._published_state: ControllerState | None = None
         self._published_reactions = 0
-        self._writer = JointStateWriter(self.model.joint_names)
+        self._encoder = CommandEncoder(P["command_format"], self.model.joint_names, P["command_joints"])
         self._last_command: bytes | None = None
 
-        self._pub_command = self.create_publisher(JointState, "torque_command", CONTROL_QOS)
+        command_type = JointState if self._encoder.stamped else Float64MultiArray
+        self._pub_command = self.create_publisher(command_type, P["command_topic"], CONTROL_QOS)
         self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
@@ -177,12 +181,14 @@ class ReactionControllerNode(Node):
             self.supervisor.after_state(now)
         fields = sample.fields
         tau = self.controller.update(sample.stamp_ns * 1e-9, fields["position"], fields["velocity"], check=False)
+        if tau is None:
+            self._last_command = None
+            self._publish_fault_command()  # (float64_multiarray) before FAULT is announced
         self._publish_state()
         self._publish_reaction()
         if tau is None:
-            self._last_command = None
             return
-        command = self._writer.serialize(sample.stamp_ns, effort=tau)  # echoes the state's stamp
+        command = self._encoder.encode(sample.stamp_ns, tau)  # a JointState echoes the state's stamp
         self._pub_command.publish(command)
         self._last_command = command
         self.commands += 1
@@ -273,7 +279,17 @@ class ReactionControllerNode(Node):
         self._last_command = None  # nothing is published in FAULT, not even a re-send
         last = self.states.last_stamp_ns
         self.controller.fault(reason, 0.0 if last is None else last * 1e-9)
+        self._publish_fault_command()
         self._publish_state()
+
+    def _publish_fault_command(self) -> None:
+        # float64_multiarray only, once per FAULT (the core decides): a forward command controller applies the
+        # last command for ever, so the last word is zero torque, which the hardware's gravity compensation
+        # turns into a float, instead of a reaction's torque driving the arm on.
+        tau = self.controller.take_fault_command()
+        if tau is not None:
+            self._pub_command.publish(self._encoder.encode(self.states.last_stamp_ns or 0, tau))
+            self.commands += 1
 
     def _supervise(self) -> None:
         reason = self.supervisor.check(time.monotonic())
@@ -285,7 +301,8 @@ class ReactionControllerNode(Node):
         state = self.controller.state
         if state is not self._published_state:
             if state is ControllerState.FAULT:
-                self.get_logger().error(f"FAULT: {self.controller.fault_reason}; no commands until ~/reset")
+                zero = "one zero-torque command, then " if self.controller.config.zero_torque_on_fault else ""
+                self.get_logger().error(f"FAULT: {self.controller.fault_reason}; {zero}no commands until ~/reset")
             self._published_state = state
             self._pub_state.publish(String(data=state.value))
 
@@ -314,6 +331,7 @@ class ReactionControllerNode(Node):
                 "rejected": rejects.total,
                 "rejected_by_reason": rejects.summary(),
                 "ignored_triggers": controller.ignored_requests,
+                "safe_commands": controller.safe_commands,
                 "self_stalls": self.supervisor.self_stalls,
                 "saturated": controller.limiter.saturated_count,
                 "speed_guard_stops": controller.speed_guard_stops,

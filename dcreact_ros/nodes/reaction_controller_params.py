@@ -7,11 +7,13 @@ from typing import Any
 
 import numpy as np
 
+from dcreact_ros.commands import check_command_joints, command_params
 from dcreact_ros.core.controller import ControllerConfig, ReactionConfig, check_config
 from dcreact_ros.core.impedance import ImpedanceGains, TargetRamp
 from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES
 from dcreact_ros.gate import PlausibleBounds, SupervisionConfig
+from dcreact_ros.nodes.friction_params import friction_model, friction_params
 from dcreact_ros.schema import (
     Param,
     Schema,
@@ -25,6 +27,16 @@ __all__ = ["SCHEMA", "SUPERVISION_PERIOD_S", "controller_config", "plausible_bou
 
 #: Period of the checks of the input streams [s, wall time].
 SUPERVISION_PERIOD_S = 0.02
+
+_COMMAND = command_params(
+    "format of the torque command: 'joint_state' (sensor_msgs/JointState, names and effort, stamped with the "
+    "state it answers; in FAULT nothing is published, so the hardware's watchdog holds the arm) or "
+    "'float64_multiarray' (std_msgs/Float64MultiArray, data = the torques in command_joints order, no stamp: the "
+    "commands of a ros2_control effort forward_command_controller, which applies the last one for ever; so on "
+    "entering FAULT one zero-torque command, a float in the hardware's gravity compensation, is published before "
+    "falling silent)",
+    "order of the joints in the command, a permutation of the URDF's actuated joints; [] = the URDF's order",
+)
 
 _REACTION = [
     Param("strategy", "projected", "reaction law (takes effect at the next reaction)", choices=STRATEGIES),
@@ -370,6 +382,9 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
         speed_guard=v["speed_guard_fraction"],
         trigger_on_collision=v["trigger_on_collision"],
         trigger_at_s=v["trigger_at_s"],
+        # A forward command controller applies the last command for ever: the core hands out one zero torque.
+        zero_torque_on_fault=v["command_format"] == "float64_multiarray",
+        friction=friction_model(v),
     )
 
 
@@ -393,10 +408,18 @@ def plausible_bounds(values: Mapping[str, Any], model: Any) -> PlausibleBounds:
     )
 
 
+_config_check = built_config_check("reaction_controller", controller_config, check_config)
+
+
+def _check(values: Mapping[str, Any], model: Any) -> None:
+    # With the model, the checks that need the robot (the direction's frame, the command's joints) run too.
+    _config_check(values, model)
+    check_command_joints(values, model)
+
+
 SCHEMA = Schema(
     "reaction_controller",
-    [urdf_path_param(), *_REACTION, *_BEFORE, *_SUPERVISION],
-    # With the model, the checks that need the robot (the direction's frame) run too.
-    built_config_check("reaction_controller", controller_config, check_config),
+    [urdf_path_param(), *_COMMAND, *friction_params(), *_REACTION, *_BEFORE, *_SUPERVISION],
+    _check,
     title="Switching reaction controller: hold / impedance → reaction → post-reaction.",
 )

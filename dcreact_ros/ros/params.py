@@ -133,13 +133,16 @@ class ParameterSet:
             # Numbers are declared with dynamic typing so that `1000` in YAML is accepted for a
             # double; validate() enforces the type instead (with the parameter's name in the error).
             desc = descriptor(spec)
-            if spec.kind in (float, "float[]"):
+            # An empty array has no type for rclpy (it infers a byte array from []; a params file's [] arrives
+            # with no value at all): typing is left to validate() too, and "no value" means the empty default.
+            empty = isinstance(spec.default, (list, tuple)) and not spec.default
+            if spec.kind in (float, "float[]") or empty:
                 desc.dynamic_typing = True
             try:
                 param = node.declare_parameter(spec.name, spec.default, desc)
             except Exception as exc:  # rclpy's own type/range errors at declaration
                 raise ParameterError(f"parameter '{spec.name}': {exc}") from exc
-            values[spec.name] = param.value
+            values[spec.name] = [] if empty and param.value is None else param.value
         self._values = schema.validate(values, None, partial=False)
         node.add_pre_set_parameters_callback(self._count_asked)
         node.add_on_set_parameters_callback(self._on_set)

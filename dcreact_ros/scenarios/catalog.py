@@ -156,9 +156,11 @@ SCENARIOS: dict[str, Scenario] = {
         duration_s=1.5,
         trigger="scheduled",
         # The paper's Sec. IV is an ideal simulation: no speed limits. The study (only) turns off the
-        # controller's speed guard and lwr_sim's speed stop; the report gives every run's peak joint speed
+        # controller's speed guard and lwr_sim's speed stop, and lets the controller's state gate take
+        # states up to its largest plausible speed (else a state beyond 3 × a limit is refused, lockstep
+        # waits for its command and the controller FAULTs); the report gives every run's peak joint speed
         # against the limits, so that a reader sees what a real arm could not have done.
-        controller={"speed_guard_fraction": 0.0},
+        controller={"speed_guard_fraction": 0.0, "plausible_speed_factor": 100.0},
         sim={"velocity_stop_factor": 0.0},
         runs=(
             *(

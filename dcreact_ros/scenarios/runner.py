@@ -70,6 +70,11 @@ class RunOptions:
     profile: str | None = None
     #: The inertia set of the arm, for lwr_sim and every node (:data:`dcreact_ros.robot_models.MODELS`).
     model: str = "gaz"
+    #: In the runs with lwr_sim's joint friction: the controller's and the observer's
+    #: ``friction_compensation_scale`` (compensation on); None = off, as the scenario has it.
+    friction_compensation: float | None = None
+    #: In the runs with lwr_sim's joint friction: lwr_sim's ``friction_error``; None = the scenario's (0).
+    friction_error: float | None = None
     #: Put before every run's label (and output folder): set-ups of a sweep side by side.
     label_prefix: str = ""
     #: Where the 1 kHz loop runs: ``none`` (the scheduler decides), ``same-core`` (lwr_sim and the
@@ -176,6 +181,10 @@ def _scenario_with_options(scenario: Scenario, options: RunOptions, model: Robot
         raise RunError(
             f"placement {options.placement} needs {needed} CPUs, this process may use {len(os.sched_getaffinity(0))}"
         )
+    if options.friction_compensation is not None and not 0.0 <= options.friction_compensation <= 1.0:
+        raise RunError(f"--friction-compensation must be within [0, 1], got {options.friction_compensation}")
+    if options.friction_error is not None and not 0.0 <= options.friction_error <= 0.5:
+        raise RunError(f"--friction-error must be within [0, 0.5], got {options.friction_error}")
     if options.seed is not None and not 0 <= options.seed < 2**31:
         raise RunError(f"--seed must be in 0..{2**31 - 1}, got {options.seed}")
     if options.strategies:
@@ -276,6 +285,15 @@ def _node_parameters(
         sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
     if options.seed is not None and "seed" in {**scenario.sim, **spec.sim}:
         sim["seed"] = int(options.seed)
+    # Friction is compensated only where lwr_sim has some: on a frictionless arm the compensation would be
+    # all over-estimate, a push along every motion.
+    has_friction = float(sim.get("friction_scale", 0.0)) > 0.0
+    if has_friction and options.friction_error is not None:
+        sim["friction_error"] = float(options.friction_error)
+    if has_friction and options.friction_compensation is not None:
+        for node in ("reaction_controller", "momentum_observer"):
+            params[node]["friction_compensation"] = True
+            params[node]["friction_compensation_scale"] = float(options.friction_compensation)
     controller = params["reaction_controller"]
     controller.update(scenario.controller)
     vector, frame = _reading(scenario, spec)

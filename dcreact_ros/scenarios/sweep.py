@@ -71,6 +71,16 @@ def _off(values: list[float] | None) -> str:
     return "–" if not values else " / ".join(_mm(abs(v)) for v in values)
 
 
+def _faulted(extra: dict[str, Any]) -> bool:
+    return "FAULT" in (extra.get("controller_states") or [])
+
+
+def _ended(extra: dict[str, Any]) -> str:
+    """The controller's last state in the run (FAULT: the run's figures stop there)."""
+    states = extra.get("controller_states") or []
+    return states[-1] if states else "–"
+
+
 def _report(rows: list[dict[str, Any]], wall_s: float) -> str:
     lines = [
         "# sim_sec4 sweep: reading × profile × model",
@@ -84,8 +94,8 @@ def _report(rows: list[dict[str, Any]], wall_s: float) -> str:
         "of the run. The paper: projected 2 / 4 mm, unprojected 28 / 60 mm, both about 0.2 m of travel.",
         "",
         "| model | profile | reading | strategy | a_des0 [m/s²] | travel [m] | off-axis max [mm] "
-        "| at the reaction's end [mm] | at the end [mm] | max q̇/q̇max |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| at the reaction's end [mm] | at the end [mm] | max q̇/q̇max | ended in |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for entry in rows:
         row, extra = entry["row"], entry["row"]["extra"]
@@ -93,7 +103,7 @@ def _report(rows: list[dict[str, Any]], wall_s: float) -> str:
             f"| {entry['model']} | {entry['profile']} | {entry['reading']} | {entry['strategy']} "
             f"| {row['a_des0']:.2f} | {row['travel_m']:.3f} | {_off(row['off_axis_max_m'])} "
             f"| {_off(extra.get('off_axis_at_reaction_end_m'))} | {_off(extra.get('final_off_axis_m'))} "
-            f"| {extra.get('peak_joint_speed_ratio') or 0.0:.2f} |"
+            f"| {extra.get('peak_joint_speed_ratio') or 0.0:.2f} | {_ended(extra)} |"
         )
     lines += ["", "## projected against unprojected, set-up by set-up", ""]
     by_key = {(e["model"], e["profile"], e["reading"], e["strategy"]): e["row"] for e in rows}
@@ -103,6 +113,12 @@ def _report(rows: list[dict[str, Any]], wall_s: float) -> str:
                 p = by_key.get((model, profile, reading, "projected"))
                 u = by_key.get((model, profile, reading, "unprojected"))
                 if p is None or u is None:
+                    continue
+                faulted = [name for name, row in (("projected", p), ("unprojected", u)) if _faulted(row["extra"])]
+                if faulted:
+                    lines.append(
+                        f"- {model}, {profile}, {reading}: not compared, {' and '.join(faulted)} ended in FAULT."
+                    )
                     continue
                 ratios = [
                     a / b if b else float("inf") for a, b in zip(p["off_axis_max_m"], u["off_axis_max_m"], strict=True)

@@ -573,6 +573,8 @@ def test_installed_executable_with_the_params_file(ros: RosHarness, tmp_path: An
         ("mode:=fast", "mode"),
         ("scenario_file:=/nonexistent/scene.yaml", "scenario_file"),
         ('push_schedule:="[{start_s: 0.1, end_s: 0.2, link: lwr_link_0, force: [1, 0, 0]}]"', "push_schedule"),
+        ("command_format:=float64_multiarray", "command_format"),  # in lockstep: no stamp to lock on
+        ("command_joints:=[lwr_joint_1, lwr_joint_1]", "command_joints"),
     ],
 )
 def test_bad_parameter_exits_with_code_2(ros_domain: int, tmp_path: Any, override: str, name: str) -> None:

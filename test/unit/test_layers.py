@@ -18,6 +18,7 @@ from helpers.ros import ROOT
 ROS_FREE_PACKAGES = ["dcreact_ros.core", "dcreact_ros.bag", "dcreact_ros.analysis"]
 ROS_FREE_MODULES = [
     "dcreact_ros.joint_state",
+    "dcreact_ros.commands",
     "dcreact_ros.gate",
     "dcreact_ros.schema",
     "dcreact_ros.resources",

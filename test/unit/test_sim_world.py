@@ -342,6 +342,25 @@ def test_friction_only_dissipates_even_on_the_light_wrist() -> None:
     assert e[-1] < 0.8 * e[0]
 
 
+def test_friction_error_is_seeded_per_joint_and_bounded() -> None:
+    nominal = 0.05 * np.array(JUBIEN_COULOMB_NM)
+
+    def coulomb(error: float, seed: int) -> np.ndarray:
+        with _make(friction_scale=0.05, friction_error=error, seed=seed) as world:
+            return world.coulomb_friction, world.viscous_friction / (0.05 * np.array(JUBIEN_VISCOUS_NMS))
+
+    exact, _ = coulomb(0.0, 7)
+    assert_allclose(exact, nominal)
+    off, viscous_factor = coulomb(0.2, 7)
+    factor = off / nominal
+    assert np.all(np.abs(factor - 1.0) <= 0.2) and np.abs(factor - 1.0).max() > 0.05
+    assert_allclose(viscous_factor, factor)  # one factor per joint, for both terms
+    assert_array_equal(coulomb(0.2, 7)[0], off)  # reproducible
+    assert not np.allclose(coulomb(0.2, 8)[0], off)  # another seed, another arm
+    with pytest.raises(SimConfigError, match="friction_error"):
+        _make(friction_error=0.6)
+
+
 def test_model_error_perturbs_the_robot_reproducibly(model: RobotModel, urdf: str, tmp_path: Path) -> None:
     def masses(world: LwrWorld) -> np.ndarray:
         return np.array([p.getDynamicsInfo(world.robot, j, physicsClientId=world.client)[0] for j in range(7)])

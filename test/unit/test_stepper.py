@@ -368,3 +368,48 @@ def test_after_a_resume_nobody_answering_is_still_a_lost_commander() -> None:
         stepper.on_timer()
     assert stepper.commander_losses == 1 and stepper.free_running
     assert any("commander is lost" in text for _, text in log)
+
+
+# ---------------------------------------------------------------------------------------------- ros2_control commands
+def _realtime_commands_then_silence(**config) -> tuple[Stepper, FakeWorld, Clock]:
+    """Real time: a command at each of 10 ticks (0.3 Nm, then 0.4 Nm), then 100 ticks without one."""
+    stepper, world, clock, _ = make(lockstep=False, **config)
+    stamped = config.get("stamped_commands", True)
+    for k in range(10):
+        stepper.on_command(world.t_ns if stamped else None, command(0.3 if k < 9 else 0.4), 3)
+        clock.advance(1e-3)
+        stepper.on_timer()
+    for _ in range(100):
+        clock.advance(1e-3)
+        stepper.on_timer()
+    return stepper, world, clock
+
+
+def test_keep_last_command_never_trips_the_watchdog_and_applies_the_last_torque() -> None:
+    """ros2_control's forward command controller: the last command acts for ever when commands stop.
+
+    Unstamped commands: a tick with a new command is on time, one without missed and late, and no latency
+    is recorded (nothing tells which state such a command answers)."""
+    stepper, world, _ = _realtime_commands_then_silence(keep_last_command=True, stamped_commands=False)
+    assert stepper.steps == 110 and stepper.watchdog_trips == 0 and not world.braked
+    assert all(a is not None for a in world.applied)
+    np.testing.assert_array_equal(np.array(world.applied[9:]), np.full((101, N), 0.4))  # the last command, for ever
+    assert (stepper.late, stepper.missed) == (100, 100)  # the 10 ticks with a new command were on time
+    assert stepper.latency.count == 0 and stepper.latency.summary(1e-3) == {"samples": 0}
+    assert stepper.last_valid_ns == 9 * DT_NS  # unstamped: the simulated time the last command started acting
+
+
+def test_without_keep_last_command_the_watchdog_still_trips() -> None:
+    """The same run with the interface's stamped commands: the watchdog holds after 5 ms without one."""
+    stepper, world, _ = _realtime_commands_then_silence()
+    assert stepper.watchdog_trips == 1 and world.braked
+    assert world.applied[13] is not None and all(a is None for a in world.applied[14:])  # held from the 5th miss
+    assert stepper.latency.count > 0
+
+
+def test_lockstep_needs_stamped_commands() -> None:
+    with pytest.raises(ValueError, match="lockstep needs stamped commands"):
+        StepperConfig(lockstep=True, stamped_commands=False)
+    stepper, _, _, _ = make(lockstep=False, keep_last_command=True, stamped_commands=False)
+    with pytest.raises(ValueError, match="cannot change at run time"):
+        stepper.reconfigure(StepperConfig(lockstep=False))

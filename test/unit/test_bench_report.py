@@ -1,0 +1,102 @@
+"""The real-time targets judged on a bench document: each verdict follows its figure against the same run's floor."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import pytest
+
+from dcreact_ros.bench_report import RESPONSIVE_WAKEUP_RATIO, markdown_report, targets
+
+
+def _run(late: float, p99: float, steps: int, wakeup_ms: float) -> dict[str, Any]:
+    return {
+        "rate_hz": 1000,
+        "steps": steps,
+        "late_fraction": late,
+        "latency_us": {"median": 500.0, "p99": p99},
+        "latency_histogram_us": {"<=500": steps // 2, ">10000": steps - steps // 2},
+        "responsiveness": {"wakeup_delay_ms_max": wakeup_ms},
+    }
+
+
+def _doc() -> dict[str, Any]:
+    """Every target met: per step 1.4 × the pingpong, suite 0.8 × the trivial RTF, late 0.5 %, p99 2 × floor p99."""
+    return {
+        "floor": {"pingpong_us": {"median": 200.0, "p99": 400.0}},
+        "lockstep_trivial_controller_steps_per_s": 1e6 / 280.0,
+        "lockstep_rtf_default_scheduling": 0.8 * (1e6 / 280.0) / 1000.0,
+        "ratios": {"trivial_step_over_pingpong": 1.4, "suite_over_trivial_rtf": 0.8},
+        "realtime": _run(0.005, 800.0, 30000, 10.0),
+        "realtime_default_scheduling": _run(0.3, 5000.0, 30000, 10.0),
+        "realtime_floor_rate": {
+            "default": _run(0.005, 800.0, 30000, 10.0),
+            "priority": _run(0.005, 800.0, 30000, 10.0),
+        },
+        "config": {"memory_s": 300.0},
+        "bag_counts": {"missing_states": 0, "missing_commands": 0, "rate_hz": 1000},
+        "rss_growth_mb": {"lwr_sim": 1.0, "bag_recorder": 4.0},
+        "run_overhead": {
+            "overhead_fraction": 0.2,
+            "startup_s": 1.0,
+            "closing_s": 1.0,
+            "running_s": 8.0,
+            "wall_s": 10.0,
+        },
+    }
+
+
+def _verdicts(doc: dict[str, Any]) -> dict[str, bool | None]:
+    return {figure: met for figure, _, _, met in targets(doc)}
+
+
+def test_every_target_met_on_a_document_within_them() -> None:
+    verdicts = _verdicts(_doc())
+    judged = {figure: met for figure, met in verdicts.items() if met is not None}
+    assert len(judged) == 7 and all(judged.values()), verdicts
+    assert "**not met**" not in markdown_report(_doc())
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "figure_start"),
+    [
+        (("ratios", "trivial_step_over_pingpong"), 1.6, "lwr_sim + trivial"),
+        (("ratios", "suite_over_trivial_rtf"), 0.7, "full suite lockstep"),
+        (("realtime_floor_rate", "default", "late_fraction"), 0.011, "real time at the floor rate (1000 Hz), default"),
+        (
+            ("realtime_floor_rate", "priority", "latency_us", "p99"),
+            1001.0,
+            "real time at the floor rate (1000 Hz), pri",
+        ),
+        (("realtime_floor_rate", "priority", "steps"), 29999, "the priority option"),
+        (("bag_counts", "missing_commands"), 1, "bag of a"),
+        (("rss_growth_mb", "bag_recorder"), 10.5, "bag of a"),
+        (("run_overhead", "overhead_fraction"), 0.26, "dcreact run sim_sec4"),
+    ],
+)
+def test_each_target_fails_just_past_its_bound(path: tuple[str, ...], value: float, figure_start: str) -> None:
+    doc = copy.deepcopy(_doc())
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    failed = [figure for figure, met in _verdicts(doc).items() if met is False]
+    assert len(failed) == 1 and failed[0].startswith(figure_start), failed
+
+
+def test_responsiveness_is_judged_against_default_scheduling_in_the_same_run() -> None:
+    doc = copy.deepcopy(_doc())
+    doc["realtime_floor_rate"]["default"]["responsiveness"]["wakeup_delay_ms_max"] = 100.0
+    doc["realtime_floor_rate"]["priority"]["responsiveness"]["wakeup_delay_ms_max"] = 100.0 * RESPONSIVE_WAKEUP_RATIO
+    assert _verdicts(doc)["the priority option: steps against default scheduling, responsiveness"] is True
+    doc["realtime_floor_rate"]["priority"]["responsiveness"]["wakeup_delay_ms_max"] = (
+        100.0 * RESPONSIVE_WAKEUP_RATIO + 1
+    )
+    assert _verdicts(doc)["the priority option: steps against default scheduling, responsiveness"] is False
+
+
+def test_histograms_give_every_step_a_share() -> None:
+    text = markdown_report(_doc())
+    assert text.count("Latency of every step") == 4
+    assert "| 50.0 % | 50.0 % |" in text
