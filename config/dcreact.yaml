@@ -159,6 +159,11 @@ reaction_controller:
     # order of the joints in the command, a permutation of the URDF's actuated joints; [] = the URDF's order
     # (read-only)
     command_joints: []
+    # whether the hardware adds g(q) to the command itself (the LWR's FRI, Franka); false: the controller adds
+    # it (a Gazebo or MuJoCo ros2_control robot), and its safe command on FAULT in float64_multiarray is g(q)
+    # of the last state instead of zero. The observer needs no such setting: it reads the total joint torque
+    # (read-only)
+    hardware_gravity_compensation: true
     # compensate the joint friction for the measured joint speed (controller: added to the command; observer:
     # not counted as external torque). Set it on both nodes alike, for a robot with friction only: on a
     # frictionless arm every compensation is an over-estimate that pushes along the motion (read-only)

@@ -439,6 +439,9 @@ class ControllerConfig:
         send before falling silent: for hardware that applies its last command until the next one, for
         ever (ros2_control's forward command controller), where silence would leave the last torque
         acting. False: nothing (the hardware's watchdog holds the arm).
+    add_gravity : bool
+        Add g(q) to every command: for hardware that does not compensate gravity itself (a Gazebo or
+        MuJoCo ros2_control robot); the LWR's FRI and Franka's interface do (False, the default).
     friction : FrictionModel or None
         Friction compensation: the model's torque for the measured joint speed is added to every
         command (before the limiter), so the law's torque is what the arm gets past its friction
@@ -457,6 +460,7 @@ class ControllerConfig:
     trigger_on_collision: bool = True
     trigger_at_s: float = -1.0
     zero_torque_on_fault: bool = False
+    add_gravity: bool = False
     friction: FrictionModel | None = None
 
     def __post_init__(self) -> None:
@@ -667,13 +671,15 @@ class SwitchingController:
 
         With ``zero_torque_on_fault``: zero torque, once per FAULT (counted in :attr:`safe_commands`); on
         top of the hardware's gravity compensation it lets the arm float, where the last command, applied
-        for ever by such hardware, could keep driving it. Without it: always None.
+        for ever by such hardware, could keep driving it. With ``add_gravity`` (no such compensation) it
+        is g(q) of the last state instead. Without ``zero_torque_on_fault``: always None.
         """
         if not self._fault_command_due:
             return None
         self._fault_command_due = False
         self.safe_commands += 1
-        self.last_torque = np.zeros(self.model.n)
+        # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state.
+        self.last_torque = self.model.gravity(self.terms.q) if self.config.add_gravity else np.zeros(self.model.n)
         return self.last_torque.copy()
 
     def reset(self, time: float) -> None:
@@ -779,6 +785,8 @@ class SwitchingController:
         friction = self.config.friction
         if friction is not None:
             tau = tau + friction.torque(terms.dq)
+        if self.config.add_gravity:
+            tau = tau + (terms.g if terms.has_velocity_terms else self.model.gravity(terms.q))
         dt = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
         out = self.limiter.apply(tau, dt)
         self._last_time = time

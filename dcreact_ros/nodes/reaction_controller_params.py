@@ -37,6 +37,14 @@ _COMMAND = command_params(
     "falling silent)",
     "order of the joints in the command, a permutation of the URDF's actuated joints; [] = the URDF's order",
 )
+_GRAVITY = Param(
+    "hardware_gravity_compensation",
+    True,
+    "whether the hardware adds g(q) to the command itself (the LWR's FRI, Franka); false: the controller adds "
+    "it (a Gazebo or MuJoCo ros2_control robot), and its safe command on FAULT in float64_multiarray is g(q) "
+    "of the last state instead of zero. The observer needs no such setting: it reads the total joint torque",
+    read_only=True,
+)
 
 _REACTION = [
     Param("strategy", "projected", "reaction law (takes effect at the next reaction)", choices=STRATEGIES),
@@ -384,6 +392,7 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
         trigger_at_s=v["trigger_at_s"],
         # A forward command controller applies the last command for ever: the core hands out one zero torque.
         zero_torque_on_fault=v["command_format"] == "float64_multiarray",
+        add_gravity=not v["hardware_gravity_compensation"],
         friction=friction_model(v),
     )
 
@@ -419,7 +428,7 @@ def _check(values: Mapping[str, Any], model: Any) -> None:
 
 SCHEMA = Schema(
     "reaction_controller",
-    [urdf_path_param(), *_COMMAND, *friction_params(), *_REACTION, *_BEFORE, *_SUPERVISION],
+    [urdf_path_param(), *_COMMAND, _GRAVITY, *friction_params(), *_REACTION, *_BEFORE, *_SUPERVISION],
     _check,
     title="Switching reaction controller: hold / impedance → reaction → post-reaction.",
 )

@@ -46,6 +46,21 @@ def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path
     assert isir[1].a_des0 != pytest.approx(gaz[1].a_des0, rel=1e-3)
 
 
+def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_path: Path) -> None:
+    options = RunOptions(friction_compensation=0.04, friction_error=0.2, seed=3)
+    runs = {run.label: run for run in plan_runs("exp1", tmp_path, options)}
+    imperfect, ideal = runs["projected_imperfect"].params, runs["projected"].params
+    for node in ("reaction_controller", "momentum_observer"):
+        assert imperfect[node]["friction_compensation"] is True
+        assert imperfect[node]["friction_compensation_scale"] == 0.04
+        # The ideal arm has no friction: compensating it would push along every motion.
+        assert ideal[node]["friction_compensation"] is False
+    assert imperfect["lwr_sim"]["friction_error"] == 0.2 and imperfect["lwr_sim"]["seed"] == 3
+    assert ideal["lwr_sim"]["friction_error"] == 0.0
+    plain = plan_runs("exp1", tmp_path / "plain", RunOptions())
+    assert all(not run.params["reaction_controller"]["friction_compensation"] for run in plain)
+
+
 @pytest.mark.parametrize(
     ("options", "message"),
     [
@@ -53,6 +68,8 @@ def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path
         (RunOptions(rate_hz=50.0), "within 100 to 10000 Hz"),
         (RunOptions(placement="everywhere"), "placement must be one of"),
         (RunOptions(model="kuka"), "--model must be one of"),
+        (RunOptions(friction_compensation=1.5), "--friction-compensation must be within"),
+        (RunOptions(friction_error=-0.1), "--friction-error must be within"),
     ],
 )
 def test_bad_options_are_refused_before_anything_starts(tmp_path: Path, options: RunOptions, message: str) -> None:
