@@ -190,6 +190,28 @@ def _residual_lines(rows: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _inertia_set(urdf: str) -> str:
+    """The name of the fact sheet's inertia set a run's URDF carries (or the file itself)."""
+    from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
+
+    if not urdf or Path(urdf) == urdf_path():
+        return DEFAULT_MODEL
+    return next((name for name in MODELS if Path(urdf) == model_urdf_path(name)), urdf)
+
+
+def _setup_lines(planned: Sequence[PlannedRun]) -> list[str]:
+    """Which reading, profile and model every run's numbers belong to."""
+    lines = ["Every run's set-up (its direction as the controller took it, the a_des profile, the inertia set):", ""]
+    for run in planned:
+        controller = run.params.get("reaction_controller", {})
+        direction = [float(v) for v in controller.get("direction", ())]
+        lines.append(
+            f"- `{run.label}`: direction {direction} in `{controller.get('direction_frame')}` axes, profile "
+            f"`{controller.get('profile')}`, model `{_inertia_set(controller.get('urdf_path', ''))}`"
+        )
+    return lines
+
+
 def _limit_lines(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) -> list[str]:
     """The study's speed limits, when it turns them off, and every run's peak joint speed against them."""
     params = planned[0].params
@@ -225,6 +247,8 @@ def write_scenario_report(
         f"q0 = {list(scenario.q0)}, direction "
         f"{list(scenario.direction) if scenario.direction else 'away from the contact'} "
         f"in `{scenario.frame}` axes, trigger: {scenario.trigger}.",
+        "",
+        *_setup_lines(planned),
         "",
         "## Results",
         "",

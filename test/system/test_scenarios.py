@@ -68,6 +68,13 @@ def test_sim_sec4_shortened(tmp_path: Path) -> None:
         assert max(unprojected["off_axis_max_m"]) > 10 * max(exact["off_axis_max_m"])
     report = (tmp_path / "report.md").read_text()
     assert "without the controller's speed guard and lwr_sim's joint-speed stop" in report
+    # Every number says which reading, profile and model it belongs to.
+    assert (
+        "- `flange_projected`: direction [1.0, 0.0, 0.0] in `lwr_flange` axes, profile `retreat`, model `gaz`" in report
+    )
+    assert (
+        "- `base_unprojected`: direction [1.0, 0.0, 0.0] in `lwr_link_0` axes, profile `retreat`, model `gaz`" in report
+    )
 
 
 def test_exp1_shortened(tmp_path: Path) -> None:
