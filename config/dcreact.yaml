@@ -112,9 +112,11 @@ momentum_observer:
     reseed_gap_s: 0.005
     # damping λ of the pseudo-inverse of Jᵀ for the flange wrench [m or rad, as J]
     wrench_damping: 0.01
-    # compensate the joint friction for the measured joint speed (controller: added to the command; observer:
-    # not counted as external torque). Set it on both nodes alike, for a robot with friction only: on a
-    # frictionless arm every compensation is an over-estimate that pushes along the motion (read-only)
+    # the joint friction for the measured joint speed. Controller: added to the command, for a robot with
+    # friction only (on a frictionless arm every compensation is an over-estimate that pushes along the
+    # motion). Observer: counted as the arm's own loss, only where /joint_states effort is the drives' torque
+    # before the friction; never with link-side joint torque sensors (the LWR's, lwr_sim's), which measure
+    # after it (read-only)
     friction_compensation: false
     # the friction expected, as a fraction of the Jubien 2014 Coulomb and viscous values of the LWR (the share
     # its torque loop leaves on the link side); stay at or below the robot's true friction, since an over-
@@ -164,9 +166,11 @@ reaction_controller:
     # of the last state instead of zero. The observer needs no such setting: it reads the total joint torque
     # (read-only)
     hardware_gravity_compensation: true
-    # compensate the joint friction for the measured joint speed (controller: added to the command; observer:
-    # not counted as external torque). Set it on both nodes alike, for a robot with friction only: on a
-    # frictionless arm every compensation is an over-estimate that pushes along the motion (read-only)
+    # the joint friction for the measured joint speed. Controller: added to the command, for a robot with
+    # friction only (on a frictionless arm every compensation is an over-estimate that pushes along the
+    # motion). Observer: counted as the arm's own loss, only where /joint_states effort is the drives' torque
+    # before the friction; never with link-side joint torque sensors (the LWR's, lwr_sim's), which measure
+    # after it (read-only)
     friction_compensation: false
     # the friction expected, as a fraction of the Jubien 2014 Coulomb and viscous values of the LWR (the share
     # its torque loop leaves on the link side); stay at or below the robot's true friction, since an over-
@@ -304,3 +308,5 @@ bag_recorder:
     max_bag_duration_s: 0.0
     # MCAP chunk compression (read-only)
     compression: 'zstd'
+    # rate of the /diagnostics status (wall time) [Hz] (read-only)
+    diagnostics_rate_hz: 2.0

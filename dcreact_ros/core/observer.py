@@ -83,8 +83,10 @@ class ObserverConfig:
     wrench_damping : float
         λ of :func:`flange_wrench` [m or rad].
     friction : FrictionModel or None
-        The joint friction the observer expects (the controller's compensation model): its torque is
-        part of the model's n(q, q̇), so r ≈ τ_ext − (τ_f − τ̂_f) rather than τ_ext − τ_f. None = none.
+        The joint friction the observer expects, for a ``tau_applied`` taken before the friction (a drive's
+        command, a simulator's applied effort): its torque is part of the model's n(q, q̇), so
+        r ≈ τ_ext − (τ_f − τ̂_f) rather than τ_ext − τ_f. None (right for link-side joint torque sensors,
+        which measure after the friction, as the LWR's do): none.
     """
 
     gains: tuple[float, ...]

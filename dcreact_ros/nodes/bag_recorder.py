@@ -35,6 +35,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.event_handler import QoSMessageLostInfo, QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle, InvalidTopicNameException
 from rclpy.node import Node
@@ -48,6 +49,7 @@ from dcreact_ros.bag.schemas import normalize_type_name
 from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWriter
 from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
 from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
+from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.io import log_at
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
@@ -282,10 +284,23 @@ class BagRecorder(Node):
                 latched = requested in LATCHED_TOPICS or resolved in LATCHED_TOPICS
                 self._subscribe(requested, resolved, msgtype, _stream_qos(self._depth, latched), latched)
         self._timer = self.create_timer(float(p["discovery_period_s"]), self._scan_graph)
+        self._diagnostics = DiagnosticsPublisher(self, self._status, p["diagnostics_rate_hz"])
         waiting = f"; waiting for the type of {sorted(self._pending)}" if self._pending else ""
         self.get_logger().info(
             f"recording {len(self._records)} topics into {output} "
             f"(chunks of {p['chunk_size_bytes']} B, at most {p['max_chunk_interval_s']} s open){waiting}"
+        )
+
+    def _status(self) -> tuple[bytes, str, dict[str, object]]:
+        # Matched publishers, as DDS matched them: the graph can list a publisher seconds before its
+        # writer and our reader match (a lost discovery packet waits for the next heartbeat), and a latched
+        # value published before the match arrives only at the match, so a run must not start before it.
+        subscriptions = {name: r.subscription for name, r in self._records.items() if r.subscription is not None}
+        unmatched = sorted(name for name, sub in subscriptions.items() if not sub.get_publisher_count())
+        return (
+            DiagnosticStatus.OK,
+            "recording",
+            {"messages": sum(r.count for r in self._records.values()), "unmatched_topics": ",".join(unmatched)},
         )
 
     def _resolve(self, topic: str, parameter: str) -> str:

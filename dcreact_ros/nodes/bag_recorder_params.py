@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from dcreact_ros.bag.writer import MIN_SPLIT_SIZE
-from dcreact_ros.schema import Param, ParameterError, Schema
+from dcreact_ros.schema import Param, ParameterError, Schema, diagnostics_rate_param
 
 __all__ = ["LATCHED_TOPICS", "SCHEMA", "SUITE_TOPICS"]
 
@@ -122,6 +122,7 @@ SCHEMA = Schema(
             read_only=True,
         ),
         Param("compression", "zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none"), read_only=True),
+        diagnostics_rate_param(2.0),
     ],
     _check,
     title="rosbag2 recorder (MCAP storage, raw serialized subscriptions).",

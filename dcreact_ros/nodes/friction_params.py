@@ -1,8 +1,9 @@
 """The friction-compensation parameters the controller and the observer share (ROS-free).
 
-Both must expect the same friction: the controller adds it to its command, and the observer counts it
-as the arm's own loss rather than an external torque. The parameters are read-only: the two nodes
-change them together at a restart, never one without the other at run time.
+The controller adds the friction to its command. The observer needs it only where the torque it reads
+on /joint_states is the drives' torque before the friction (a simulator's applied effort): joint torque
+sensors on the link side (the LWR's, lwr_sim's) measure after the friction, and there the observer must
+not expect it. The parameters are read-only: they change at a restart.
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ def friction_params() -> list[Param]:
         Param(
             "friction_compensation",
             False,
-            "compensate the joint friction for the measured joint speed (controller: added to the command; "
-            "observer: not counted as external torque). Set it on both nodes alike, for a robot with friction "
-            "only: on a frictionless arm every compensation is an over-estimate that pushes along the motion",
+            "the joint friction for the measured joint speed. Controller: added to the command, for a robot with "
+            "friction only (on a frictionless arm every compensation is an over-estimate that pushes along the "
+            "motion). Observer: counted as the arm's own loss, only where /joint_states effort is the drives' "
+            "torque before the friction; never with link-side joint torque sensors (the LWR's, lwr_sim's), "
+            "which measure after it",
             read_only=True,
         ),
         Param(

@@ -92,7 +92,7 @@ def _comparisons(planned: Sequence[PlannedRun], rows: Sequence[dict[str, Any]]) 
             f"(ratios {ratios[0]:.2f} and {ratios[1]:.2f}: {verdict})."
         )
         for label in (proj, unproj):
-            paper = scenario.paper.get(label, {}).get("off_axis_max_m")
+            paper = scenario.paper.get(label.removesuffix("_friction"), {}).get("off_axis_max_m")
             ours = drift(label)
             if paper and ours:
                 factors = " / ".join(f"{o / p:.2g}×" if p else "–" for o, p in zip(ours, paper, strict=True))
@@ -347,7 +347,7 @@ def report_runs(
                 "label": run.label,
                 "metrics": analysis.metrics,
                 "extra": extra,
-                "paper": scenario.paper.get(run.spec.label),
+                "paper": scenario.paper.get(run.spec.label.removesuffix("_friction")),
             }
         )
     if analyses_out is not None:

@@ -70,8 +70,8 @@ class RunOptions:
     profile: str | None = None
     #: The inertia set of the arm, for lwr_sim and every node (:data:`dcreact_ros.robot_models.MODELS`).
     model: str = "gaz"
-    #: In the runs with lwr_sim's joint friction: the controller's and the observer's
-    #: ``friction_compensation_scale`` (compensation on); None = off, as the scenario has it.
+    #: In the runs with lwr_sim's joint friction: the controller's ``friction_compensation_scale``
+    #: (compensation on); None = off, as the scenario has it.
     friction_compensation: float | None = None
     #: In the runs with lwr_sim's joint friction: lwr_sim's ``friction_error``; None = the scenario's (0).
     friction_error: float | None = None
@@ -231,6 +231,8 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
                 direction, basis = resolve_direction(model, q0, np.array(vector), frame)
                 a_ref = reference.a_des0 * initial_acceleration_gain(model, q0, direction, basis, reference.strategy)
                 a_des0 = a_ref / initial_acceleration_gain(model, q0, direction, basis, spec.strategy)
+        if options.friction_compensation is not None and _has_friction(scenario, spec):
+            spec = replace(spec, label=f"{spec.label}_friction")  # the run's name says it is compensated
         run = PlannedRun(
             scenario,
             spec,
@@ -247,6 +249,11 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
 def run_urdf(options: RunOptions) -> str:
     """The URDF every node of a run loads: the package's default file, or the inertia set's variant."""
     return str(urdf_path() if options.model == DEFAULT_MODEL else model_urdf_path(options.model))
+
+
+def _has_friction(scenario: Scenario, spec: RunSpec) -> bool:
+    """Whether lwr_sim's arm has joint friction in this run (the hardware-like runs)."""
+    return float({**scenario.sim, **spec.sim}.get("friction_scale", 0.0)) > 0.0
 
 
 def _reading(scenario: Scenario, spec: RunSpec) -> tuple[tuple[float, float, float] | None, str]:
@@ -287,14 +294,22 @@ def _node_parameters(
         sim["seed"] = int(options.seed)
     # Friction is compensated only where lwr_sim has some: on a frictionless arm the compensation would be
     # all over-estimate, a push along every motion.
-    has_friction = float(sim.get("friction_scale", 0.0)) > 0.0
+    has_friction = _has_friction(scenario, spec)
     if has_friction and options.friction_error is not None:
         sim["friction_error"] = float(options.friction_error)
     if has_friction and options.friction_compensation is not None:
-        for node in ("reaction_controller", "momentum_observer"):
-            params[node]["friction_compensation"] = True
-            params[node]["friction_compensation_scale"] = float(options.friction_compensation)
+        # The controller only: lwr_sim's torque sensors, like the LWR's, measure the link-side torque after the
+        # friction, so the observer never sees it (telling it to expect friction would add a false residual).
+        controller = params["reaction_controller"]
+        controller["friction_compensation"] = True
+        controller["friction_compensation_scale"] = float(options.friction_compensation)
     controller = params["reaction_controller"]
+    if not options.realtime:
+        # Lockstep waits for every command, so a wall-clock timeout can only tell a dead input from a slow one.
+        # On a loaded machine DDS may hold a stream back for up to its heartbeat period (3 s) to repair a
+        # sample it had to drop, and lockstep waits with it; 5 s still ends a run whose observer or simulator
+        # is gone (the scenario or the run may set their own).
+        controller.update({"state_timeout_s": LOCKSTEP_INPUT_TIMEOUT_S, "observer_timeout_s": LOCKSTEP_INPUT_TIMEOUT_S})
     controller.update(scenario.controller)
     vector, frame = _reading(scenario, spec)
     controller.update({"strategy": spec.strategy, "a_des0": a_des0, "direction_frame": frame})
@@ -310,6 +325,7 @@ def _node_parameters(
         for node in ("lwr_sim", "momentum_observer", "reaction_controller"):
             params[node]["urdf_path"] = run_urdf(options)
     params["bag_recorder"]["output"] = str(run.bag_dir.resolve())
+    params["bag_recorder"]["diagnostics_rate_hz"] = 10.0  # its matches gate the start (Follower.recorder_matched)
     return params
 
 
@@ -451,7 +467,21 @@ class _Follower:
             and n.count_subscribers("/reaction/trigger") >= 2  # the controller and the recorder
             and n.count_publishers("/joint_states") >= 1
             and n.count_subscribers("/observer/external_torque") >= 3  # the monitor, the controller, the recorder
+            and self.recorder_matched()
         )
+
+    def recorder_matched(self) -> bool:
+        """Whether the recorder's readers of the run's essential topics have matched a publisher (its status).
+
+        The graph above comes from each process's announcements, which can run seconds ahead of DDS's own
+        matching of two endpoints; a latched value (the reaction's record) published before the recorder's
+        reader matched its writer would reach it only at the match, after the run had it stopped.
+        """
+        status = self.diagnostics.get("bag_recorder")
+        if status is None or "unmatched_topics" not in status:
+            return False
+        unmatched = set(filter(None, status["unmatched_topics"].split(",")))
+        return not unmatched & RECORDER_MATCHES
 
     def trigger(self) -> None:
         self.trigger_pub.publish(self._empty())
@@ -614,7 +644,7 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                 "the last status of every node",
                 fail=False,
             )
-            diagnostics = {name: dict(values) for name, values in follower.diagnostics.items()}
+            diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
             # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
             # follower's view of the simulated time can lag or jump when a status sample is late.
             sim_rtf = float(diagnostics.get("lwr_sim", {}).get("realtime_factor", "0") or 0)
@@ -676,6 +706,19 @@ TRIGGER_RETRY_S = 0.05
 
 #: The nodes that publish a status on /diagnostics.
 STATUS_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
+#: The controller's input timeouts in lockstep runs [s, wall time] (see _node_parameters).
+LOCKSTEP_INPUT_TIMEOUT_S = 5.0
+#: Topics whose publishers every run has and the recorder must have matched before the run starts.
+RECORDER_MATCHES = frozenset(
+    {
+        "/joint_states",
+        "/torque_command",
+        "/observer/external_torque",
+        "/collision/detected",
+        "/controller/state",
+        "/reaction/active",
+    }
+)
 #: Longest wait for their last statuses after a run [s]: the slowest publishes at 2 Hz, two are needed.
 STATUS_WAIT_S = 3.0
 #: Status keys that change while a paused run stands still (re-sends, rates, latencies): not counters.

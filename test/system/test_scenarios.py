@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from helpers.ros import BIN
 
 from dcreact_ros.scenarios.report import run_and_report
@@ -87,6 +88,29 @@ def test_exp1_shortened(tmp_path: Path) -> None:
         assert row["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
     # On the ideal model the projection couples less into x and y (Exp. 1's claim).
     assert all(p < u for p, u in zip(projected["off_axis_max_m"], unprojected["off_axis_max_m"], strict=True))
+
+
+def test_exp1_with_friction_compensation_against_a_friction_error(tmp_path: Path) -> None:
+    """The hardware-like exp1 run of projected_exact with the controller's friction compensation (0.04 of the
+    Jubien values) on an arm whose friction is 0.05 ± 20 % per joint (seed 7), through the executables and
+    their parameter files. Pass: the run is named for its compensation, reacts along +z for at least 0.15 m
+    without FAULT, and stays under 1 mm off-axis (0.3 mm in the full run), like without compensation."""
+    runs = _run(
+        "exp1",
+        tmp_path,
+        ["projected_exact_imperfect_friction"],
+        duration_s=1.2,
+        friction_compensation=0.04,
+        friction_error=0.2,
+        seed=7,
+    )
+    row = runs["projected_exact_imperfect_friction"]
+    params = yaml.safe_load((tmp_path / "projected_exact_imperfect_friction" / "params.yaml").read_text())
+    controller = params["reaction_controller"]["ros__parameters"]
+    assert controller["friction_compensation"] is True and controller["friction_compensation_scale"] == 0.04
+    assert params["lwr_sim"]["ros__parameters"]["friction_error"] == 0.2
+    assert row["travel_m"] >= 0.15 and row["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
+    assert max(row["off_axis_max_m"]) < 1e-3
 
 
 def test_exp2_shortened(tmp_path: Path) -> None:
@@ -242,6 +266,7 @@ def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) 
         run for run in plan_runs("sim_sec4", tmp_path, RunOptions(duration_s=1.0)) if run.label == "flange_projected"
     ]
     planned[0].params["lwr_sim"].update({"fault_stall_at_s": 0.3, "fault_stall_ms": 3000.0})
+    planned[0].params["reaction_controller"]["state_timeout_s"] = 0.5  # the node's default; runs have 5 s
     document = run_and_report(planned, tmp_path, progress=lambda line: None)
     extra = document["runs"][0]["extra"]
     # Dated by the bag: the last state before the FAULT, one 1 ms step of the stall's start at most.

@@ -49,12 +49,17 @@ def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path
 def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_path: Path) -> None:
     options = RunOptions(friction_compensation=0.04, friction_error=0.2, seed=3)
     runs = {run.label: run for run in plan_runs("exp1", tmp_path, options)}
-    imperfect, ideal = runs["projected_imperfect"].params, runs["projected"].params
-    for node in ("reaction_controller", "momentum_observer"):
-        assert imperfect[node]["friction_compensation"] is True
-        assert imperfect[node]["friction_compensation_scale"] == 0.04
-        # The ideal arm has no friction: compensating it would push along every motion.
-        assert ideal[node]["friction_compensation"] is False
+    # The compensated runs say so in their names (and output folders); the ideal ones keep theirs.
+    assert set(runs) == {"projected", "unprojected", "projected_exact"} | {
+        f"{s}_imperfect_friction" for s in ("projected", "unprojected", "projected_exact")
+    }
+    imperfect, ideal = runs["projected_imperfect_friction"].params, runs["projected"].params
+    assert imperfect["reaction_controller"]["friction_compensation"] is True
+    assert imperfect["reaction_controller"]["friction_compensation_scale"] == 0.04
+    # The ideal arm has no friction: compensating it would push along every motion.
+    assert ideal["reaction_controller"]["friction_compensation"] is False
+    # lwr_sim's torque sensors measure after the friction: the observer must not expect it.
+    assert not imperfect["momentum_observer"]["friction_compensation"]
     assert imperfect["lwr_sim"]["friction_error"] == 0.2 and imperfect["lwr_sim"]["seed"] == 3
     assert ideal["lwr_sim"]["friction_error"] == 0.0
     plain = plan_runs("exp1", tmp_path / "plain", RunOptions())
