@@ -167,6 +167,7 @@ class _Recorded:
     requeue_qos: bool = False
     incompatible_events: int = 0
     lost: int = 0
+    newest_stamp_ns: int = -1
 
 
 @dataclass
@@ -295,12 +296,18 @@ class BagRecorder(Node):
         # Matched publishers, as DDS matched them: the graph can list a publisher seconds before its
         # writer and our reader match (a lost discovery packet waits for the next heartbeat), and a latched
         # value published before the match arrives only at the match, so a run must not start before it.
+        commands = "/torque_command" in self._records
         subscriptions = {name: r.subscription for name, r in self._records.items() if r.subscription is not None}
         unmatched = sorted(name for name, sub in subscriptions.items() if not sub.get_publisher_count())
         return (
             DiagnosticStatus.OK,
             "recording",
-            {"messages": sum(r.count for r in self._records.values()), "unmatched_topics": ",".join(unmatched)},
+            {
+                "messages": sum(r.count for r in self._records.values()),
+                "unmatched_topics": ",".join(unmatched),
+                # What a runner needs to know that the last command reached the bag (-1: none yet).
+                "newest_command_stamp_ns": self._records["/torque_command"].newest_stamp_ns if commands else -1,
+            },
         )
 
     def _resolve(self, topic: str, parameter: str) -> str:
@@ -385,6 +392,8 @@ class BagRecorder(Node):
         if received <= 0:
             received = time.time_ns()
         stamp = header_stamp_ns(data) if record.stamped else None
+        if stamp is not None and stamp > record.newest_stamp_ns:
+            record.newest_stamp_ns = stamp
         assert record.topic_id is not None and self._writer is not None
         if self._writer.write(record.topic_id, data, received, stamp, info.get("publication_sequence_number") or 0):
             record.count += 1

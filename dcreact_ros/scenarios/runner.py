@@ -470,6 +470,10 @@ class _Follower:
             and self.recorder_matched()
         )
 
+    def newest_recorded_command_ns(self) -> int:
+        """The newest command stamp in the bag, by the recorder's status (-1 before it reported one)."""
+        return int(self.diagnostics.get("bag_recorder", {}).get("newest_command_stamp_ns", "-1") or -1)
+
     def recorder_matched(self) -> bool:
         """Whether the recorder's readers of the run's essential topics have matched a publisher (its status).
 
@@ -645,6 +649,22 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
                 fail=False,
             )
             diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
+            # The command for the last state must be in the bag before the controller stops: DDS can hold a
+            # stream back for a while (repairing a dropped sample), and a writer that exits takes the rest
+            # with it (a quiet run's bag once lacked its last 50 commands).
+            last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
+            _wait(
+                follower,
+                processes,
+                # (A controller in FAULT sends nothing more: nothing to wait for.)
+                lambda: (
+                    follower.newest_recorded_command_ns() >= last_state_ns - 500_000
+                    or (bool(follower.states) and follower.states[-1] == "FAULT")
+                ),
+                RECORDER_DRAIN_S,
+                "the recorder to receive the command for the last state",
+                fail=False,
+            )
             # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
             # follower's view of the simulated time can lag or jump when a status sample is late.
             sim_rtf = float(diagnostics.get("lwr_sim", {}).get("realtime_factor", "0") or 0)
@@ -706,6 +726,8 @@ TRIGGER_RETRY_S = 0.05
 
 #: The nodes that publish a status on /diagnostics.
 STATUS_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
+#: Longest wait at a run's end for the recorder to hold every command sent [s, wall time].
+RECORDER_DRAIN_S = 10.0
 #: The controller's input timeouts in lockstep runs [s, wall time] (see _node_parameters).
 LOCKSTEP_INPUT_TIMEOUT_S = 5.0
 #: Topics whose publishers every run has and the recorder must have matched before the run starts.
