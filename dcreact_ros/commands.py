@@ -176,6 +176,8 @@ class CommandEncoder:
             raise ValueError(f"unknown command format {command_format!r}; choose one of {', '.join(COMMAND_FORMATS)}")
         self.command_format = command_format
         self.order = command_order(joint_names, command_joints)
+        # The URDF's order needs no reindexing: no copy of the torque at 1 kHz then.
+        self._reorder = not np.array_equal(self.order, np.arange(len(self.order)))
         self.names = tuple(joint_names[i] for i in self.order)
         self._codec = JointStateCodec(self.names) if self.stamped else None
 
@@ -187,7 +189,9 @@ class CommandEncoder:
     def encode(self, stamp_ns: int, tau: np.ndarray) -> bytes:
         """The serialized command for ``tau`` [Nm, model order], answering the state stamped ``stamp_ns``
         (``float64_multiarray`` has no stamp)."""
-        values = np.asarray(tau, dtype=float)[self.order]
+        values = np.asarray(tau, dtype=float)
+        if self._reorder:
+            values = values[self.order]
         if self._codec is not None:
             return self._codec.encode(stamp_ns, effort=values)
         return encode_float64_array(values)

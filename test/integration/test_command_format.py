@@ -93,11 +93,12 @@ def test_lwr_sim_and_the_controller_hold_the_arm_on_ros2_control_commands(ros: R
     message on the topic is all zeros, exactly one, while the hold's commands before it were not.
 
     Wall-clock bounds: only generous timeouts (60 s for 1 s of simulated real time, 10 s for a FAULT due after
-    0.25 s); the criteria are in simulated time and physics, so a machine at half speed (lwr_sim then steps
+    1 s); the criteria are in simulated time and physics, so a machine at half speed (lwr_sim then steps
     more slowly and the commands come a tick or two later) meets them.
     """
     sim = _sim(ros, mode="realtime", push_schedule=PUSH, command_joints=REVERSED, **FLOAT64)
-    controller = _controller(ros, command_joints=REVERSED, state_timeout_s=0.25, **FLOAT64)
+    # 1 s: real time beside a CPU hog can hold a state back for a few 0.1 s; the FAULT is waited for 10 s below.
+    controller = _controller(ros, command_joints=REVERSED, state_timeout_s=1.0, **FLOAT64)
     log = CommandLog(ros, Float64MultiArray, controller)
     displacement, dq = _hold_against_the_push(ros, model, sim, 1.0)
     assert sim.stepper.safety_stops == 0 and sim.stepper.watchdog_trips == 0 and not sim.world.braked
