@@ -28,6 +28,12 @@ lwr_sim:
     watchdog_timeout_s: 0.005
     # URDF of the simulated robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the
+    # impedance targets; must be a frame of the URDF (read-only)
+    ee_frame: 'lwr_flange'
+    # URDF frame whose axes poses, wrenches and directions are given in; '' = the URDF's root link. It must be
+    # the root link or a frame fixed to it with no offset (read-only)
+    base_frame: ''
     # format of the torque command taken: 'joint_state' (sensor_msgs/JointState, read by name; lockstep
     # matches its stamp; without a valid one for watchdog_timeout_s the watchdog holds the arm) or
     # 'float64_multiarray' (std_msgs/Float64MultiArray, data in command_joints order, no stamp, as a
@@ -126,6 +132,17 @@ momentum_observer:
     friction_smoothing_speed: 0.02
     # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the
+    # impedance targets; must be a frame of the URDF (read-only)
+    ee_frame: 'lwr_flange'
+    # URDF frame whose axes poses, wrenches and directions are given in; '' = the URDF's root link. It must be
+    # the root link or a frame fixed to it with no offset (read-only)
+    base_frame: ''
+    # latched std_msgs/String topic to take the URDF from at start-up (robot_state_publisher's
+    # '/robot_description'); '' = load urdf_path (read-only)
+    robot_description_topic: ''
+    # how long to wait at start-up for the URDF on robot_description_topic before giving up [s] (read-only)
+    robot_description_timeout_s: 10.0
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 
@@ -140,6 +157,19 @@ collision_monitor:
     proposal_factor: 3.0
     # smallest threshold the proposal gives [Nm]
     proposal_minimum: 0.1
+    # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
+    urdf_path: ''
+    # URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the
+    # impedance targets; must be a frame of the URDF (read-only)
+    ee_frame: 'lwr_flange'
+    # URDF frame whose axes poses, wrenches and directions are given in; '' = the URDF's root link. It must be
+    # the root link or a frame fixed to it with no offset (read-only)
+    base_frame: ''
+    # latched std_msgs/String topic to take the URDF from at start-up (robot_state_publisher's
+    # '/robot_description'); '' = load urdf_path (read-only)
+    robot_description_topic: ''
+    # how long to wait at start-up for the URDF on robot_description_topic before giving up [s] (read-only)
+    robot_description_timeout_s: 10.0
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 
@@ -148,6 +178,20 @@ reaction_controller:
   ros__parameters:
     # URDF of the robot; '' = the package's urdf/lwr4plus.urdf (read-only)
     urdf_path: ''
+    # URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the
+    # impedance targets; must be a frame of the URDF (read-only)
+    ee_frame: 'lwr_flange'
+    # URDF frame whose axes poses, wrenches and directions are given in; '' = the URDF's root link. It must be
+    # the root link or a frame fixed to it with no offset (read-only)
+    base_frame: ''
+    # latched std_msgs/String topic to take the URDF from at start-up (robot_state_publisher's
+    # '/robot_description'); '' = load urdf_path (read-only)
+    robot_description_topic: ''
+    # how long to wait at start-up for the URDF on robot_description_topic before giving up [s] (read-only)
+    robot_description_timeout_s: 10.0
+    # configure and activate the lifecycle node at start (as a plain node); false: it waits unconfigured for
+    # ~/change_state (configure, then activate) (read-only)
+    autostart: true
     # format of the torque command: 'joint_state' (sensor_msgs/JointState, names and effort, stamped with the
     # state it answers; in FAULT nothing is published, so the hardware's watchdog holds the arm) or
     # 'float64_multiarray' (std_msgs/Float64MultiArray, data = the torques in command_joints order, no stamp:
@@ -185,9 +229,9 @@ reaction_controller:
     # reaction direction in direction_frame axes; [0, 0, 0] = not set (then away from the estimated contact
     # force)
     direction: [0.0, 0.0, 0.0]
-    # URDF frame of the direction parameter, taken at the switch ('lwr_flange' = x at the end effector,
-    # 'lwr_link_0' = base); must be a frame of the URDF
-    direction_frame: 'lwr_flange'
+    # URDF frame of the direction parameter, taken at the switch ('' = ee_frame: x at the end effector; the
+    # base_frame: the base's axes); must be a frame of the URDF
+    direction_frame: ''
     # distance to retreat along the direction before coming to rest [m]
     retreat_distance: 0.2
     # a_des profile: 'retreat' (a_des0 first, then a braking curve to rest at retreat_distance under the speed

@@ -16,10 +16,15 @@ a simulator waiting for its readers re-publishes one state, and under load its c
 apart).
 
 Used by the observer, the collision monitor, the reaction controller and lwr_sim (its commands).
+
+A :class:`SourceFollower` in front of a gate keeps a stream to **one publisher** (by its GID): the
+controller's states and lwr_sim's commands (FRI accepts one remote; ros2_control claims a command
+interface exclusively).
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -27,7 +32,7 @@ import numpy as np
 
 from dcreact_ros.joint_state import JointStateReader, RejectCounter
 
-__all__ = ["Admitted", "PlausibleBounds", "StateGate", "StreamSupervisor", "SupervisionConfig"]
+__all__ = ["Admitted", "PlausibleBounds", "SourceFollower", "StateGate", "StreamSupervisor", "SupervisionConfig"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,6 +272,11 @@ class StreamSupervisor:
         """Start judging the residuals afresh (after a reset)."""
         self._lag_since_s = None
 
+    def resume(self) -> None:
+        """Start judging afresh after a pause of the checks (a deactivated controller): no lag, no self-stall."""
+        self._lag_since_s = None
+        self._last_check_s = None
+
     def check(self, now_s: float) -> str | None:
         """The reason the inputs count as lost at ``now_s`` [s, wall], or None."""
         last, self._last_check_s = self._last_check_s, now_s
@@ -285,3 +295,52 @@ class StreamSupervisor:
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
             return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress"
         return None
+
+
+class SourceFollower:
+    """Keeps a stream to one publisher: the first whose message proves valid; the others are refused and counted.
+
+    Use: ``admits(gid)`` before the gate (a refused message must not touch the gate's stamp order); once the
+    gate (and whatever else decides validity) has accepted the message, ``adopt(gid)``. ``release()`` lets the
+    next valid publisher in (a reset). A message without a GID (``None``: an executor that cannot take it) is
+    let through and counted in :attr:`unidentified`, so the follower never stops a stream it cannot judge.
+
+    Attributes
+    ----------
+    followed : bytes or None
+        GID of the followed publisher.
+    refused : collections.Counter
+        Messages refused, by the GID of their publisher.
+    unidentified : int
+        Messages that came without a GID.
+    """
+
+    def __init__(self) -> None:
+        self.followed: bytes | None = None
+        self.refused: Counter[bytes] = Counter()
+        self.unidentified = 0
+
+    def admits(self, gid: bytes | None) -> bool:
+        """Whether a message from ``gid`` may go on to the gate (refusals are counted)."""
+        if gid is None:
+            self.unidentified += 1
+            return True
+        if self.followed is None or gid == self.followed:
+            return True
+        self.refused[gid] += 1
+        return False
+
+    def adopt(self, gid: bytes | None) -> bool:
+        """Follow ``gid`` if no publisher is followed yet (its message was valid); whether it now is followed."""
+        if gid is not None and self.followed is None:
+            self.followed = gid
+            return True
+        return False
+
+    def release(self) -> None:
+        """Follow the next publisher whose message is valid."""
+        self.followed = None
+
+    @property
+    def refused_total(self) -> int:
+        return sum(self.refused.values())

@@ -29,8 +29,12 @@ __all__ = [
     "Param",
     "ParameterError",
     "Schema",
+    "base_frame_param",
     "defaults_yaml",
+    "ee_frame_param",
     "realtime_priority_param",
+    "robot_description_params",
+    "robot_model_params",
     "urdf_path_param",
 ]
 
@@ -376,3 +380,53 @@ def realtime_priority_param() -> Param:
 def urdf_path_param(what: str = "the robot") -> Param:
     """The read-only ``urdf_path`` parameter of the nodes that load the robot model."""
     return Param("urdf_path", "", f"URDF of {what}; '' = the package's urdf/lwr4plus.urdf", read_only=True)
+
+
+def ee_frame_param() -> Param:
+    """The read-only ``ee_frame`` parameter of the nodes that load the robot model."""
+    return Param(
+        "ee_frame",
+        "lwr_flange",
+        "URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the "
+        "impedance targets; must be a frame of the URDF",
+        read_only=True,
+    )
+
+
+def base_frame_param() -> Param:
+    """The read-only ``base_frame`` parameter of the nodes that load the robot model."""
+    return Param(
+        "base_frame",
+        "",
+        "URDF frame whose axes poses, wrenches and directions are given in; '' = the URDF's root link. It must "
+        "be the root link or a frame fixed to it with no offset",
+        read_only=True,
+    )
+
+
+def robot_model_params(what: str = "the robot") -> list[Param]:
+    """``urdf_path``, ``ee_frame`` and ``base_frame``: what every node that loads the robot model declares."""
+    return [urdf_path_param(what), ee_frame_param(), base_frame_param()]
+
+
+def robot_description_params() -> list[Param]:
+    """``robot_description_topic`` and ``robot_description_timeout_s``: the model from a latched URDF topic."""
+    return [
+        Param(
+            "robot_description_topic",
+            "",
+            "latched std_msgs/String topic to take the URDF from at start-up (robot_state_publisher's "
+            "'/robot_description'); '' = load urdf_path",
+            read_only=True,
+        ),
+        Param(
+            "robot_description_timeout_s",
+            10.0,
+            "how long to wait at start-up for the URDF on robot_description_topic before giving up",
+            unit="s",
+            min=0.0,
+            exclusive_min=True,
+            max=3600.0,
+            read_only=True,
+        ),
+    ]

@@ -1,21 +1,11 @@
 """``lwr_sim``: the PyBullet fake of the KUKA LWR IV+ as a ROS 2 node.
 
-A thin node over :class:`sim_bridge.world.LwrWorld` (the physics) and
-:class:`sim_bridge.stepper.Stepper` (when it steps: lockstep or real time, the command deadline,
-watchdog, pause, speed stop, fault injection and latency record; see that module). Its schema is
-:mod:`sim_bridge.params`. Interface (``../shared/interfaces.md``):
-
-* publishes ``/joint_states`` (measured q, q̇ and applied joint torque, stamped
-  with the simulated time at the end of the step), ``/clock``,
-  ``/sim/external_torque`` (ground-truth τ_ext), ``/sim/contact_force`` (total
-  external wrench, world = ``lwr_link_0`` axes, moment about the origin) and
-  ``/diagnostics`` (status ``lwr_sim``, at ``diagnostics_rate_hz`` of wall time
-  and on every watchdog and safety transition);
-* subscribes ``/torque_command`` (torque on top of the hardware's gravity
-  compensation, stamped with the state it was computed from; or, with ``command_format:
-  float64_multiarray``, ros2_control's unstamped Float64MultiArray on ``command_topic``) and
-  ``/sim/apply_wrench`` (a held push at the origin of link ``header.frame_id``);
-* offers ``~/reset`` (std_srvs/Trigger): the robot back at rest at ``q0``.
+A thin node over :class:`sim_bridge.world.LwrWorld` (the physics) and :class:`sim_bridge.stepper.Stepper`
+(when it steps: lockstep or real time, the command deadline, watchdog, pause, speed stop, faults). Its schema is
+:mod:`sim_bridge.params`; its topics (``/joint_states``, ``/clock``, the ground truth on ``/sim/...``,
+``/diagnostics``; the commands on ``command_topic``, pushes on ``/sim/apply_wrench``) and ``~/reset`` are
+in ``../shared/interfaces.md``. It follows the commands of one publisher (by its GID, as FRI accepts one
+remote): the first whose command is valid, until ``~/reset``.
 """
 
 from __future__ import annotations
@@ -42,6 +32,7 @@ from dcreact_ros.ros.executor import take_polled
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, ns_to_stamp
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
+from dcreact_ros.ros.publisher_gid import FollowedStream
 from sim_bridge.faults import FaultInjector
 from sim_bridge.params import SCHEMA, fault_config, stepper_config
 from sim_bridge.scenario import ScenarioError, load_scenario, parse_obstacles, parse_push_schedule
@@ -76,8 +67,7 @@ class LwrSimNode(Node):
     def _setup(self) -> None:
         self.params = ParameterSet(self, SCHEMA)
         P = self.params
-        self.world = self._make_world()
-        world = self.world
+        self.world = world = self._make_world()
         self.params.attach_model(world.model)
         self.stepper = Stepper(world, stepper_config(P), FaultInjector(fault_config(P)), log=self._log)
         stamped = P["command_format"] == "joint_state"
@@ -100,6 +90,10 @@ class LwrSimNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
         self._command_sub = self.create_subscription(
             JointState if stamped else Float64MultiArray, P["command_topic"], self._on_command, CONTROL_QOS, raw=True
+        )
+        # One commander (FRI accepts one remote): the first publisher of a valid command, by its GID.
+        self.commander = FollowedStream(
+            self, self._command_sub, "commands", self.rejects, "other_commander", self.publish_diagnostics
         )
         self.create_subscription(WrenchStamped, "sim/apply_wrench", self._on_wrench, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -130,7 +124,7 @@ class LwrSimNode(Node):
         else:
             file_pushes = ()
         config = SimConfig(
-            urdf_path=P["urdf_path"],
+            **{name: P[name] for name in ("urdf_path", "ee_frame", "base_frame")},  # the robot model's
             dt=1.0 / P["rate_hz"],
             gui=P["gui"],
             q0=tuple(P["q0"]),
@@ -149,8 +143,8 @@ class LwrSimNode(Node):
             world = LwrWorld(config)
         except SimConfigError as exc:
             raise ParameterError(f"parameter '{exc.field}': {exc.reason}") from exc
-        except ModelError as exc:
-            raise ParameterError(f"parameter 'urdf_path': {exc}") from exc
+        except ModelError as exc:  # a FrameError names its parameter (ee_frame or base_frame)
+            raise ParameterError(f"parameter '{getattr(exc, 'role', 'urdf_path')}': {exc}") from exc
         except RuntimeError as exc:  # no physics server (e.g. gui without a display)
             raise ParameterError(f"parameter 'gui': {exc}") from exc
         try:
@@ -184,7 +178,9 @@ class LwrSimNode(Node):
         """Refused /torque_command messages, by reason."""
         return self.gate.rejects
 
-    def _on_command(self, data: bytes) -> None:
+    def _on_command(self, data: bytes, info: dict[str, Any]) -> None:
+        if not self.commander.admits(info):
+            return
         sample = self.gate.admit(data)
         if sample is None:
             self._log_reject(self.gate.last_reason, f"names={list(self.gate.last_names)[:10]}")
@@ -196,11 +192,13 @@ class LwrSimNode(Node):
             expected = self.stepper.expected_ns
             waiting = "none (state not published)" if expected is None else f"{expected * 1e-9:.6f} s"
             self._log_reject(refusal, f"stamp {sample.stamp_ns * 1e-9:.6f} s, waiting for {waiting}")
-        elif not self.stepper.started and self.params["min_subscribers"]:
-            self.get_logger().info(
-                f"waiting for {self.params['min_subscribers']} subscribers of /joint_states ({readers} so far)",
-                throttle_duration_sec=1.0,
-            )
+        else:
+            self.commander.adopt()
+            if not self.stepper.started and self.params["min_subscribers"]:
+                self.get_logger().info(
+                    f"waiting for {self.params['min_subscribers']} subscribers of /joint_states ({readers} so far)",
+                    throttle_duration_sec=1.0,
+                )
         self._publish(outputs)
 
     def _log_reject(self, reason: str, detail: str) -> None:
@@ -243,6 +241,7 @@ class LwrSimNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request
+        self.commander.release()  # the next publisher of a valid command is followed
         output = self.stepper.reset(np.array(self.params["q0"]))
         self._publish([output])
         response.success = True
@@ -334,6 +333,7 @@ class LwrSimNode(Node):
             "wrench_rejected": str(self.wrench_rejects.total),
             "realtime_factor": f"{stepper.realtime_factor():.3f}",
             "numerical_resets": str(stepper.numerical_resets),
+            **self.commander.values("commander"),
             **self._latency_values(),
         }
         for reason, count in sorted(self.rejects.items()):
@@ -376,6 +376,7 @@ class LwrSimNode(Node):
             status.message = "waiting for the first /torque_command"
         else:
             status.message = "running"
+        status.level, status.message = self.commander.status(status.level, status.message)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()

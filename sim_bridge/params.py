@@ -8,7 +8,14 @@ from typing import Any
 import numpy as np
 
 from dcreact_ros.commands import check_command_joints, command_params
-from dcreact_ros.schema import Param, ParameterError, Schema, diagnostics_rate_param, realtime_priority_param
+from dcreact_ros.schema import (
+    Param,
+    ParameterError,
+    Schema,
+    diagnostics_rate_param,
+    realtime_priority_param,
+    robot_model_params,
+)
 from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
 from sim_bridge.faults import CORRUPT_KINDS, FaultConfig
 from sim_bridge.stepper import StepperConfig
@@ -133,7 +140,7 @@ SCHEMA = Schema(
             exclusive_min=True,
             max=10.0,
         ),
-        Param("urdf_path", "", "URDF of the simulated robot; '' = the package's urdf/lwr4plus.urdf", read_only=True),
+        *robot_model_params("the simulated robot"),
         *command_params(
             "format of the torque command taken: 'joint_state' (sensor_msgs/JointState, read by name; lockstep "
             "matches its stamp; without a valid one for watchdog_timeout_s the watchdog holds the arm) or "

@@ -16,9 +16,9 @@ total external wrench.
 
 Frames and conventions
 ----------------------
-* The base ``lwr_link_0`` sits at the world origin with world axes, so "world"
-  and "base" axes are the same. Gravity is −9.81 m/s² along z.
-* Joint vectors are in URDF order ``lwr_joint_1`` … ``lwr_joint_7``; SI units
+* The base (the URDF's root link, ``lwr_link_0`` for the LWR) sits at the world origin with
+  world axes, so "world" and "base" axes are the same. Gravity is −9.81 m/s² along z.
+* Joint vectors are in URDF order (``lwr_joint_1`` … ``lwr_joint_7`` for the LWR); SI units
   (rad, rad/s, Nm).
 * A *step* integrates from t_k to t_{k+1} = t_k + dt. Quantities reported with
   state k+1 (``tau_measured``, ``tau_ext_true``, the wrenches) are those that
@@ -68,7 +68,7 @@ import numpy as np
 import pybullet as p
 
 from dcreact_ros.core.friction import JUBIEN_COULOMB_NM, JUBIEN_VISCOUS_NMS
-from dcreact_ros.core.model import ModelError, RobotModel
+from dcreact_ros.core.model import DEFAULT_EE_FRAME, ModelError, RobotModel
 from dcreact_ros.resources import urdf_path as package_urdf_path
 from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
 from sim_bridge.scenario import ObstacleSpec, PushSpec, ScenarioError, check_wrench
@@ -113,6 +113,10 @@ class SimConfig:
     ----------
     urdf_path : str
         URDF of the robot ('' = the package's ``urdf/lwr4plus.urdf``).
+    ee_frame : str
+        End-effector frame of the model (must be a frame of the URDF).
+    base_frame : str
+        Base frame of the model; '' = the URDF's root link.
     dt : float
         Time step [s].
     gui : bool
@@ -147,6 +151,8 @@ class SimConfig:
     """
 
     urdf_path: str = ""
+    ee_frame: str = DEFAULT_EE_FRAME
+    base_frame: str = ""
     dt: float = 0.001
     gui: bool = False
     q0: Sequence[float] = DEFAULT_Q0
@@ -406,7 +412,7 @@ class LwrWorld:
             temp_path = write_perturbed_urdf(sim_path, cfg.model_error, np.random.default_rng([int(cfg.seed), 1]))
             sim_path = temp_path
         try:
-            self.model = RobotModel.from_urdf(sim_path, ee_frame="lwr_flange")
+            self.model = RobotModel.from_urdf(sim_path, ee_frame=cfg.ee_frame, base_frame=cfg.base_frame or None)
             self._connect_and_load(sim_path)
         except BaseException:
             self.close()

@@ -3,12 +3,12 @@
 The reaction basis
 ------------------
 Displacements and accelerations are split along the rows [d̂, u, w] of the reaction's
-basis in base (``lwr_link_0``) axes: d̂ the reaction direction, u and w the two axes
-completing it (for "x of ``lwr_flange``": the flange's x, y, z at the switch, fixed from
-then on). It comes, in this order, from
+basis in the model's base axes (``lwr_link_0`` for the LWR): d̂ the reaction direction, u and
+w the two axes completing it (for "x of ``lwr_flange``": the flange's x, y, z at the switch,
+fixed from then on). It comes, in this order, from
 
-1. a direction given to the analysis (``direction`` in the axes of ``frame``, default
-   ``lwr_flange`` like the controller's ``direction_frame``), resolved like the
+1. a direction given to the analysis (``direction`` in the axes of ``frame``, default the
+   model's ``ee_frame`` like the controller's ``direction_frame``), resolved like the
    controller does (:func:`dcreact_ros.core.controller.resolve_direction`) at the
    reference sample below;
 2. the ``basis_base`` of the run's ``/reaction/active``;
@@ -49,8 +49,6 @@ from dcreact_ros.core.model import RobotModel
 from dcreact_ros.core.reaction import basis_axis_names, direction_basis, unit_direction
 
 __all__ = [
-    "BASE_FRAME",
-    "DEFAULT_DIRECTION_FRAME",
     "HF_CUTOFF_HZ",
     "HF_SKIP_S",
     "METRIC_KEYS",
@@ -63,9 +61,6 @@ __all__ = [
     "metrics_document",
 ]
 
-BASE_FRAME = "lwr_link_0"
-#: Frame of a direction given to the analysis without one (the controller's default direction_frame).
-DEFAULT_DIRECTION_FRAME = "lwr_flange"
 #: Keys of one run in metrics.json, in the order of interfaces.md.
 METRIC_KEYS = (
     "strategy",
@@ -244,7 +239,7 @@ def _resolve_basis(
     frame: str | None,
 ) -> ReactionBasis:
     if direction is not None:
-        frame = frame or DEFAULT_DIRECTION_FRAME
+        frame = frame or model.ee_frame  # as the controller's default direction_frame
         try:
             vector = unit_direction(np.asarray(direction, dtype=float))
         except ValueError as exc:
@@ -266,8 +261,8 @@ def _resolve_basis(
         if len(names) != 3:
             raise AnalysisError(f"/reaction/active axes must name 3 axes: {names!r}")
         axes = (str(names[0]), str(names[1]), str(names[2]))
-        return ReactionBasis(rows, str(reaction.get("frame") or BASE_FRAME), axes, "reaction")
-    return ReactionBasis(np.eye(3), BASE_FRAME, ("x", "y", "z"), "base")
+        return ReactionBasis(rows, str(reaction.get("frame") or model.base_frame), axes, "reaction")
+    return ReactionBasis(np.eye(3), model.base_frame, ("x", "y", "z"), "base")
 
 
 def analyze_run(
@@ -292,7 +287,7 @@ def analyze_run(
         Reaction direction to analyse along, in ``frame`` axes (see the module docstring);
         by default the one of ``/reaction/active``.
     frame : str, optional
-        URDF frame of ``direction`` (default ``lwr_flange``).
+        URDF frame of ``direction`` (default the model's ``ee_frame``).
     reaction_index : int
         Which reaction of the bag (0 = the first).
     window : int

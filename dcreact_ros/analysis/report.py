@@ -251,7 +251,7 @@ def analyze_bags(
     analyses = []
     for bag in bag_dirs:
         start = time.perf_counter()
-        run = load_run(bag, progress, thresholds=thresholds)
+        run = load_run(bag, progress, thresholds=thresholds, joint_names=model.joint_names)
         loaded = time.perf_counter()
         analysis = analyze_run(
             run, model, direction=direction, frame=frame, reaction_index=reaction_index, window=window

@@ -17,7 +17,6 @@ from pathlib import Path
 
 from dcreact_ros.analysis.data import AnalysisError, parse_thresholds
 from dcreact_ros.analysis.kinematics import DEFAULT_WINDOW
-from dcreact_ros.analysis.metrics import DEFAULT_DIRECTION_FRAME
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="analyse along this direction X,Y,Z (in --frame axes, taken at the switch or, without a reaction, "
         "at the first sample) instead of the one of /reaction/active",
     )
-    parser.add_argument("--frame", help=f"URDF frame of --direction (default {DEFAULT_DIRECTION_FRAME})")
+    parser.add_argument("--frame", help="URDF frame of --direction (default the model's end effector)")
     parser.add_argument("--thresholds", help="collision thresholds T1,...,T7 [Nm] (default 9,9,4,4,1.5,1.5,1.5)")
     parser.add_argument(
         "--reaction", type=int, default=0, help="which reaction of a bag to analyse (0 = the first, -1 = the last)"

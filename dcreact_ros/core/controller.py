@@ -160,8 +160,8 @@ class ReactionConfig:
         Default direction, in ``direction_frame`` axes; all zero = not set (then the request's, the
         last one set, or away from the estimated contact force).
     direction_frame : str
-        URDF frame of ``direction`` (taken at the switch); checked against the robot by
-        :func:`check_config`.
+        URDF frame of ``direction`` (taken at the switch); '' = the model's end effector
+        (``ee_frame``). Checked against the robot by :func:`check_config`.
     """
 
     strategy: str = "projected"
@@ -180,7 +180,7 @@ class ReactionConfig:
     profile: str = "retreat"
     pulse_duration_s: float = 0.05
     direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    direction_frame: str = "lwr_flange"
+    direction_frame: str = ""
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -488,7 +488,7 @@ def check_config(model: RobotModel, config: ControllerConfig) -> None:
     The configured direction's frame must be a frame of the URDF (it is taken at the switch).
     """
     frame = config.reaction.direction_frame
-    if frame not in model.frame_names():
+    if frame and frame not in model.frame_names():
         raise ValueError(f"direction_frame {frame!r} is not a frame of the URDF")
     if config.friction is not None and len(config.friction.coulomb_nm) != model.n:
         raise ValueError(
@@ -666,6 +666,19 @@ class SwitchingController:
         self.session = None
         self._pending = None
 
+    def counters(self) -> dict[str, int | str]:
+        """What the controller counted, for a status: requests ignored, safe commands, the limiter's and the
+        speed guard's interventions (``speed_guard_stop_s``: when it last ended a reaction [s], '' if never)."""
+        guard_time = self.speed_guard_stop_time
+        return {
+            "ignored_triggers": self.ignored_requests,
+            "safe_commands": self.safe_commands,
+            "saturated": self.limiter.saturated_count,
+            "speed_guard_stops": self.speed_guard_stops,
+            "speed_guard_stop_s": "" if guard_time is None else f"{guard_time:.6f}",
+            "rate_limited": self.limiter.rate_limited_count,
+        }
+
     def take_fault_command(self) -> np.ndarray | None:
         """The one command to send on entering FAULT, then None until the next FAULT.
 
@@ -677,10 +690,41 @@ class SwitchingController:
         if not self._fault_command_due:
             return None
         self._fault_command_due = False
+        return self._take_safe_command()
+
+    def _take_safe_command(self) -> np.ndarray:
         self.safe_commands += 1
-        # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state.
-        self.last_torque = self.model.gravity(self.terms.q) if self.config.add_gravity else np.zeros(self.model.n)
+        self.last_torque = self._safe_torque()
         return self.last_torque.copy()
+
+    def _safe_torque(self) -> np.ndarray:
+        # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state.
+        return self.model.gravity(self.terms.q) if self.config.add_gravity else np.zeros(self.model.n)
+
+    def pause(self, time: float) -> np.ndarray | None:
+        """Stop commanding until :meth:`reset` (a lifecycle deactivate); the command to send last, if any.
+
+        A running or pending reaction is dropped. With ``zero_torque_on_fault`` (hardware that applies its last
+        command for ever) the returned safe torque is that last command: zero, or g(q) of the last state with
+        ``add_gravity``; counted in :attr:`safe_commands`. Otherwise None: the hardware's watchdog holds the arm.
+        Either way the next :meth:`reset` restarts the limiter from that safe torque, with no time elapsed, so
+        the first command after it holds it and the law joins it within the rate limit.
+
+        Parameters
+        ----------
+        time : float
+            Time of the last state [s].
+        """
+        self.session = None
+        self._pending = None
+        self._fault_command_due = False
+        self._last_time = None
+        if self.state is ControllerState.FAULT:
+            return None  # FAULT sent its own safe command; reset starts from zero torque
+        if self.config.zero_torque_on_fault:
+            return self._take_safe_command()
+        self.last_torque = self._safe_torque()
+        return None
 
     def reset(self, time: float) -> None:
         """Back to the initial mode at the current configuration (clears reactions and faults).
@@ -826,7 +870,10 @@ class SwitchingController:
         if given is None:
             given = self._direction_set
         if given is None and self.config.reaction.has_direction:
-            given = (np.asarray(self.config.reaction.direction), self.config.reaction.direction_frame)
+            given = (
+                np.asarray(self.config.reaction.direction),
+                self.config.reaction.direction_frame or self.model.ee_frame,
+            )
         if given is None:
             return None
         vector, frame = given

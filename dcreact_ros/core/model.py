@@ -10,8 +10,9 @@ together with frame poses, Jacobians and J̇q̇.
 
 Conventions
 -----------
-* Joint order is the URDF chain order (``lwr_joint_1`` … ``lwr_joint_7``).
-* The base frame ``lwr_link_0`` coincides with Pinocchio's world frame.
+* Joint order is the URDF chain order (for the package's LWR ``lwr_joint_1`` … ``lwr_joint_7``).
+* The base frame (the URDF's root link, or a frame fixed to it at the identity) coincides with
+  Pinocchio's world frame.
 * Jacobians are 6×n, rows ``[v; ω]``: the linear velocity of the frame *origin*
   and the angular velocity of the frame, both in base-aligned axes (Pinocchio's
   ``LOCAL_WORLD_ALIGNED``).
@@ -35,13 +36,30 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["DynamicsTerms", "ModelError", "RobotModel"]
+__all__ = ["DEFAULT_EE_FRAME", "DynamicsTerms", "FrameError", "ModelError", "RobotModel"]
+
+#: The end-effector frame of the package's URDF (``urdf/lwr4plus.urdf``).
+DEFAULT_EE_FRAME = "lwr_flange"
 
 _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class ModelError(ValueError):
     """Raised for a bad URDF, an unknown frame or a malformed joint vector."""
+
+
+class FrameError(ModelError):
+    """The end-effector or base frame asked for is not usable in this URDF.
+
+    Attributes
+    ----------
+    role : str
+        ``"ee_frame"`` or ``"base_frame"``: which frame (the name of the nodes' parameter).
+    """
+
+    def __init__(self, role: str, message: str) -> None:
+        super().__init__(message)
+        self.role = role
 
 
 @dataclass
@@ -121,7 +139,8 @@ class RobotModel:
     ee_frame : str
         Name of the end-effector frame (default ``lwr_flange``).
     base_frame : str
-        Name of the root link's frame (``lwr_link_0``): poses and Jacobians are in its axes.
+        Name of the base frame (by default the root link's, ``lwr_link_0`` for the LWR): poses and
+        Jacobians are in its axes.
     position_lower, position_upper : (n,) arrays
         Joint position limits [rad].
     velocity_limit : (n,) array
@@ -130,7 +149,7 @@ class RobotModel:
         Joint torque limits [Nm].
     """
 
-    def __init__(self, pin_model: pin.Model, ee_frame: str, urdf_path: str = "") -> None:
+    def __init__(self, pin_model: pin.Model, ee_frame: str, urdf_path: str = "", base_frame: str | None = None) -> None:
         self._model = pin_model
         self._data = pin_model.createData()
         self.urdf_path = urdf_path
@@ -144,18 +163,42 @@ class RobotModel:
         self.effort_limit = np.array(pin_model.effortLimit, dtype=float)
         for name in ("position_lower", "position_upper", "velocity_limit", "effort_limit"):
             getattr(self, name).setflags(write=False)
+        if not pin_model.existFrame(ee_frame):
+            raise FrameError("ee_frame", f"{self._what()} has no frame {ee_frame!r}; frames are {self.frame_names()}")
         self.ee_frame = ee_frame
         self.ee_frame_id = self.frame_id(ee_frame)
         # The root link (the first body fixed to the universe): the frame whose axes "base axes" means.
-        self.base_frame = next(
+        root = next(
             (f.name for f in pin_model.frames if f.parentJoint == 0 and f.type == pin.FrameType.BODY), "universe"
         )
+        self.base_frame = root if not base_frame else self._checked_base_frame(base_frame)
         self._zeros = np.zeros(self.n)
         self._terms = DynamicsTerms(self.n)
 
+    def _what(self) -> str:
+        return f"URDF {self.urdf_path!r}" if self.urdf_path else "the URDF"
+
+    def _checked_base_frame(self, name: str) -> str:
+        """``name`` if it is a frame fixed to the universe that coincides with the world frame."""
+        model = self._model
+        if not model.existFrame(name):
+            raise FrameError("base_frame", f"{self._what()} has no frame {name!r}; frames are {self.frame_names()}")
+        frame = model.frames[model.getFrameId(name)]
+        # Poses and Jacobians are computed in the world frame: only a frame that is the world frame can name it.
+        if frame.parentJoint != 0 or not frame.placement.isIdentity(1e-12):
+            fixed = [f.name for f in model.frames if f.parentJoint == 0 and f.placement.isIdentity(1e-12)]
+            raise FrameError(
+                "base_frame",
+                f"frame {name!r} is not the URDF's root (it moves with a joint or is offset from it); "
+                f"the frames at the root are {fixed}",
+            )
+        return name
+
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_urdf(cls, path: str | os.PathLike[str], ee_frame: str = "lwr_flange") -> RobotModel:
+    def from_urdf(
+        cls, path: str | os.PathLike[str], ee_frame: str = DEFAULT_EE_FRAME, base_frame: str | None = None
+    ) -> RobotModel:
         """Load a fixed-base model from a URDF file.
 
         Parameters
@@ -164,11 +207,15 @@ class RobotModel:
             URDF file.
         ee_frame : str
             Frame used as the end effector by the controllers.
+        base_frame : str, optional
+            Name of the base frame; by default (None or '') the URDF's root link. It must be the
+            root link or a frame fixed to it at the identity (poses are computed in the root's frame).
 
         Raises
         ------
         ModelError
-            If the file is missing or unreadable, or has no frame ``ee_frame``.
+            If the file is missing or unreadable; :class:`FrameError` if ``ee_frame`` or
+            ``base_frame`` is not usable (the message lists the frames).
         """
         path = os.fspath(path)
         if not os.path.isfile(path):
@@ -177,10 +224,35 @@ class RobotModel:
             pin_model = pin.buildModelFromUrdf(path)
         except (RuntimeError, ValueError) as exc:
             raise ModelError(f"cannot parse URDF {path!r}: {exc}") from exc
-        if not pin_model.existFrame(ee_frame):
-            names = [f.name for f in pin_model.frames]
-            raise ModelError(f"URDF {path!r} has no frame {ee_frame!r}; frames are {names}")
-        return cls(pin_model, ee_frame, path)
+        return cls(pin_model, ee_frame, path, base_frame)
+
+    @classmethod
+    def from_urdf_text(
+        cls, text: str, ee_frame: str = DEFAULT_EE_FRAME, base_frame: str | None = None, source: str = ""
+    ) -> RobotModel:
+        """Build a fixed-base model from the text of a URDF (e.g. a ``/robot_description``).
+
+        Parameters
+        ----------
+        text : str
+            The URDF document.
+        ee_frame, base_frame : str
+            As for :meth:`from_urdf`.
+        source : str
+            Where the text came from, for messages and :attr:`urdf_path` (e.g. the topic).
+
+        Raises
+        ------
+        ModelError
+            If the text is not a URDF Pinocchio can read; :class:`FrameError` as for :meth:`from_urdf`.
+        """
+        if not text.strip():
+            raise ModelError(f"empty URDF text{' from ' + source if source else ''}")
+        try:
+            pin_model = pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"cannot parse the URDF{' from ' + source if source else ''}: {exc}") from exc
+        return cls(pin_model, ee_frame, source, base_frame)
 
     @property
     def pinocchio_model(self) -> pin.Model:

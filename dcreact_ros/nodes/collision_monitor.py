@@ -38,14 +38,13 @@ from dcreact_ros.nodes.collision_monitor_params import SCHEMA, detector_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_QOS, JointStateWriter, heartbeat_qos
 from dcreact_ros.ros.node_runner import run_node
-from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails
+from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
 
-__all__ = ["JOINT_NAMES", "NODE_NAME", "CollisionMonitorNode", "main"]
+__all__ = ["NODE_NAME", "CollisionMonitorNode", "main"]
 
 NODE_NAME = "collision_monitor"
 #: Period of the liveliness assertions on /collision/detected [s, wall time]; the lease is HEARTBEAT_LEASE_S.
 LIVELINESS_ASSERT_S = 0.05
-JOINT_NAMES = tuple(f"lwr_joint_{i}" for i in range(1, 8))
 
 
 class CollisionMonitorNode(Node):
@@ -57,7 +56,9 @@ class CollisionMonitorNode(Node):
         self.params = ParameterSet(self, SCHEMA)
         self.detector = CollisionDetector(detector_config(self.params.as_dict()))
         self.params.on_change(self._on_params)
-        self.gate = StateGate(JOINT_NAMES, ("effort",))
+        #: The URDF's actuated joints, the order of the residuals.
+        self.joint_names = model_from_parameters(self.params, self).joint_names
+        self.gate = StateGate(self.joint_names, ("effort",))
         self.events = 0
         # MANUAL_BY_TOPIC, asserted by a timer of this node: with AUTOMATIC liveliness Fast DDS lets the lease of
         # a reader in the same process (one participant: composed nodes, in-process tests) expire although the
@@ -97,7 +98,7 @@ class CollisionMonitorNode(Node):
         if event is None:
             return
         self.events += 1
-        names = [JOINT_NAMES[j] for j in event.joints]
+        names = [self.joint_names[j] for j in event.joints]
         self._pub_event.publish(JointStateWriter(names).serialize(sample.stamp_ns, effort=event.residuals))
         self._pub_detected.publish(Bool(data=True))
         self.get_logger().warning(

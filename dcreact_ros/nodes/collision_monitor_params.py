@@ -6,7 +6,14 @@ from collections.abc import Mapping
 from typing import Any
 
 from dcreact_ros.core.detection import PAPER_THRESHOLDS, DetectorConfig
-from dcreact_ros.schema import Param, Schema, built_config_check, diagnostics_rate_param
+from dcreact_ros.schema import (
+    Param,
+    Schema,
+    built_config_check,
+    diagnostics_rate_param,
+    robot_description_params,
+    robot_model_params,
+)
 
 __all__ = ["SCHEMA", "detector_config"]
 
@@ -50,6 +57,9 @@ SCHEMA = Schema(
             max=1000.0,
         ),
         Param("proposal_minimum", 0.1, "smallest threshold the proposal gives", unit="Nm", min=0.0, max=1.0e4),
+        # The joints of the residuals are the URDF's (the monitor loads the model for their names only).
+        *robot_model_params(),
+        *robot_description_params(),
         diagnostics_rate_param(2.0),
     ],
     built_config_check("collision_monitor", detector_config),

@@ -2,7 +2,7 @@
 
 * subscribes ``/joint_states`` (q, q̇ and the applied torque over the step that ended at the stamp);
 * publishes ``/observer/external_torque`` (JointState, ``effort`` = r [Nm], stamped like the state)
-  and ``/observer/external_wrench`` (WrenchStamped at the ``lwr_flange`` origin, ``lwr_link_0``
+  and ``/observer/external_wrench`` (WrenchStamped at the ``ee_frame`` origin, ``base_frame``
   axes, from r with a damped pseudo-inverse of Jᵀ);
 * ``~/reset`` (std_srvs/Trigger) re-seeds the observer.
 
@@ -31,7 +31,7 @@ from dcreact_ros.nodes.momentum_observer_params import SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, ns_to_stamp
 from dcreact_ros.ros.node_runner import run_node
-from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameter
+from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
 
 __all__ = ["NODE_NAME", "MomentumObserverNode", "main"]
 
@@ -46,7 +46,7 @@ class MomentumObserverNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, SCHEMA)
         P = self.params
-        self.model = model_from_parameter(P["urdf_path"])
+        self.model = model_from_parameters(P, self)  # the URDF file, or the text on robot_description_topic
         self.params.attach_model(self.model)
         self.observer = MomentumObserver(self.model, observer_config(P.as_dict()))
         self.params.on_change(self._on_params)

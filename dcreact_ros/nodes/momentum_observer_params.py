@@ -7,7 +7,14 @@ from typing import Any
 
 from dcreact_ros.core.observer import ObserverConfig
 from dcreact_ros.nodes.friction_params import friction_length_check, friction_model, friction_params
-from dcreact_ros.schema import Param, Schema, built_config_check, diagnostics_rate_param, urdf_path_param
+from dcreact_ros.schema import (
+    Param,
+    Schema,
+    built_config_check,
+    diagnostics_rate_param,
+    robot_description_params,
+    robot_model_params,
+)
 
 __all__ = ["SCHEMA", "observer_config"]
 
@@ -72,7 +79,8 @@ SCHEMA = Schema(
             max=1.0,
         ),
         *friction_params(),
-        urdf_path_param(),
+        *robot_model_params(),
+        *robot_description_params(),
         diagnostics_rate_param(2.0),
     ],
     built_config_check("momentum_observer", observer_config, _one_gain_per_joint),

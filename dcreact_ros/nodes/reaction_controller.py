@@ -1,32 +1,25 @@
 """``reaction_controller``: PD+ hold or Cartesian impedance, then a reaction on a collision or a trigger.
 
-A thin node over :class:`dcreact_ros.core.controller.SwitchingController` (its schema and the
-core configuration built from it are in :mod:`dcreact_ros.nodes.reaction_controller_params`):
+A thin lifecycle node over :class:`dcreact_ros.core.controller.SwitchingController` (its schema and the
+core configuration built from it: :mod:`dcreact_ros.nodes.reaction_controller_params`). Its topics,
+services and parameters are in the README and ``shared/interfaces.md``.
 
-* subscribes ``/joint_states`` (one command per valid state), ``/observer/external_torque``
-  (the latest r: for ``reflex`` and the automatic direction), ``/collision/detected`` (a rising
-  edge starts a reaction when ``trigger_on_collision``), ``/reaction/trigger`` (std_msgs/Empty:
-  start now), ``/reaction/direction`` (Vector3Stamped in a URDF frame; replaces the
-  ``direction`` parameter) and ``/impedance/target`` (PoseStamped in ``lwr_link_0``);
-* publishes ``/torque_command`` (JointState: joint names + ``effort``, stamped with the state
-  it was computed from; or, with ``command_format: float64_multiarray``, a Float64MultiArray of the
-  torques in ``command_joints`` order on ``command_topic``, as a ros2_control effort controller takes
-  it), ``/controller/state`` (latched, on change) and ``/reaction/active``
-  (latched std_msgs/String with JSON: strategy, a_des0, direction and its basis in base axes,
-  cause, time), plus ``/diagnostics``;
-* ``~/reset`` (std_srvs/Trigger) returns to HOLD (or IMPEDANCE) at the current configuration.
+Every state takes one straight path: the source follower (one publisher of ``/joint_states``), the state
+gate (decode, validate, plausibility, stamp order), the core (which owns every decision: triggers, the
+direction, the law, faults of the law), then the outputs. Parameter changes are validated as a batch and
+applied between two states with ``SwitchingController.reconfigure``.
 
-Every state takes one straight path: the state gate (decode, validate, plausibility, stamp order),
-the core (which owns every decision: triggers, the direction, the law, faults of the law), then
-the outputs. Parameter changes are validated as a batch and applied between two states with
-``SwitchingController.reconfigure``.
+Lifecycle: *configure* loads and checks the model and the parameters and creates the topics; *activate*
+starts commanding from HOLD (or IMPEDANCE) at the current configuration; *deactivate* stops commanding (in
+``float64_multiarray`` after one safe command: zero, or g(q) without the hardware's gravity
+compensation); *cleanup* removes the topics; *shutdown* (also SIGINT/SIGTERM of the executable)
+deactivates first. ``autostart`` (default) configures and activates at start.
 
-FAULT (no command is published, so the hardware watchdog holds the arm; in ``float64_multiarray``
-one zero-torque command first, since a forward command controller applies the last one for ever; leave
-it with ``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states'
-stamps first advance); residuals that lag the states without progress for ``observer_timeout_s``
-once the observer was seen; or the collision monitor's liveliness lost once it was seen (judged
-from the moment the states' stamps advance).
+FAULT (nothing is published, so the hardware's watchdog holds the arm; in ``float64_multiarray`` one safe
+command first, since a forward command controller applies the last one for ever; leave it with
+``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps
+first advance); residuals that lag the states without progress for ``observer_timeout_s`` once the
+observer was seen; or the collision monitor's liveliness lost once it was seen.
 """
 
 from __future__ import annotations
@@ -37,12 +30,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty, Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -60,55 +51,66 @@ from dcreact_ros.nodes.reaction_controller_params import (
 )
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import (
-    CONTROL_QOS,
-    HEARTBEAT_LEASE_S,
-    LATCHED_QOS,
-    heartbeat_qos,
-)
+from dcreact_ros.ros.io import CONTROL_QOS, HEARTBEAT_LEASE_S, LATCHED_QOS, heartbeat_qos, pose_in_frame
+from dcreact_ros.ros.lifecycle import ManagedNode
 from dcreact_ros.ros.node_runner import run_node
-from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameter
+from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
+from dcreact_ros.ros.publisher_gid import FollowedStream
 
 __all__ = ["NODE_NAME", "ReactionControllerNode", "main"]
 
 NODE_NAME = "reaction_controller"
 
 
-class ReactionControllerNode(Node):
-    """The switching controller as a ROS 2 node."""
+class ReactionControllerNode(ManagedNode):
+    """The switching controller as a ROS 2 lifecycle node.
+
+    Raises
+    ------
+    ParameterError
+        At construction, if a start-up parameter is invalid, or (with ``autostart``) if configuring fails.
+    """
 
     @destroyed_if_init_fails
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, SCHEMA)
-        P = self.params
-        self.model = model_from_parameter(P["urdf_path"])
-        self.params.attach_model(self.model)
-        self.controller = SwitchingController(self.model, controller_config(P.as_dict()))
-        self.states = StateGate(
-            self.model.joint_names, ("position", "velocity"), bounds=plausible_bounds(P, self.model)
-        )
-        # Residuals are read by joint name too (in any order), like the monitor reads them.
-        self.residuals = StateGate(self.model.joint_names, ("effort",))
-        self.supervisor = StreamSupervisor(self.states, self.residuals, supervision_config(P))
         self.params.on_change(self._on_params)
-        #: Inputs other than the states refused, by reason (the states' own are in ``self.states.rejects``).
-        self.input_rejects = RejectCounter()
-        #: Commands published (re-sends for repeated states and the zero torque on FAULT included), cycles run.
+        #: Commands published (re-sends for repeated states and the safe commands included), cycles run.
         self.commands = 0
         self.cycles = 0
+        self.controller: SwitchingController | None = None
+        self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
+        self.keep_entities()  # the diagnostics and the lifecycle services outlive a cleanup
+        self.start(self.params["autostart"])
+
+    # ------------------------------------------------------------------ lifecycle
+    def configure(self) -> None:
+        P = self.params
+        model = model_from_parameters(P, self)
+        P.attach_model(model)
+        controller = SwitchingController(model, controller_config(P.as_dict()))
+        encoder = CommandEncoder(P["command_format"], model.joint_names, P["command_joints"])
+        bounds = plausible_bounds(P, model)
+        self.model = model
+        self.controller = controller
+        self._encoder = encoder
+        self.states = StateGate(model.joint_names, ("position", "velocity"), bounds=bounds)
+        # Residuals are read by joint name too (in any order), like the monitor reads them.
+        self.residuals = StateGate(model.joint_names, ("effort",))
+        self.supervisor = StreamSupervisor(self.states, self.residuals, supervision_config(P))
+        #: Inputs other than the states refused, by reason (the states' own are in ``self.states.rejects``).
+        self.input_rejects = RejectCounter()
         self._monitor_seen = False
         self._monitor_lost = False
         self._published_state: ControllerState | None = None
         self._published_reactions = 0
-        self._encoder = CommandEncoder(P["command_format"], self.model.joint_names, P["command_joints"])
         self._last_command: bytes | None = None
 
-        command_type = JointState if self._encoder.stamped else Float64MultiArray
+        command_type = JointState if encoder.stamped else Float64MultiArray
         self._pub_command = self.create_publisher(command_type, P["command_topic"], CONTROL_QOS)
         self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
         self._residual_sub = self.create_subscription(
             JointState,
             "observer/external_torque",
@@ -118,6 +120,10 @@ class ReactionControllerNode(Node):
         )
         # The residual is read once per control cycle, at the state (not a wake-up per message).
         self._residual_sub.dcreact_polled = True
+        state_sub = self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
+        # One source of states, by its publisher's GID: a second one is refused, never used.
+        report = self._diagnostics.publish
+        self.sources = FollowedStream(self, state_sub, "states", self.input_rejects, "other_source", report)
         self.create_subscription(
             Bool,
             "collision/detected",
@@ -130,11 +136,41 @@ class ReactionControllerNode(Node):
         self.create_subscription(PoseStamped, "impedance/target", self._on_target, CONTROL_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(SUPERVISION_PERIOD_S, self._supervise, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])
         self._publish_state()
         self.get_logger().info(
-            f"{P['initial_mode']} until a reaction; strategy {P['strategy']}, a_des0 {P['a_des0']} m/s²"
+            f"configured: {P['initial_mode']} until a reaction; strategy {P['strategy']}, a_des0 {P['a_des0']} m/s²"
         )
+
+    def activate(self) -> None:
+        self.supervisor.resume()
+        self._restart()
+        self.get_logger().info(f"activated: {self.controller.state.value} at the current configuration")
+
+    def deactivate(self) -> None:
+        tau = self.controller.pause(self._last_state_time())
+        self._last_command = None
+        if tau is not None:
+            self._pub_command.publish(self._encoder.encode(self.states.last_stamp_ns or 0, tau))
+            self.commands += 1
+        self.get_logger().info("deactivated: no commands until activate (the hardware's watchdog holds the arm)")
+
+    def destroy_configured(self) -> None:
+        super().destroy_configured()
+        self.controller = None
+
+    def _restart(self) -> None:
+        # HOLD (or IMPEDANCE) at the configuration of the next state, a FAULT cleared; the first command holds
+        # the last (or safe) torque and the law joins it within the rate limit. A state repeated after this must
+        # not get the command computed before it (re-sent, it would undo the restart). The next publisher of a
+        # valid state is followed.
+        self.controller.reset(self._last_state_time())
+        self.sources.release()
+        self._last_command = None
+        self._publish_state()
+
+    def _last_state_time(self) -> float:
+        last = self.states.last_stamp_ns
+        return 0.0 if last is None else last * 1e-9
 
     @property
     def rejects(self) -> RejectCounter:
@@ -148,14 +184,19 @@ class ReactionControllerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _on_params(self, changes: dict[str, Any], values: dict[str, Any]) -> None:
         # Validated as a whole batch, with the model, before this post-set callback: cannot fail here.
+        # Unconfigured, the values are only stored: configure builds from them.
+        if self.controller is None:
+            return
         self.controller.reconfigure(controller_config(values))
         self.states.bounds = plausible_bounds(values, self.model)
         self.supervisor.config = supervision_config(values)
         self.get_logger().info(f"parameters changed: {sorted(changes)} (reaction settings apply to the next reaction)")
 
     # ------------------------------------------------------------------ the control cycle
-    def _on_state(self, data: bytes) -> None:
+    def _on_state(self, data: bytes, info: dict[str, Any]) -> None:
         now = time.monotonic()
+        if not self.sources.admits(info):
+            return  # never used, and never a reason to stop commanding: the followed source goes on
         sample = self.states.admit(data, now)
         if sample is None:
             self.get_logger().warning(
@@ -163,9 +204,12 @@ class ReactionControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
+        self.sources.adopt()
         # The residuals' news, at every state, a repeated one too: a paused simulator repeats its last state,
         # and the residual of that state must still reach the supervisor (else it counts as lagging).
         take_polled(self._residual_sub)
+        if not self.active:
+            return  # inactive: the states keep the gate current (stamp order, age) but get no command
         if sample.repeat:
             # The same state again (the simulator re-publishes it while it waits to start or is paused): the
             # source is alive, and it gets the same answer, so that a lost command cannot deadlock it. After a
@@ -220,7 +264,7 @@ class ReactionControllerNode(Node):
     def _supervise_monitor(self) -> None:
         # Judged once the states have started: before that there is nothing to command, and the start-up of
         # a whole suite on a loaded machine can hold a monitor back past its lease for nothing.
-        if self._monitor_lost and self.params["require_monitor"] and self.states.started:
+        if self._monitor_lost and self.params["require_monitor"] and self.states.started and self.active:
             self._fault("collision monitor lost (liveliness)")
 
     def _on_trigger(self, msg: Empty) -> None:
@@ -241,34 +285,21 @@ class ReactionControllerNode(Node):
             self.get_logger().warning(f"refused /reaction/direction: {exc}", throttle_duration_sec=1.0)
 
     def _on_target(self, msg: PoseStamped) -> None:
-        frame = msg.header.frame_id or self.model.base_frame
-        p, o = msg.pose.position, msg.pose.orientation
-        position = np.array([p.x, p.y, p.z])
-        quat = np.array([o.x, o.y, o.z, o.w])
-        norm = float(np.linalg.norm(quat))
-        if frame != self.model.base_frame or not np.isfinite(quat).all() or not 1e-6 < norm < 1e150:
-            self.input_rejects["impedance_target_invalid"] += 1
-            self.get_logger().warning(
-                f"refused /impedance/target (frame must be {self.model.base_frame}, values finite)",
-                throttle_duration_sec=1.0,
-            )
-            return
-        rotation = pin.Quaternion(*(quat / norm)[[3, 0, 1, 2]]).toRotationMatrix()
         try:
+            position, rotation = pose_in_frame(msg, self.model.base_frame)
             self.controller.set_impedance_target(position, rotation)
         except ValueError as exc:
             self.input_rejects["impedance_target_invalid"] += 1
             self.get_logger().warning(f"refused /impedance/target: {exc}", throttle_duration_sec=1.0)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            response.success = False
+            response.message = "inactive: activate starts from HOLD at the current configuration"
+            return response
         previous = self.controller.state
-        last = self.states.last_stamp_ns
-        self.controller.reset(0.0 if last is None else last * 1e-9)
         self.supervisor.forget_lag()
-        # A state repeated after the reset must not get the command computed before it (re-sent, it would
-        # undo the reset, and the next command would jump from it past the restarted rate limiter).
-        self._last_command = None
-        self._publish_state()
+        self._restart()
         response.success = True
         response.message = f"{previous.value} -> {self.controller.state.value}"
         self.get_logger().info(f"reset: {response.message}")
@@ -292,6 +323,8 @@ class ReactionControllerNode(Node):
             self.commands += 1
 
     def _supervise(self) -> None:
+        if not self.active:
+            return  # nothing is commanded, so nothing to fault; activate starts judging afresh
         reason = self.supervisor.check(time.monotonic())
         if reason is not None:
             self._fault(reason)
@@ -318,25 +351,33 @@ class ReactionControllerNode(Node):
 
     def _status(self) -> tuple[bytes, str, dict[str, object]]:
         controller = self.controller
+        lifecycle = self.lifecycle_state
+        if controller is None:
+            level = DiagnosticStatus.ERROR if self.configure_error else DiagnosticStatus.WARN
+            reason = f": configure failed: {self.configure_error}" if self.configure_error else ""
+            return level, f"{lifecycle}{reason}", {"lifecycle": lifecycle, "commands": self.commands}
         state = controller.state
-        guard_time = controller.speed_guard_stop_time
         rejects = self.rejects
-        level = DiagnosticStatus.ERROR if state is ControllerState.FAULT else DiagnosticStatus.OK
+        if state is ControllerState.FAULT:
+            level, message = DiagnosticStatus.ERROR, f"FAULT: {controller.fault_reason}"
+        elif not self.active:
+            level, message = DiagnosticStatus.WARN, f"{lifecycle}: not commanding"
+        else:
+            level, message = DiagnosticStatus.OK, state.value
+        level, message = self.sources.status(level, message)
         return (
             level,
-            state.value if state is not ControllerState.FAULT else f"FAULT: {controller.fault_reason}",
+            message,
             {
+                "lifecycle": lifecycle,
+                "refused_transitions": self.refused_transitions,
                 "commands": self.commands,
                 "cycles": self.cycles,
+                **self.sources.values("state_source"),
                 "rejected": rejects.total,
                 "rejected_by_reason": rejects.summary(),
-                "ignored_triggers": controller.ignored_requests,
-                "safe_commands": controller.safe_commands,
                 "self_stalls": self.supervisor.self_stalls,
-                "saturated": controller.limiter.saturated_count,
-                "speed_guard_stops": controller.speed_guard_stops,
-                "speed_guard_stop_s": "" if guard_time is None else f"{guard_time:.6f}",
-                "rate_limited": controller.limiter.rate_limited_count,
+                **controller.counters(),
             },
         )
 

@@ -20,7 +20,8 @@ from dcreact_ros.schema import (
     built_config_check,
     diagnostics_rate_param,
     realtime_priority_param,
-    urdf_path_param,
+    robot_description_params,
+    robot_model_params,
 )
 
 __all__ = ["SCHEMA", "SUPERVISION_PERIOD_S", "controller_config", "plausible_bounds", "supervision_config"]
@@ -46,6 +47,14 @@ _GRAVITY = Param(
     read_only=True,
 )
 
+_AUTOSTART = Param(
+    "autostart",
+    True,
+    "configure and activate the lifecycle node at start (as a plain node); false: it waits unconfigured for "
+    "~/change_state (configure, then activate)",
+    read_only=True,
+)
+
 _REACTION = [
     Param("strategy", "projected", "reaction law (takes effect at the next reaction)", choices=STRATEGIES),
     Param(
@@ -65,9 +74,9 @@ _REACTION = [
     ),
     Param(
         "direction_frame",
-        "lwr_flange",
-        "URDF frame of the direction parameter, taken at the switch ('lwr_flange' = x at the end effector, "
-        "'lwr_link_0' = base); must be a frame of the URDF",
+        "",
+        "URDF frame of the direction parameter, taken at the switch ('' = ee_frame: x at the end effector; the "
+        "base_frame: the base's axes); must be a frame of the URDF",
     ),
     Param(
         "retreat_distance",
@@ -428,7 +437,17 @@ def _check(values: Mapping[str, Any], model: Any) -> None:
 
 SCHEMA = Schema(
     "reaction_controller",
-    [urdf_path_param(), *_COMMAND, _GRAVITY, *friction_params(), *_REACTION, *_BEFORE, *_SUPERVISION],
+    [
+        *robot_model_params(),
+        *robot_description_params(),
+        _AUTOSTART,
+        *_COMMAND,
+        _GRAVITY,
+        *friction_params(),
+        *_REACTION,
+        *_BEFORE,
+        *_SUPERVISION,
+    ],
     _check,
     title="Switching reaction controller: hold / impedance → reaction → post-reaction.",
 )

@@ -12,6 +12,8 @@ in the spinning thread.
 
 A subscription with the attribute ``dcreact_polled = True`` is left out of the wait set:
 its node takes from it itself (see :func:`take_polled`).
+A subscription with a ``dcreact_take`` takes with it instead of rclpy's take (the publisher's GID:
+:func:`dcreact_ros.ros.publisher_gid.take_with_publisher_gid`).
 
 It supports what the suite's nodes use: plain (non-async) callbacks of timers,
 subscriptions (including raw ones), services, clients, guard conditions, and QoS
@@ -60,7 +62,8 @@ def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: i
     states) would keep the drain going on messages that arrive during it, and starve every other
     entity of the executor meanwhile (the readers of the same stream then overflow their queues).
     """
-    take: Callable[..., Any] = subscription.handle.take_message
+    # A subscription that follows one publisher takes with the publisher's GID (dcreact_ros.ros.publisher_gid).
+    take: Callable[..., Any] = getattr(subscription, "dcreact_take", None) or subscription.handle.take_message
     message_only = subscription._callback_type is Subscription.CallbackType.MessageOnly
     callback = subscription.callback
     count = 0

@@ -28,6 +28,7 @@ __all__ = [
     "heartbeat_qos",
     "log_at",
     "ns_to_stamp",
+    "pose_in_frame",
     "stamp_to_ns",
     "to_double_array",
 ]
@@ -158,3 +159,33 @@ def log_at(logger: Any, level: str, text: str) -> None:
         logger.debug(text)
     else:
         logger.info(text)
+
+
+def pose_in_frame(msg: Any, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) [m] and rotation matrix (3, 3) of a geometry_msgs/PoseStamped given in ``frame``.
+
+    An empty ``header.frame_id`` means ``frame``.
+
+    Raises
+    ------
+    ValueError
+        If the pose is in another frame, or its values are not finite, or its quaternion is (nearly) zero.
+    """
+    given = msg.header.frame_id or frame
+    p, o = msg.pose.position, msg.pose.orientation
+    position = np.array([p.x, p.y, p.z])
+    quat = np.array([o.x, o.y, o.z, o.w])
+    norm = float(np.linalg.norm(quat))
+    if given != frame:
+        raise ValueError(f"the frame must be {frame}, got {given!r}")
+    if not (np.isfinite(position).all() and np.isfinite(quat).all() and 1e-6 < norm < 1e150):
+        raise ValueError("the position and the orientation must be finite, the quaternion not zero")
+    x, y, z, w = quat / norm
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return position, rotation

@@ -13,7 +13,7 @@ run once the node has given it (:meth:`ParameterSet.attach_model`).
 Usage::
 
     self.params = ParameterSet(self, SCHEMA)
-    self.model = model_from_parameter(self.params["urdf_path"])
+    self.model = model_from_parameters(self.params)  # urdf_path, ee_frame, base_frame
     self.params.attach_model(self.model)       # the model-dependent checks, at start-up too
     self.params.on_change(callback)            # callback(changes, values) after an accepted change
 """
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -35,8 +35,9 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.model import FrameError, RobotModel
 from dcreact_ros.resources import urdf_path
+from dcreact_ros.ros.description import wait_for_robot_description
 from dcreact_ros.schema import Param, ParameterError, Schema
 
 __all__ = [
@@ -44,7 +45,7 @@ __all__ = [
     "ParameterSet",
     "descriptor",
     "destroyed_if_init_fails",
-    "model_from_parameter",
+    "model_from_parameters",
 ]
 
 
@@ -174,6 +175,10 @@ class ParameterSet:
     def __contains__(self, name: str) -> bool:
         return name in self._values
 
+    def get(self, name: str, default: Any = None) -> Any:
+        """The value of ``name``, or ``default`` if the schema has no such parameter."""
+        return self._values.get(name, default)
+
     def as_dict(self) -> dict[str, Any]:
         return dict(self._values)
 
@@ -228,15 +233,48 @@ class ParameterSet:
             listener(changes, values)
 
 
-def model_from_parameter(path: str) -> RobotModel:
-    """The robot model of a node's ``urdf_path`` parameter ('' = the package's URDF).
+def model_from_parameters(values: Mapping[str, Any] | ParameterSet, node: Node | None = None) -> RobotModel:
+    """The robot model of a node's parameters: its URDF, ``ee_frame`` and ``base_frame``.
+
+    The URDF is the text on ``robot_description_topic`` when the schema has that parameter and it is
+    set (waited for with :func:`dcreact_ros.ros.description.wait_for_robot_description`, up to
+    ``robot_description_timeout_s``), else the file ``urdf_path``.
+
+    Parameters
+    ----------
+    values : mapping or ParameterSet
+        The node's validated parameters (its schema declares them with
+        :func:`dcreact_ros.schema.robot_model_params`, and optionally
+        :func:`dcreact_ros.schema.robot_description_params`): ``urdf_path`` ('' = the package's URDF),
+        ``ee_frame`` and ``base_frame`` ('' = the URDF's root link).
+    node : rclpy.node.Node, optional
+        The node, needed only to wait for a description topic.
+
+    Returns
+    -------
+    RobotModel
+        The model, with that end-effector and base frame.
 
     Raises
     ------
     ParameterError
-        Naming the parameter, if the URDF cannot be loaded as a 7-joint arm.
+        Naming the parameter: ``urdf_path`` (or ``robot_description_topic``) if the URDF cannot be
+        had or loaded, ``ee_frame`` or ``base_frame`` (with the URDF's frames) if the frame is not usable.
     """
+    ee_frame, base_frame = values["ee_frame"], values["base_frame"]
+    topic = values.get("robot_description_topic", "")
+    source = "robot_description_topic" if topic else "urdf_path"
     try:
-        return RobotModel.from_urdf(path or urdf_path())
+        if topic:
+            if node is None:
+                raise ValueError("a node is needed to wait for the description")
+            text = wait_for_robot_description(node, topic, values["robot_description_timeout_s"])
+            return RobotModel.from_urdf_text(text, ee_frame=ee_frame, base_frame=base_frame or None, source=topic)
+        path = values["urdf_path"] or urdf_path()
+        return RobotModel.from_urdf(path, ee_frame=ee_frame, base_frame=base_frame or None)
+    except FrameError as exc:
+        raise ParameterError(f"parameter '{exc.role}': {exc}") from exc
+    except ParameterError:
+        raise
     except ValueError as exc:
-        raise ParameterError(f"parameter 'urdf_path': {exc}") from exc
+        raise ParameterError(f"parameter '{source}': {exc}") from exc

@@ -23,7 +23,7 @@ from dcreact_ros.analysis.data import CONTROLLER_STATUS, load_run
 from dcreact_ros.analysis.figures import save_figures
 from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
 from dcreact_ros.core.detection import propose_thresholds
-from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.model import DEFAULT_EE_FRAME, RobotModel
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.scenarios.runner import PlannedRun, execute_run
 
@@ -316,12 +316,17 @@ def report_runs(
     out_dir = Path(out_dir)
     scenario = planned[0].scenario
     # Every run of a study loads one URDF (the inertia set of `--model`); the analysis uses the same.
-    model = RobotModel.from_urdf(planned[0].params["reaction_controller"].get("urdf_path") or urdf_path())
+    controller = planned[0].params["reaction_controller"]
+    model = RobotModel.from_urdf(
+        controller.get("urdf_path") or urdf_path(),
+        ee_frame=controller.get("ee_frame") or DEFAULT_EE_FRAME,
+        base_frame=controller.get("base_frame") or None,
+    )
     analyses: list[RunAnalysis] = []
     rows = []
     for run, fact in zip(planned, facts, strict=True):
         progress(f"analysing {run.label} ...")
-        data = load_run(run.bag_dir, progress=None, name=run.label)
+        data = load_run(run.bag_dir, progress=None, name=run.label, joint_names=model.joint_names)
         analysis = analyze_run(data, model)
         if not analysis.basis.has_direction and scenario.direction is not None:
             # A reaction without a direction of its own (reflex, stop, zero_gravity) is measured along

@@ -28,7 +28,7 @@ import yaml
 
 from dcreact_ros.bag.recover import recover_bag
 from dcreact_ros.core.controller import resolve_direction
-from dcreact_ros.core.model import RobotModel
+from dcreact_ros.core.model import DEFAULT_EE_FRAME, ModelError, RobotModel
 from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES, split_task
 from dcreact_ros.joint_state import header_stamp_ns
@@ -41,6 +41,8 @@ __all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executab
 
 #: Nodes started for every run, in start order (lwr_sim comes last, see the module docstring).
 SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reaction_controller")
+#: The nodes that load the robot model (``urdf_path``, ``ee_frame``, ``base_frame``).
+MODEL_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
 #: Readers of /joint_states the simulator waits for: the observer, the controller, the recorder.
 JOINT_STATE_READERS = 3
 #: Abort a run when simulated time does not advance for this long [s of wall time].
@@ -70,6 +72,11 @@ class RunOptions:
     profile: str | None = None
     #: The inertia set of the arm, for lwr_sim and every node (:data:`dcreact_ros.robot_models.MODELS`).
     model: str = "gaz"
+    #: The URDF of another arm, for lwr_sim and every node (instead of the package's LWR and its inertia
+    #: sets: ``model`` must then be the default); None = the package's.
+    urdf: str | None = None
+    #: The end-effector frame (``ee_frame``) of lwr_sim and every node; None = their default (the LWR's flange).
+    ee_frame: str | None = None
     #: In the runs with lwr_sim's joint friction: the controller's ``friction_compensation_scale``
     #: (compensation on); None = off, as the scenario has it.
     friction_compensation: float | None = None
@@ -214,7 +221,12 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
     options = options or RunOptions()
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
-    model = RobotModel.from_urdf(run_urdf(options))
+    if options.urdf is not None and options.model != DEFAULT_MODEL:
+        raise RunError(f"--model {options.model} is an inertia set of the package's LWR, not of {options.urdf}")
+    try:
+        model = RobotModel.from_urdf(run_urdf(options), ee_frame=options.ee_frame or DEFAULT_EE_FRAME)
+    except ModelError as exc:
+        raise RunError(f"the run's robot model: {exc}") from exc
     scenario = _scenario_with_options(SCENARIOS[name], options, model)
     q0 = np.array(scenario.q0)
     by_label = {r.label: r for r in scenario.runs}
@@ -247,7 +259,9 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
 
 
 def run_urdf(options: RunOptions) -> str:
-    """The URDF every node of a run loads: the package's default file, or the inertia set's variant."""
+    """The URDF every node of a run loads: the one given, the package's default file, or the inertia set's variant."""
+    if options.urdf is not None:
+        return str(options.urdf)
     return str(urdf_path() if options.model == DEFAULT_MODEL else model_urdf_path(options.model))
 
 
@@ -321,9 +335,11 @@ def _node_parameters(
     controller.update(spec.controller)
     if options.profile is not None:
         controller["profile"] = options.profile
-    if options.model != DEFAULT_MODEL:
-        for node in ("lwr_sim", "momentum_observer", "reaction_controller"):
+    for node in MODEL_NODES:
+        if options.model != DEFAULT_MODEL or options.urdf is not None:
             params[node]["urdf_path"] = run_urdf(options)
+        if options.ee_frame is not None:
+            params[node]["ee_frame"] = options.ee_frame
     params["bag_recorder"]["output"] = str(run.bag_dir.resolve())
     params["bag_recorder"]["diagnostics_rate_hz"] = 10.0  # its matches gate the start (Follower.recorder_matched)
     return params

@@ -22,6 +22,7 @@ from typing import IO, Any
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
@@ -93,6 +94,19 @@ class RosHarness:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=self.context)
+
+
+def add_node(ros: RosHarness, node_class: Any, **params: Any) -> Any:
+    """Build ``node_class`` in the harness's context with ``params`` as its parameter overrides, and spin it."""
+    overrides = [Parameter(name, value=value) for name, value in params.items()]
+    return ros.add(node_class(context=ros.context, parameter_overrides=overrides))
+
+
+def unsupervised_controller(ros: RosHarness, **params: Any) -> Any:
+    """The reaction controller with no observer and no monitor required: only its states are supervised."""
+    from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
+
+    return add_node(ros, ReactionControllerNode, require_observer=False, require_monitor=False, **params)
 
 
 def call_service(

@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 from helpers.model import JOINTS
-from helpers.ros import RECORD_QOS, RosHarness
+from helpers.ros import RECORD_QOS, RosHarness, add_node, unsupervised_controller
 from numpy.testing import assert_array_equal
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -40,15 +39,11 @@ FLOAT64 = {"command_format": "float64_multiarray", "command_topic": TOPIC}
 
 
 def _controller(ros: RosHarness, **params: Any) -> ReactionControllerNode:
-    # No observer and no monitor in these tests: only the states are supervised.
-    values = {"require_observer": False, "require_monitor": False, **params}
-    overrides = [Parameter(name, value=value) for name, value in values.items()]
-    return ros.add(ReactionControllerNode(context=ros.context, parameter_overrides=overrides))
+    return unsupervised_controller(ros, **params)
 
 
 def _sim(ros: RosHarness, **params: Any) -> LwrSimNode:
-    overrides = [Parameter(name, value=value) for name, value in params.items()]
-    return ros.add(LwrSimNode(context=ros.context, parameter_overrides=overrides))
+    return add_node(ros, LwrSimNode, **params)
 
 
 class CommandLog:

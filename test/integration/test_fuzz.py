@@ -33,6 +33,7 @@ from helpers.ros import RosHarness, claim_domain
 from hypothesis import given
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Empty
 from std_srvs.srv import Trigger
@@ -118,7 +119,11 @@ def deliver(node: Any, topic: str, msg: Any) -> None:
     name = "/" + topic
     for subscription in node.subscriptions:
         if subscription.topic_name == name:
-            subscription.callback(serialize_message(msg) if subscription.raw else msg)
+            data = serialize_message(msg) if subscription.raw else msg
+            if subscription._callback_type is Subscription.CallbackType.WithMessageInfo:
+                subscription.callback(data, {})  # as another executor's take: no publisher GID
+            else:
+                subscription.callback(data)
             return
     raise AssertionError(f"{node.get_name()} has no subscription to {name}")
 

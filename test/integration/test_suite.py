@@ -221,6 +221,27 @@ def test_bad_start_parameters_name_the_parameter(ros_domain: int, executable: st
     assert name in out.stderr
 
 
+@pytest.mark.parametrize(
+    ("executable", "values", "name", "listed"),
+    [
+        ("momentum_observer", {"ee_frame": "tool0"}, "ee_frame", "frames are ["),
+        ("collision_monitor", {"ee_frame": "tool0"}, "ee_frame", "frames are ["),
+        ("reaction_controller", {"ee_frame": "tool0"}, "ee_frame", "frames are ["),
+        ("lwr_sim", {"ee_frame": "tool0"}, "ee_frame", "frames are ["),
+        ("lwr_sim", {"base_frame": "lwr_link_3"}, "base_frame", "the frames at the root are ["),
+        ("momentum_observer", {"base_frame": "world"}, "base_frame", "frames are ["),
+    ],
+)
+def test_a_bad_frame_stops_the_node_naming_the_parameter_and_listing_the_frames(
+    ros_domain: int, executable: str, values: dict, name: str, listed: str
+) -> None:
+    out = subprocess.run(
+        [str(BIN / executable), "--ros-args", *ros_args_for(values)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"parameter '{name}'" in out.stderr and listed in out.stderr and "'lwr_link_0'" in out.stderr, out.stderr
+
+
 def _bad_states(names: list[str]) -> list[tuple[str, JointState]]:
     good_q = Q0_SIM.tolist()
     cases = []

@@ -16,6 +16,7 @@ import pytest
 import yaml
 from helpers.ros import BIN
 
+from dcreact_ros.robot_models import renamed_urdf_text
 from dcreact_ros.scenarios.report import run_and_report
 from dcreact_ros.scenarios.runner import RunError, RunOptions, plan_runs
 
@@ -160,6 +161,44 @@ def test_hold_has_no_false_detection(tmp_path: Path) -> None:
     assert row["trigger_time_s"] is None
     assert row["extra"]["max_residual_ratio"] < 1.0
     assert row["cycles"] >= 2000
+
+
+def test_sim_sec4_on_a_renamed_arm_with_a_tool(tmp_path: Path) -> None:
+    """The sim_sec4 reaction (x of the end effector) on a copy of the LWR whose joints, links and flange are renamed
+    (arm_*) and which carries a 0.1 m, 0.1 kg tool: lwr_sim and every node load that URDF with ee_frame = the tool
+    tip. The sim_sec4 criteria hold at the tip: the scheduled switch at 0.1 s, no detection, no late cycle, no
+    speed stop, at least 0.15 m of travel in 0.9 s; projected_exact under 1 mm off-axis, unprojected more than
+    10 × that. The observer and the monitor take the renamed joints (they reject nothing)."""
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(renamed_urdf_text(), encoding="utf-8")
+    out = tmp_path / "out"
+    runs = _run(
+        "sim_sec4",
+        out,
+        strategies=["projected_exact", "unprojected"],
+        direction=[1.0, 0.0, 0.0],
+        frame="arm_tool_tip",
+        urdf=str(urdf),
+        ee_frame="arm_tool_tip",
+        duration_s=1.0,
+    )
+    for label, row in runs.items():
+        params = yaml.safe_load((out / label / "params.yaml").read_text())
+        for node in ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"):
+            block = params[node]["ros__parameters"]
+            assert (block["urdf_path"], block["ee_frame"]) == (str(urdf), "arm_tool_tip")
+        for node in ("momentum_observer", "collision_monitor"):
+            assert "rejected" not in (out / label / "logs" / f"{node}.log").read_text(), (label, node)
+        assert row["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
+        assert row["detection_time_s"] is None
+        assert row["late_cycles"] == 0
+        assert row["max_contact_force_N"] is None
+        assert row["extra"]["safety_stop_s"] is None and row["extra"]["speed_guard_stop_s"] is None
+        assert row["extra"]["frame"] == "arm_tool_tip"
+        assert row["travel_m"] >= 0.15
+    exact, unprojected = runs["projected_exact"], runs["unprojected"]
+    assert max(exact["off_axis_max_m"]) < 1e-3
+    assert max(unprojected["off_axis_max_m"]) > 10 * max(exact["off_axis_max_m"])
 
 
 @pytest.mark.parametrize(

@@ -236,7 +236,7 @@ def test_an_unknown_direction_frame_is_refused(model: RobotModel) -> None:
     ctl = _controller(model)
     with pytest.raises(ValueError, match="tool0"):
         ctl.reconfigure(config)
-    assert ctl.config.reaction.direction_frame == "lwr_flange"  # nothing changed
+    assert ctl.config.reaction.direction_frame == ""  # nothing changed: the default, the end effector
 
 
 def test_post_reaction_zero_gravity(model: RobotModel) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers.model import JOINTS
 
-from dcreact_ros.gate import PlausibleBounds, StateGate, StreamSupervisor, SupervisionConfig
+from dcreact_ros.gate import PlausibleBounds, SourceFollower, StateGate, StreamSupervisor, SupervisionConfig
 from dcreact_ros.joint_state import JointStateCodec
 
 CODEC = JointStateCodec(JOINTS)
@@ -112,3 +112,21 @@ def test_a_self_stall_skips_one_check() -> None:
     assert supervisor.check(0.05) is None
     assert supervisor.check(1.0) is None and supervisor.self_stalls == 1  # stalled: skipped
     assert supervisor.check(1.02) is not None  # the next regular check judges the stream
+
+
+def test_the_source_follower_keeps_the_first_valid_publisher_until_released() -> None:
+    """The first publisher whose message proved valid is followed; an earlier one that only got through to the gate
+    (admitted, never adopted: its message was invalid) is not; the others are refused and counted by GID; release
+    lets the next valid one in; a message without a GID is let through and counted."""
+    follower = SourceFollower()
+    a, b = b"a" * 16, b"b" * 16
+    assert follower.admits(b)  # nobody followed yet: b's message goes on to the gate ...
+    assert follower.followed is None  # ... which refused it: b is not adopted
+    assert follower.admits(a) and follower.adopt(a) and follower.followed == a
+    assert not follower.adopt(b) and follower.followed == a
+    assert not follower.admits(b) and not follower.admits(b) and follower.admits(a)
+    assert follower.refused == {b: 2} and follower.refused_total == 2
+    assert follower.admits(None) and follower.unidentified == 1 and not follower.adopt(None)
+    follower.release()
+    assert follower.admits(b) and follower.adopt(b) and follower.followed == b
+    assert not follower.admits(a) and follower.refused == {b: 2, a: 1}

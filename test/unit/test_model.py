@@ -11,7 +11,7 @@ import pytest
 from helpers.model import JOINTS, Q0_EXP, Q0_SIM, random_configuration, random_velocity
 from numpy.testing import assert_allclose
 
-from dcreact_ros.core.model import ModelError, RobotModel
+from dcreact_ros.core.model import FrameError, ModelError, RobotModel
 
 # Fact sheet §4: M(q0_sim) of the regularised Gaz model, printed to 4 decimals.
 M_REF_Q0_SIM = np.array(
@@ -188,8 +188,39 @@ def test_unparsable_urdf_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_unknown_ee_frame_is_a_clear_error(urdf: str) -> None:
-    with pytest.raises(ModelError, match="no frame 'tool0'"):
+    with pytest.raises(FrameError, match=r"no frame 'tool0'; frames are .*'lwr_flange'") as info:
         RobotModel.from_urdf(urdf, ee_frame="tool0")
+    assert info.value.role == "ee_frame"
+
+
+def test_another_ee_frame_is_the_end_effector(urdf: str, model: RobotModel) -> None:
+    link5 = RobotModel.from_urdf(urdf, ee_frame="lwr_link_5")
+    assert link5.ee_frame == "lwr_link_5"
+    assert_allclose(link5.compute(Q0_SIM, np.zeros(7)).J, model.jacobian(Q0_SIM, "lwr_link_5"), atol=1e-14)
+    assert_allclose(link5.frame_pose(Q0_SIM)[1], model.frame_pose(Q0_SIM, "lwr_link_5")[1], atol=1e-14)
+
+
+def test_base_frame_is_the_root_link_or_a_frame_at_it(urdf: str) -> None:
+    assert RobotModel.from_urdf(urdf).base_frame == "lwr_link_0"
+    assert RobotModel.from_urdf(urdf, base_frame="").base_frame == "lwr_link_0"
+    assert RobotModel.from_urdf(urdf, base_frame="universe").base_frame == "universe"
+    with pytest.raises(FrameError, match=r"no frame 'world'; frames are .*'lwr_link_0'") as info:
+        RobotModel.from_urdf(urdf, base_frame="world")
+    assert info.value.role == "base_frame"
+    # A frame that moves with a joint cannot name the axes poses are computed in.
+    with pytest.raises(FrameError, match=r"'lwr_link_3' is not the URDF's root.*'lwr_link_0'"):
+        RobotModel.from_urdf(urdf, base_frame="lwr_link_3")
+
+
+def test_from_urdf_text_is_the_same_model(urdf: str, model: RobotModel) -> None:
+    from_text = RobotModel.from_urdf_text(Path(urdf).read_text(), source="/robot_description")
+    assert from_text.joint_names == model.joint_names
+    assert from_text.urdf_path == "/robot_description"
+    assert_allclose(from_text.mass_matrix(Q0_SIM), model.mass_matrix(Q0_SIM), rtol=0, atol=1e-14)
+    with pytest.raises(ModelError, match="empty URDF text from /robot_description"):
+        RobotModel.from_urdf_text("  ", source="/robot_description")
+    with pytest.raises(ModelError, match="cannot parse the URDF"):
+        RobotModel.from_urdf_text("<robot name='x'><link name='a'>")
 
 
 @pytest.mark.parametrize(

@@ -317,3 +317,33 @@ def test_pybullet_loads_the_set_and_agrees_with_pinocchio(name: str) -> None:
         zeros = [0.0] * 7
         g_pb = np.array(p.calculateInverseDynamics(body, Q0_SIM.tolist(), zeros, zeros, physicsClientId=c))
         assert np.linalg.norm(g_pb - world.model.gravity(Q0_SIM)) <= 1e-8 * np.linalg.norm(g_pb)
+
+
+# ------------------------------------------------------------------------------------------- another arm's names
+def test_renamed_urdf_with_a_tool(tmp_path: Path, models: dict[str, RobotModel]) -> None:
+    """No LWR name is left; the tool tip is 0.1 m along the flange's z; the dynamics are the LWR's plus the tool's
+    (0.1 kg at 0.05 m: its gravity torque, from Pinocchio, and PyBullet agrees on the whole arm)."""
+    path = tmp_path / "arm.urdf"
+    path.write_text(rm.renamed_urdf_text(), encoding="utf-8")
+    arm = RobotModel.from_urdf(path, ee_frame="arm_tool_tip")
+    lwr = models["gaz"]
+    assert arm.joint_names == tuple(f"arm_joint_{i}" for i in range(1, 8))
+    assert arm.base_frame == "arm_link_0"
+    assert not [name for name in arm.frame_names() if "lwr" in name]
+    assert "arm_tool0" in arm.frame_names()
+    rotation, flange = lwr.frame_pose(Q0_SIM)
+    tip_rotation, tip = arm.frame_pose(Q0_SIM)
+    assert_allclose(tip, flange + 0.1 * rotation[:, 2], atol=1e-12)
+    assert_allclose(tip_rotation, rotation, atol=1e-12)
+    # The tool's weight at its centre of mass, half-way to the tip, and the tip frame's 1e-6 kg (as the flange's).
+    centre = lwr.jacobian(Q0_SIM)[:3] + 0.05 * np.cross(lwr.jacobian(Q0_SIM)[3:].T, rotation[:, 2]).T
+    tool_gravity = centre.T @ np.array([0.0, 0.0, 0.1 * 9.81]) + arm.jacobian(Q0_SIM)[:3].T @ [0.0, 0.0, 1e-6 * 9.81]
+    assert_allclose(arm.gravity(Q0_SIM), lwr.gravity(Q0_SIM) + tool_gravity, atol=1e-9)
+    assert np.abs(tool_gravity).max() > 0.05
+    with LwrWorld(SimConfig(urdf_path=str(path), ee_frame="arm_tool_tip")) as world:
+        assert world.joint_names == arm.joint_names
+        zeros = [0.0] * 7
+        g_pb = np.array(
+            p.calculateInverseDynamics(world.robot, Q0_SIM.tolist(), zeros, zeros, physicsClientId=world.client)
+        )
+        assert np.linalg.norm(g_pb - arm.gravity(Q0_SIM)) <= 1e-8 * np.linalg.norm(g_pb)

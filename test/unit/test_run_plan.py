@@ -40,10 +40,35 @@ def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path
     isir = plan_runs("sim_sec4", tmp_path / "i", RunOptions(model="isir"))
     assert [r.label for r in gaz][:2] == ["flange_projected", "flange_unprojected"]
     assert "urdf_path" not in gaz[0].params["lwr_sim"] or gaz[0].params["lwr_sim"]["urdf_path"] == ""
-    for node in ("lwr_sim", "momentum_observer", "reaction_controller"):
+    for node in ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"):
         assert isir[0].params[node]["urdf_path"] == str(model_urdf_path("isir"))
     # unprojected's a_des0 matches projected's initial acceleration on the run's own model.
     assert isir[1].a_des0 != pytest.approx(gaz[1].a_des0, rel=1e-3)
+
+
+def test_another_urdf_and_its_end_effector_reach_every_node_that_loads_the_model(tmp_path: Path) -> None:
+    from dcreact_ros.robot_models import renamed_urdf_text
+
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(renamed_urdf_text(), encoding="utf-8")
+    options = RunOptions(
+        strategies=["projected_exact"],
+        urdf=str(urdf),
+        ee_frame="arm_tool_tip",
+        direction=[1.0, 0, 0],
+        frame="arm_tool_tip",
+    )
+    (run,) = plan_runs("sim_sec4", tmp_path / "out", options)
+    for node in ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"):
+        assert run.params[node]["urdf_path"] == str(urdf)
+        assert run.params[node]["ee_frame"] == "arm_tool_tip"
+    assert run.params["reaction_controller"]["direction_frame"] == "arm_tool_tip"
+    default = plan_runs("sim_sec4", tmp_path / "d", RunOptions(strategies=["projected"]))[0]
+    assert default.params["reaction_controller"]["ee_frame"] == "lwr_flange"
+    with pytest.raises(RunError, match="no frame 'lwr_flange'"):
+        plan_runs("sim_sec4", tmp_path / "e", RunOptions(urdf=str(urdf)))  # its flange is arm_tool0
+    with pytest.raises(RunError, match="inertia set of the package's LWR"):
+        plan_runs("sim_sec4", tmp_path / "m", RunOptions(urdf=str(urdf), ee_frame="arm_tool0", model="isir"))
 
 
 def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_path: Path) -> None:

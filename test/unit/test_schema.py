@@ -102,3 +102,45 @@ def test_controller_checks_that_need_the_model(model) -> None:
     with pytest.raises(ParameterError, match="'no_such_frame' is not a frame of the URDF"):
         schema.validate({"direction_frame": "no_such_frame"}, model)
     assert schema.validate({"direction_frame": "lwr_link_3"}, model)["direction_frame"] == "lwr_link_3"
+
+
+def test_every_node_with_a_model_declares_the_same_model_parameters() -> None:
+    """urdf_path, ee_frame and base_frame: one definition each (dcreact_ros.schema), read-only, on every node that
+    loads the robot model; the recorder loads none."""
+    by_node = {schema.node_name: schema for schema in SCHEMAS}
+    for node in ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"):
+        for name, default in (("urdf_path", ""), ("ee_frame", "lwr_flange"), ("base_frame", "")):
+            spec = by_node[node][name]
+            assert spec.read_only and spec.default == default, (node, name)
+        assert by_node[node]["ee_frame"] == by_node["reaction_controller"]["ee_frame"]
+        assert by_node[node]["base_frame"] == by_node["reaction_controller"]["base_frame"]
+    assert "ee_frame" not in by_node["bag_recorder"]
+    # The description topic: on the nodes that may take the model from it; lwr_sim (the robot) loads its file.
+    for node in ("momentum_observer", "collision_monitor", "reaction_controller"):
+        assert by_node[node]["robot_description_topic"].default == ""
+        assert by_node[node]["robot_description_topic"].read_only
+    assert "robot_description_topic" not in by_node["lwr_sim"]
+
+
+@pytest.mark.parametrize(
+    ("values", "name", "message"),
+    [
+        ({"ee_frame": "tool0"}, "ee_frame", r"no frame 'tool0'; frames are \[.*'lwr_flange'"),
+        ({"base_frame": "world"}, "base_frame", r"no frame 'world'; frames are \[.*'lwr_link_0'"),
+        ({"base_frame": "lwr_link_2"}, "base_frame", r"not the URDF's root"),
+        ({"urdf_path": "/no/such.urdf"}, "urdf_path", "not found"),
+    ],
+)
+def test_a_bad_model_parameter_is_a_parameter_error_naming_it(values: dict, name: str, message: str) -> None:
+    from dcreact_ros.ros.params import model_from_parameters
+
+    with pytest.raises(ParameterError, match=rf"^parameter '{name}': .*{message}"):
+        model_from_parameters({"urdf_path": "", "ee_frame": "lwr_flange", "base_frame": "", **values})
+
+
+def test_the_model_parameters_make_the_model() -> None:
+    from dcreact_ros.ros.params import model_from_parameters
+
+    model = model_from_parameters({"urdf_path": "", "ee_frame": "lwr_link_6", "base_frame": "universe"})
+    assert (model.ee_frame, model.base_frame) == ("lwr_link_6", "universe")
+    assert model_from_parameters(SCHEMAS[1].defaults()).ee_frame == "lwr_flange"
