@@ -32,7 +32,15 @@ import numpy as np
 
 from dcreact_ros.joint_state import JointStateReader, RejectCounter
 
-__all__ = ["Admitted", "PlausibleBounds", "SourceFollower", "StateGate", "StreamSupervisor", "SupervisionConfig"]
+__all__ = [
+    "MAX_REFUSED_SOURCES",
+    "Admitted",
+    "PlausibleBounds",
+    "SourceFollower",
+    "StateGate",
+    "StreamSupervisor",
+    "SupervisionConfig",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -297,6 +305,10 @@ class StreamSupervisor:
         return None
 
 
+#: Other publishers a SourceFollower counts each by its GID; past them, together under ``b""``.
+MAX_REFUSED_SOURCES = 8
+
+
 class SourceFollower:
     """Keeps a stream to one publisher: the first whose message proves valid; the others are refused and counted.
 
@@ -327,7 +339,9 @@ class SourceFollower:
             return True
         if self.followed is None or gid == self.followed:
             return True
-        self.refused[gid] += 1
+        # Counted by GID for the first few, then together (b""): a restarting intruder must not grow the status.
+        key = gid if gid in self.refused or len(self.refused) < MAX_REFUSED_SOURCES else b""
+        self.refused[key] += 1
         return False
 
     def adopt(self, gid: bytes | None) -> bool:

@@ -542,6 +542,7 @@ class SwitchingController:
         self._pending: tuple[str, ResolvedDirection | None] | None = None
         self._direction_set: tuple[np.ndarray, str] | None = None
         self._last_time: float | None = None
+        self._state_seen = False  # terms hold a state's dynamics (from the first cycle on)
         self._scheduled_done = False
         self._collision = False
         self._ramp_enabled = True
@@ -661,7 +662,11 @@ class SwitchingController:
         """Enter FAULT (no torque until :meth:`reset`)."""
         if self.state is not ControllerState.FAULT:
             self.fault_reason = reason
-            self._fault_command_due = self.config.zero_torque_on_fault
+            # The torque the hardware is left with: the safe one (if it can be computed: a state was seen), or
+            # nothing, which the hardware's watchdog answers; reset starts from it.
+            safe = self._safe_torque() if self.config.zero_torque_on_fault else None
+            self._fault_command_due = safe is not None
+            self.last_torque = np.zeros(self.model.n) if safe is None else safe
             self._set_state(ControllerState.FAULT, time)
         self.session = None
         self._pending = None
@@ -690,41 +695,49 @@ class SwitchingController:
         if not self._fault_command_due:
             return None
         self._fault_command_due = False
-        return self._take_safe_command()
-
-    def _take_safe_command(self) -> np.ndarray:
         self.safe_commands += 1
-        self.last_torque = self._safe_torque()
         return self.last_torque.copy()
 
-    def _safe_torque(self) -> np.ndarray:
-        # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state.
-        return self.model.gravity(self.terms.q) if self.config.add_gravity else np.zeros(self.model.n)
+    def _safe_torque(self, q: np.ndarray | None = None) -> np.ndarray | None:
+        # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state (None
+        # when there is none yet: g of a made-up configuration would move the arm).
+        if not self.config.add_gravity:
+            return np.zeros(self.model.n)
+        if q is None:
+            if not self._state_seen:
+                return None
+            q = self.terms.q
+        g = self.model.gravity(q)
+        return g if np.isfinite(g).all() else None
 
-    def pause(self, time: float) -> np.ndarray | None:
+    def pause(self, time: float, q: np.ndarray | None = None) -> np.ndarray | None:
         """Stop commanding until :meth:`reset` (a lifecycle deactivate); the command to send last, if any.
 
         A running or pending reaction is dropped. With ``zero_torque_on_fault`` (hardware that applies its last
-        command for ever) the returned safe torque is that last command: zero, or g(q) of the last state with
-        ``add_gravity``; counted in :attr:`safe_commands`. Otherwise None: the hardware's watchdog holds the arm.
-        Either way the next :meth:`reset` restarts the limiter from that safe torque, with no time elapsed, so
-        the first command after it holds it and the law joins it within the rate limit.
+        command for ever) the returned safe torque is that last command: zero, or with ``add_gravity`` g(q) of
+        ``q`` (default: the last state this controller computed; None and nothing sent if there is none);
+        counted in :attr:`safe_commands`. Otherwise None: the hardware's watchdog holds the arm. Either way the
+        next :meth:`reset` restarts the limiter from the torque left on the hardware, with no time elapsed, so
+        the first command after it holds that torque and the law joins it within the rate limit.
 
         Parameters
         ----------
         time : float
             Time of the last state [s].
+        q : (n,) array, optional
+            Configuration of the newest state [rad], if this controller has not computed it.
         """
         self.session = None
         self._pending = None
-        self._fault_command_due = False
         self._last_time = None
         if self.state is ControllerState.FAULT:
-            return None  # FAULT sent its own safe command; reset starts from zero torque
-        if self.config.zero_torque_on_fault:
-            return self._take_safe_command()
-        self.last_torque = self._safe_torque()
-        return None
+            return None  # FAULT left its own command (or none) on the hardware; reset starts from it
+        safe = self._safe_torque(q) if self.config.zero_torque_on_fault else None
+        self.last_torque = np.zeros(self.model.n) if safe is None else safe
+        if safe is None:
+            return None
+        self.safe_commands += 1
+        return safe.copy()
 
     def reset(self, time: float) -> None:
         """Back to the initial mode at the current configuration (clears reactions and faults).
@@ -740,12 +753,11 @@ class SwitchingController:
         self._fault_command_due = False
         self._started = False
         if self.state is ControllerState.FAULT:
-            # Nothing (or zero torque: zero_torque_on_fault) was commanded in FAULT: start from no torque.
-            self.limiter.reset(np.zeros(self.model.n))
+            # Nothing was commanded since the FAULT's own safe command (or none, zero torque then): start from
+            # it, with no time elapsed.
             self._last_time = None
-        else:
-            # The commands go on: the new law's first torque joins the last one within the rate limit.
-            self.limiter.reset(self.last_torque)
+        # The commands go on: the new law's first torque joins the last one within the rate limit.
+        self.limiter.reset(self.last_torque)
         self._set_state(ControllerState.HOLD, time)
 
     def set_impedance_target(
@@ -809,6 +821,7 @@ class SwitchingController:
     def _cycle(self, time: float, q: np.ndarray, dq: np.ndarray, residual: np.ndarray | None) -> np.ndarray:
         mass, velocity_terms = self._terms_needed()
         terms = self.model.compute(q, dq, mass=mass, velocity_terms=velocity_terms, out=self.terms, check=False)
+        self._state_seen = True
         if not self._started:
             self._start(terms, time)
         if self._pending is not None:

@@ -60,6 +60,8 @@ from dcreact_ros.ros.publisher_gid import FollowedStream
 __all__ = ["NODE_NAME", "ReactionControllerNode", "main"]
 
 NODE_NAME = "reaction_controller"
+#: ``/controller/state`` while the lifecycle node is not active (configured and deactivated, or cleaned up).
+INACTIVE = "INACTIVE"
 
 
 class ReactionControllerNode(ManagedNode):
@@ -80,6 +82,7 @@ class ReactionControllerNode(ManagedNode):
         self.commands = 0
         self.cycles = 0
         self.controller: SwitchingController | None = None
+        self._pub_command: Any = None
         self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
         self.keep_entities()  # the diagnostics and the lifecycle services outlive a cleanup
         self.start(self.params["autostart"])
@@ -106,10 +109,15 @@ class ReactionControllerNode(ManagedNode):
         self._published_state: ControllerState | None = None
         self._published_reactions = 0
         self._last_command: bytes | None = None
+        self._commanded = False  # activated before (a fresh controller starts as configured, its ramp included)
 
-        command_type = JointState if encoder.stamped else Float64MultiArray
-        self._pub_command = self.create_publisher(command_type, P["command_topic"], CONTROL_QOS)
-        self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
+        self._newest_position: np.ndarray | None = None  # of the newest state taken while inactive
+        if self._pub_command is None:
+            # Kept across a cleanup: the hardware follows this publisher's GID, and the state stays announced.
+            command_type = JointState if encoder.stamped else Float64MultiArray
+            self._pub_command = self.create_publisher(command_type, P["command_topic"], CONTROL_QOS)
+            self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
+            self.keep(self._pub_command, self._pub_state)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
         self._residual_sub = self.create_subscription(
             JointState,
@@ -143,15 +151,20 @@ class ReactionControllerNode(ManagedNode):
 
     def activate(self) -> None:
         self.supervisor.resume()
-        self._restart()
+        if self._commanded:
+            self._restart()  # after a deactivate: from HOLD at the current configuration, no scripted ramp
+        self._commanded = True
         self.get_logger().info(f"activated: {self.controller.state.value} at the current configuration")
 
     def deactivate(self) -> None:
-        tau = self.controller.pause(self._last_state_time())
+        # g(q) (without the hardware's gravity compensation) of the newest state, the core's own if it computed it.
+        tau = self.controller.pause(self._last_state_time(), self._newest_position)
         self._last_command = None
         if tau is not None:
             self._pub_command.publish(self._encoder.encode(self.states.last_stamp_ns or 0, tau))
             self.commands += 1
+        self._pub_state.publish(String(data=INACTIVE))
+        self._published_state = None  # activate announces the controller's state again
         self.get_logger().info("deactivated: no commands until activate (the hardware's watchdog holds the arm)")
 
     def destroy_configured(self) -> None:
@@ -208,13 +221,14 @@ class ReactionControllerNode(ManagedNode):
         # The residuals' news, at every state, a repeated one too: a paused simulator repeats its last state,
         # and the residual of that state must still reach the supervisor (else it counts as lagging).
         take_polled(self._residual_sub)
-        if not self.active:
-            return  # inactive: the states keep the gate current (stamp order, age) but get no command
+        if not self.active:  # the states keep the gate current (stamp order, age) but get no command
+            self._newest_position = sample.fields["position"].copy()
+            return
+        self._newest_position = None
         if sample.repeat:
-            # The same state again (the simulator re-publishes it while it waits to start or is paused): the
-            # source is alive, and it gets the same answer, so that a lost command cannot deadlock it. After a
-            # reset there is no answer to repeat: the state gets a fresh one below (the same stamp gives the
-            # limiter no time, so the command holds the last torque); in FAULT nothing is published.
+            # The same state again (a simulator waiting to start, or paused): the source is alive and gets the same
+            # answer, so that a lost command cannot deadlock it. After a reset there is none to repeat: it gets a
+            # fresh one below (the same stamp gives the limiter no time: the last torque); in FAULT nothing.
             if self._last_command is not None:
                 self._pub_command.publish(self._last_command)
                 self.commands += 1  # messages published, re-sends included
@@ -269,10 +283,7 @@ class ReactionControllerNode(ManagedNode):
 
     def _on_trigger(self, msg: Empty) -> None:
         if not self.controller.request_reaction("trigger"):
-            self._log_ignored("trigger")
-
-    def _log_ignored(self, cause: str) -> None:
-        self.get_logger().info(f"{cause} ignored in {self.controller.state.value}", throttle_duration_sec=1.0)
+            self.get_logger().info(f"trigger ignored in {self.controller.state.value}", throttle_duration_sec=1.0)
 
     def _on_direction(self, msg: Vector3Stamped) -> None:
         vector = np.array([msg.vector.x, msg.vector.y, msg.vector.z])

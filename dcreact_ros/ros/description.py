@@ -2,8 +2,11 @@
 
 robot_state_publisher publishes the description once, RELIABLE + TRANSIENT_LOCAL with depth 1, so a
 reader with the same policies gets it whenever it joins. A node that builds its model from it waits
-for it while it is constructed, before it is in any executor: :func:`wait_for_robot_description`
-spins the node in an executor of its own until the text arrives or the time is up.
+for it while it is constructed (or configured): :func:`wait_for_robot_description` spins the node in an
+executor of its own until the text arrives or the time is up. A lifecycle node configured through
+``~/change_state`` waits inside that service call, so its executor serves nothing else meanwhile (up to
+``robot_description_timeout_s``); with the description already published, as robot_state_publisher
+does before anything else, that wait is one DDS match.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ def wait_for_robot_description(node: Node, topic: str, timeout_s: float) -> str:
     node : rclpy.node.Node
         The node that needs the description.
     topic : str
-        The topic, e.g. ``/robot_description`` (relative names resolve in the node's namespace).
+        The topic, e.g. ``/robot_description`` (resolved by ``node``: its namespace and remaps).
     timeout_s : float
         How long to wait [s, wall time], > 0.
 
@@ -54,7 +57,17 @@ def wait_for_robot_description(node: Node, topic: str, timeout_s: float) -> str:
     ParameterError
         Naming ``robot_description_topic``, if nothing (or only an empty text) arrived in time.
     """
-    reader = node if node.executor is None else Node(f"{node.get_name()}_description", context=node.context)
+    # Resolved by the node itself (its namespace and remaps), whichever node then reads it.
+    topic = node.resolve_topic_name(topic)
+    if node.executor is None:
+        reader = node
+    else:
+        reader = Node(
+            f"{node.get_name()}_description",
+            namespace=node.get_namespace(),
+            context=node.context,
+            use_global_arguments=False,  # a __node:= remap of the process must not rename it too
+        )
     received: list[str] = []
     subscription = reader.create_subscription(String, topic, lambda msg: received.append(msg.data), DESCRIPTION_QOS)
     resolved = subscription.topic_name

@@ -198,10 +198,14 @@ class WaitSetExecutor(Executor):
             raise ExternalShutdownException()
         self.wakeups += 1
         by_pointer = self._by_pointer
-        data, services_ready, clients_ready = self._poll_slow()
         guards_ready = wait_set.get_ready_entities("guard_condition")
         if self._guard.handle.pointer in guards_ready:
+            # The nodes' entities changed (a lifecycle cleanup, say): rebuild before anything is dispatched or
+            # taken, so that no callback runs for an entity destroyed since the wait set was built. What is
+            # ready stays ready for the next wait.
             self._dirty = True
+            return
+        data, services_ready, clients_ready = self._poll_slow()
         for pointer in wait_set.get_ready_entities("timer") if e["timers"] else ():
             tmr = by_pointer["timers"].get(pointer)
             if tmr is not None and tmr.handle.is_timer_ready():

@@ -13,6 +13,7 @@ It also destroys what *configure* created, at *cleanup* (:meth:`ManagedNode.dest
 
 from __future__ import annotations
 
+import traceback
 from typing import Any
 
 from lifecycle_msgs.srv import ChangeState
@@ -72,19 +73,24 @@ class ManagedNode(LifecycleNode):
         """
         if autostart:
             if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
-                raise ParameterError(self.configure_error)
+                raise ParameterError(self.configure_error or "configure failed")
             self.trigger_activate()
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
+            self._configured = True
             self.configure()
-        except (ParameterError, ValueError) as exc:
+        except Exception as exc:  # whatever it is, the node goes back to unconfigured with nothing half-built
+            self._configured = False
             self.destroy_configured()
-            self.configure_error = str(exc)
-            self.get_logger().error(f"configure failed: {exc}")
+            expected = isinstance(exc, (ParameterError, ValueError))
+            self.configure_error = str(exc) if expected else f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(
+                f"configure failed: {self.configure_error}"
+                + ("" if expected else "\n" + "".join(traceback.format_exception(exc)))
+            )
             return TransitionCallbackReturn.FAILURE
         self.configure_error = ""
-        self._configured = True
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -115,6 +121,10 @@ class ManagedNode(LifecycleNode):
     def keep_entities(self) -> None:
         """Mark every entity the node has now as its own for good: :meth:`destroy_configured` leaves them."""
         self._kept = {id(e) for e in self._all_entities()}
+
+    def keep(self, *entities: Any) -> None:
+        """Keep ``entities``, made by a configure, across cleanups too."""
+        self._kept = getattr(self, "_kept", set()) | {id(e) for e in entities}
 
     def destroy_configured(self) -> None:
         """Destroy the publishers, subscriptions, timers and services made since :meth:`keep_entities` (cleanup)."""

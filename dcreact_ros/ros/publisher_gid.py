@@ -7,10 +7,11 @@ timestamps and the two sequence numbers of it into the message info it returns (
 ``rcl_take_serialized_message`` itself, through ctypes, on the subscription's own rcl handle (rclpy's
 ``Subscription.handle.pointer``), and returns what rclpy's raw take returns plus ``publisher_gid``.
 
-It is the only place that reaches under rclpy, and it is small: the layouts below are those of the rmw and
+It is the only place that reaches under rclpy: the layouts below are those of the rmw and
 rcutils headers of ROS 2 Jazzy (``rmw/types.h``: ``RMW_GID_STORAGE_SIZE`` 16; ``rcutils/types/uint8_array.h``).
-``test/integration/test_publisher_gid.py`` checks the GIDs against the graph's ``endpoint_gid`` of each
-publisher and the bytes against rclpy's own take.
+``test/integration/test_one_commander.py`` checks the GIDs against the graph's ``endpoint_gid`` of each
+publisher. :class:`FollowedStream` puts a :class:`~dcreact_ros.gate.SourceFollower` on such a subscription,
+with the log and the status of its refusals.
 
 Use :func:`take_with_publisher_gid` on a raw subscription whose callback takes ``(data, info)``; the
 production executor (:class:`dcreact_ros.ros.executor.WaitSetExecutor`, through
@@ -20,6 +21,7 @@ take: ``info`` then has no ``publisher_gid`` (see :class:`dcreact_ros.gate.Sourc
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import weakref
 from typing import Any
@@ -76,7 +78,14 @@ class _Libraries:
     """librcl and librcutils, as rclpy has loaded them (looked up by name in the process)."""
 
     def __init__(self) -> None:
+        import importlib.metadata
+
         import rclpy.impl.implementation_singleton  # noqa: F401  (loads librcl and librcutils into the process)
+
+        # The layouts are Jazzy's (rclpy 7) and later ones'; Humble's GID has 24 bytes and no sequence numbers.
+        version = importlib.metadata.version("rclpy")
+        if int(version.split(".")[0]) < 7:
+            raise OSError(f"the publisher GID take needs ROS 2 Jazzy or later (rclpy {version})")
 
         self.rcl = ctypes.CDLL("librcl.so")
         self.rcutils = ctypes.CDLL("librcutils.so")
@@ -107,8 +116,11 @@ def _libs() -> _Libraries:
 
 
 def gid_text(gid: bytes | None) -> str:
-    """A GID as the hex text that /diagnostics shows ('' for none)."""
-    return "" if gid is None else gid.hex()
+    """A GID as the hex text that /diagnostics shows ('' for none; ``others`` for the publishers past
+    :data:`dcreact_ros.gate.MAX_REFUSED_SOURCES`)."""
+    if gid is None:
+        return ""
+    return gid.hex() if gid else "others"
 
 
 class PublisherGidTake:
@@ -163,9 +175,11 @@ class PublisherGidTake:
 def take_with_publisher_gid(subscription: Any) -> Any:
     """Make the production executor take ``subscription``'s messages with their publisher's GID; returns it.
 
-    The subscription must be raw and its callback must take ``(data, info)``.
+    The subscription must be raw and its callback must take ``(data, info)``. Where the take cannot be made
+    (another ROS 2 distribution), the messages come without a GID, as under another executor.
     """
-    subscription.dcreact_take = PublisherGidTake(subscription)
+    with contextlib.suppress(OSError):  # FollowedStream reports the messages as unidentified then
+        subscription.dcreact_take = PublisherGidTake(subscription)
     return subscription
 
 
@@ -204,6 +218,11 @@ class FollowedStream:
         """Whether the message of ``info`` may go on to the gate; a refusal is counted and logged at ERROR."""
         gid = self._gid = info.get("publisher_gid")
         if self.follower.admits(gid):
+            if gid is None and self.follower.unidentified == 1:
+                self._node.get_logger().warning(
+                    f"{self._topic}: messages come without their publisher's GID (an executor other than the "
+                    "WaitSetExecutor): every publisher is let through, counted as unidentified"
+                )
             return True
         self._rejects[self._reason] += 1
         self._node.get_logger().error(
@@ -238,7 +257,11 @@ class FollowedStream:
     def values(self, followed_key: str) -> dict[str, str]:
         """The follower's key/values for /diagnostics: the followed GID, the refusals, and each by GID."""
         follower = self.follower
-        values = {followed_key: gid_text(follower.followed), f"refused_{self._reason}": str(follower.refused_total)}
+        values = {
+            followed_key: gid_text(follower.followed),
+            f"refused_{self._reason}": str(follower.refused_total),
+            f"unidentified_{self._what}": str(follower.unidentified),
+        }
         for gid, count in sorted(follower.refused.items()):
             values[f"refused_from_{gid_text(gid)}"] = str(count)
         return values

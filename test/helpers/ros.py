@@ -102,6 +102,16 @@ def add_node(ros: RosHarness, node_class: Any, **params: Any) -> Any:
     return ros.add(node_class(context=ros.context, parameter_overrides=overrides))
 
 
+def publish_robot_description(ros: RosHarness, text: str, topic: str = "/robot_description") -> None:
+    """Publish a URDF once, latched with robot_state_publisher's QoS, from a node of the test."""
+    from std_msgs.msg import String
+
+    from dcreact_ros.ros.description import DESCRIPTION_QOS
+
+    publisher = ros.node("robot_state_publisher").create_publisher(String, topic, DESCRIPTION_QOS)
+    publisher.publish(String(data=text))
+
+
 def unsupervised_controller(ros: RosHarness, **params: Any) -> Any:
     """The reaction controller with no observer and no monitor required: only its states are supervised."""
     from dcreact_ros.nodes.reaction_controller import ReactionControllerNode

@@ -161,7 +161,7 @@ def ros_args_for(values: Mapping[str, Any], params_file: Path | None = None) -> 
         elif isinstance(value, (list, tuple)):
             text = "[" + ",".join(repr(float(v)) if isinstance(v, float) else str(v) for v in value) + "]"
         else:
-            text = str(value)
+            text = str(value) if value != "" else "''"  # rcl refuses an empty override ("name:=")
         args += ["-p", f"{key}:={text}"]
     return args
 

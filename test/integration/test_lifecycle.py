@@ -17,13 +17,14 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from dcreact_ros.commands import decode_float64_array
 from dcreact_ros.core.controller import ControllerState
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.joint_state import decode_joint_state
 from dcreact_ros.nodes.reaction_controller import NODE_NAME, ReactionControllerNode
+from dcreact_ros.ros.io import LATCHED_LOG_QOS
 from dcreact_ros.ros.params import ParameterError
 from sim_bridge.node import LwrSimNode
 
@@ -194,10 +195,10 @@ def test_stopping_the_executable_leaves_the_safe_command_on_a_ros2_control_robot
     """The executable's SIGINT/SIGTERM ends in ``close()`` (``run_node``), which shuts the lifecycle node down.
 
     lwr_sim keeps the last float64_multiarray command for ever, as ros2_control does, and compensates no gravity.
-    Pass: after ``close()`` the node is ``finalized``, its last command on the topic is g(q) of its last state
-    (one safe command), and with the controller gone (out of the executor) the arm stays within 1 mm for 0.5 s of
-    simulated time, with no safety stop. A controller that fell silent with its last hold torque would also hold
-    here; the check that tells them apart is the exact value of the last command.
+    Pass: after ``close()`` the node is ``finalized``, one safe command was sent and the last command on the topic
+    is exactly it, g(q) of the core's last state; with the controller gone (out of the executor) the arm stays
+    within 1 mm for 0.5 s of simulated time, with no safety stop. (A controller that fell silent with its last hold
+    torque would also hold here; the exact value of the last command, and the count, tell them apart.)
     """
     sim = _sim(
         ros, mode="realtime", gravity_compensation=False, command_format="float64_multiarray", command_topic=TOPIC
@@ -207,6 +208,7 @@ def test_stopping_the_executable_leaves_the_safe_command_on_a_ros2_control_robot
     )
     commands = Commands(ros, TOPIC, float64=True)
     _spin_sim(ros, sim, 0.3, "0.3 s of hold")
+    core = controller.controller
     controller.close()
     ros.executor.remove_node(controller)
     assert controller._state_machine.current_state[1] == "finalized"
@@ -215,7 +217,47 @@ def test_stopping_the_executable_leaves_the_safe_command_on_a_ros2_control_robot
     _spin_sim(ros, sim, 0.5, "0.5 s after the stop")
     moved = float(np.linalg.norm(model.frame_pose(sim.world.state.q_true, "lwr_flange")[1] - start))
     assert moved < 1e-3 and sim.stepper.safety_stops == 0, moved
-    assert controller.controller is None and commands.torques
-    safe = commands.torques[-1]
-    assert not np.array_equal(safe, commands.torques[-2])  # a command of its own, not the last hold torque again
-    np.testing.assert_allclose(safe, model.gravity(q_last), atol=0.05)  # g(q) of its last state, ~1 ms before
+    assert controller.controller is None and core.safe_commands == 1
+    # The last command is the safe one, exactly: g(q) of the core's last state.
+    np.testing.assert_array_equal(commands.torques[-1], core.last_torque)
+    np.testing.assert_array_equal(core.last_torque, model.gravity(core.terms.q))
+    np.testing.assert_allclose(core.last_torque, model.gravity(q_last), atol=0.05)  # that state was ~1 ms before
+
+
+def test_cleanup_while_the_states_flow_then_configure_and_activate_again(ros: RosHarness, model: RobotModel) -> None:
+    """lwr_sim (real time) and the controller hold the arm; deactivate, then cleanup while lwr_sim goes on
+    publishing states at 1 kHz (its watchdog holds the arm), 0.2 s of that, then configure and activate again.
+
+    Pass: no callback fails during or after the cleanup (an exception would end the spin and the test); after it
+    the node has no subscription to /joint_states; /controller/state says INACTIVE from the deactivation on; after
+    the new configure and activate, lwr_sim follows the same command publisher (kept across the cleanup: no command
+    refused), commands resume (over 300 in 0.5 s), the controller is in HOLD, and the flange stays within 1 mm of
+    where it was at the activation."""
+    sim = _sim(ros, mode="realtime")
+    controller = _controller(ros)
+    states: list[str] = []
+    ros.node("state_log").create_subscription(
+        String, "/controller/state", lambda m: states.append(m.data), LATCHED_LOG_QOS
+    )
+    _spin_sim(ros, sim, 0.2, "0.2 s of hold")
+    followed = sim.commander.follower.followed
+    assert followed is not None
+    assert _transition(ros, Transition.TRANSITION_DEACTIVATE)
+    assert _transition(ros, Transition.TRANSITION_CLEANUP)
+    _spin_sim(ros, sim, 0.2, "0.2 s cleaned up")
+    assert controller.controller is None and ros.helpers[0].count_subscribers("/joint_states") == 0
+    assert states[-1] == "INACTIVE", states
+    assert _transition(ros, Transition.TRANSITION_CONFIGURE) and _transition(ros, Transition.TRANSITION_ACTIVATE)
+    start, cycles, end = model.frame_pose(sim.world.state.q_true, "lwr_flange")[1], controller.cycles, sim.world.t + 0.5
+    worst = [0.0]
+
+    def done() -> bool:
+        flange = model.frame_pose(sim.world.state.q_true, "lwr_flange")[1]
+        worst[0] = max(worst[0], float(np.linalg.norm(flange - start)))
+        return sim.world.t >= end or sim.stepper.safety_stops > 0
+
+    ros.spin_until(done, 60.0, "0.5 s active again")
+    assert worst[0] < 1e-3 and sim.stepper.safety_stops == 0, worst[0]
+    assert sim.commander.follower.followed == followed and sim.commander.follower.refused_total == 0
+    assert controller.cycles - cycles > 300 and controller.controller.state is ControllerState.HOLD
+    ros.spin_until(lambda: states[-1] == "HOLD", 10.0, "HOLD announced again")

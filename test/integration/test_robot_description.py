@@ -10,14 +10,13 @@ import time
 from typing import Any
 
 import pytest
-from helpers.ros import RosHarness
+from helpers.ros import RosHarness, publish_robot_description
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
 
 from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
 from dcreact_ros.robot_models import renamed_urdf_text
-from dcreact_ros.ros.description import DESCRIPTION_QOS, wait_for_robot_description
+from dcreact_ros.ros.description import wait_for_robot_description
 from dcreact_ros.schema import ParameterError
 
 ARM_JOINTS = tuple(f"arm_joint_{i}" for i in range(1, 8))
@@ -28,10 +27,9 @@ def _overrides(params: dict[str, Any]) -> list[Parameter]:
 
 
 def _publish_description(ros: RosHarness, topic: str = "/robot_description") -> str:
-    """Publish the renamed arm's URDF once, latched (robot_state_publisher's QoS), as a node of the test."""
+    """Publish the renamed arm's URDF once, latched, as a node of the test."""
     text = renamed_urdf_text()
-    publisher = ros.node("robot_state_publisher").create_publisher(String, topic, DESCRIPTION_QOS)
-    publisher.publish(String(data=text))
+    publish_robot_description(ros, text, topic)
     return text
 
 

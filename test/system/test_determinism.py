@@ -23,8 +23,18 @@ from dcreact_ros.bag.reader import iter_messages
 
 #: Keys of a run's metrics that measure wall time or the run's own set-up, not the simulation.
 WALL_KEYS = {"wall_time_s", "phases_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states"}
-#: Diagnostics that count wall-time things: re-published states and their answers, rates, latencies.
-WALL_DIAGNOSTICS = ("commands", "realtime_factor", "latency", "rejected", "self_stalls", "refused")
+#: Diagnostics that count wall-time things (re-published states and their answers, rates, latencies), and the
+#: publisher GIDs each node follows (``commander``, ``state_source``): they name the run's processes, new every run.
+WALL_DIAGNOSTICS = (
+    "commands",
+    "realtime_factor",
+    "latency",
+    "rejected",
+    "self_stalls",
+    "refused",
+    "commander",
+    "state_source",
+)
 STREAMS = ("/joint_states", "/torque_command")
 
 

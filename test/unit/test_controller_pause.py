@@ -68,3 +68,26 @@ def test_pause_in_fault_adds_no_second_safe_command(model: RobotModel) -> None:
     assert ctl.pause(0.019) is None and ctl.safe_commands == 1
     ctl.reset(0.019)
     assert_array_equal(ctl.update(0.5, Q_OFF, ZERO), ZERO)
+
+
+def test_no_safe_command_without_a_state_to_compute_it_from(model: RobotModel) -> None:
+    """With add_gravity, g of a made-up configuration (q = 0 before the first state) would move the arm: nothing
+    is sent then, neither on a deactivate nor on a FAULT; given the newest state's q, pause computes g there."""
+    config = ControllerConfig(zero_torque_on_fault=True, add_gravity=True)
+    ctl = SwitchingController(model, config)
+    assert ctl.pause(0.0) is None and ctl.safe_commands == 0
+    assert_allclose(ctl.pause(0.0, Q_OFF), model.gravity(Q_OFF), atol=1e-12)
+    fresh = SwitchingController(model, config)
+    fresh.fault("no state", 0.0)
+    assert fresh.take_fault_command() is None and fresh.safe_commands == 0
+
+
+def test_after_a_fault_on_hardware_without_gravity_compensation_the_first_command_keeps_g(model: RobotModel) -> None:
+    """The FAULT left g(q) on such hardware; after the reset the first command holds it (no cycle of zero torque,
+    which would drop the arm), and the hold joins it within the rate limit."""
+    ctl = _held_off(model, zero_torque_on_fault=True, add_gravity=True)
+    ctl.fault("test", 0.019)
+    safe = ctl.take_fault_command()
+    assert_allclose(safe, model.gravity(Q_OFF), atol=1e-12)
+    ctl.reset(0.019)
+    assert_array_equal(ctl.update(0.5, Q_OFF, ZERO), safe)

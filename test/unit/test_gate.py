@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from helpers.model import JOINTS
 
-from dcreact_ros.gate import PlausibleBounds, SourceFollower, StateGate, StreamSupervisor, SupervisionConfig
+from dcreact_ros.gate import (
+    MAX_REFUSED_SOURCES,
+    PlausibleBounds,
+    SourceFollower,
+    StateGate,
+    StreamSupervisor,
+    SupervisionConfig,
+)
 from dcreact_ros.joint_state import JointStateCodec
 
 CODEC = JointStateCodec(JOINTS)
@@ -130,3 +137,12 @@ def test_the_source_follower_keeps_the_first_valid_publisher_until_released() ->
     follower.release()
     assert follower.admits(b) and follower.adopt(b) and follower.followed == b
     assert not follower.admits(a) and follower.refused == {b: 2, a: 1}
+
+
+def test_the_source_follower_counts_many_other_publishers_in_bounded_memory() -> None:
+    follower = SourceFollower()
+    follower.adopt(b"f" * 16)
+    for k in range(100):
+        assert not follower.admits(bytes([k]) * 16)
+    assert len(follower.refused) == MAX_REFUSED_SOURCES + 1 and follower.refused_total == 100
+    assert follower.refused[b""] == 100 - MAX_REFUSED_SOURCES
