@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from dcreact_ros.core.model import DEFAULT_EE_FRAME
+
 __all__ = [
     "Param",
     "ParameterError",
@@ -386,7 +388,7 @@ def ee_frame_param() -> Param:
     """The read-only ``ee_frame`` parameter of the nodes that load the robot model."""
     return Param(
         "ee_frame",
-        "lwr_flange",
+        DEFAULT_EE_FRAME,
         "URDF frame of the end effector: the frame the reaction moves, the observer's wrench is at and the "
         "impedance targets; must be a frame of the URDF",
         read_only=True,

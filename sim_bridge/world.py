@@ -412,7 +412,7 @@ class LwrWorld:
             temp_path = write_perturbed_urdf(sim_path, cfg.model_error, np.random.default_rng([int(cfg.seed), 1]))
             sim_path = temp_path
         try:
-            self.model = RobotModel.from_urdf(sim_path, ee_frame=cfg.ee_frame, base_frame=cfg.base_frame or None)
+            self.model = RobotModel.from_urdf(sim_path, ee_frame=cfg.ee_frame, base_frame=cfg.base_frame)
             self._connect_and_load(sim_path)
         except BaseException:
             self.close()

@@ -662,11 +662,7 @@ class SwitchingController:
         """Enter FAULT (no torque until :meth:`reset`)."""
         if self.state is not ControllerState.FAULT:
             self.fault_reason = reason
-            # The torque the hardware is left with: the safe one (if it can be computed: a state was seen), or
-            # nothing, which the hardware's watchdog answers; reset starts from it.
-            safe = self._safe_torque() if self.config.zero_torque_on_fault else None
-            self._fault_command_due = safe is not None
-            self.last_torque = np.zeros(self.model.n) if safe is None else safe
+            self._fault_command_due = self._leave_safe_torque() is not None
             self._set_state(ControllerState.FAULT, time)
         self.session = None
         self._pending = None
@@ -697,6 +693,13 @@ class SwitchingController:
         self._fault_command_due = False
         self.safe_commands += 1
         return self.last_torque.copy()
+
+    def _leave_safe_torque(self, q: np.ndarray | None = None) -> np.ndarray | None:
+        # The torque the hardware is left with when the commands stop (reset starts from it): the safe one with
+        # zero_torque_on_fault, if it can be computed; else none, which the hardware's watchdog answers (zero).
+        safe = self._safe_torque(q) if self.config.zero_torque_on_fault else None
+        self.last_torque = np.zeros(self.model.n) if safe is None else safe
+        return safe
 
     def _safe_torque(self, q: np.ndarray | None = None) -> np.ndarray | None:
         # Without the hardware's gravity compensation the safe constant torque is g(q) at the last state (None
@@ -732,8 +735,7 @@ class SwitchingController:
         self._last_time = None
         if self.state is ControllerState.FAULT:
             return None  # FAULT left its own command (or none) on the hardware; reset starts from it
-        safe = self._safe_torque(q) if self.config.zero_torque_on_fault else None
-        self.last_torque = np.zeros(self.model.n) if safe is None else safe
+        safe = self._leave_safe_torque(q)
         if safe is None:
             return None
         self.safe_commands += 1

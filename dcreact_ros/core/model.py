@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -221,10 +222,10 @@ class RobotModel:
         if not os.path.isfile(path):
             raise ModelError(f"URDF file not found: {path!r}")
         try:
-            pin_model = pin.buildModelFromUrdf(path)
-        except (RuntimeError, ValueError) as exc:
-            raise ModelError(f"cannot parse URDF {path!r}: {exc}") from exc
-        return cls(pin_model, ee_frame, path, base_frame)
+            text = Path(path).read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelError(f"cannot read URDF {path!r}: {exc}") from exc
+        return cls.from_urdf_text(text, ee_frame, base_frame, source=path)
 
     @classmethod
     def from_urdf_text(
@@ -246,12 +247,13 @@ class RobotModel:
         ModelError
             If the text is not a URDF Pinocchio can read; :class:`FrameError` as for :meth:`from_urdf`.
         """
+        origin = f" from {source}" if source else ""
         if not text.strip():
-            raise ModelError(f"empty URDF text{' from ' + source if source else ''}")
+            raise ModelError(f"empty URDF text{origin}")
         try:
             pin_model = pin.buildModelFromXML(text)
         except (RuntimeError, ValueError) as exc:
-            raise ModelError(f"cannot parse the URDF{' from ' + source if source else ''}: {exc}") from exc
+            raise ModelError(f"cannot parse the URDF{origin}: {exc}") from exc
         return cls(pin_model, ee_frame, source, base_frame)
 
     @property

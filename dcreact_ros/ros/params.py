@@ -269,9 +269,9 @@ def model_from_parameters(values: Mapping[str, Any] | ParameterSet, node: Node |
             if node is None:
                 raise ValueError("a node is needed to wait for the description")
             text = wait_for_robot_description(node, topic, values["robot_description_timeout_s"])
-            return RobotModel.from_urdf_text(text, ee_frame=ee_frame, base_frame=base_frame or None, source=topic)
+            return RobotModel.from_urdf_text(text, ee_frame=ee_frame, base_frame=base_frame, source=topic)
         path = values["urdf_path"] or urdf_path()
-        return RobotModel.from_urdf(path, ee_frame=ee_frame, base_frame=base_frame or None)
+        return RobotModel.from_urdf(path, ee_frame=ee_frame, base_frame=base_frame)
     except FrameError as exc:
         raise ParameterError(f"parameter '{exc.role}': {exc}") from exc
     except ParameterError:

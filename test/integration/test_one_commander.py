@@ -14,6 +14,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers.model import JOINTS
 from helpers.ros import RosHarness, add_node, call_service, unsupervised_controller
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -137,7 +138,7 @@ def test_lwr_sim_follows_one_commander_and_reports_the_others(ros: RosHarness, m
     Without the follower (tried), 60 Nm on every joint, within every joint's torque limit, drives the light wrist
     into lwr_sim's joint-speed stop within a few ms.
     """
-    sim = _sim(ros, command_timeout_s=0.05, diagnostics_rate_hz=10.0)
+    sim = _sim(ros, diagnostics_rate_hz=10.0)
     controller = _controller(ros)
     statuses = Statuses(ros, "lwr_sim")
     _run_sim(ros, sim, 0.1)
@@ -157,6 +158,9 @@ def test_lwr_sim_follows_one_commander_and_reports_the_others(ros: RosHarness, m
     assert sim.diagnostics_values()["commander"] == sim.commander.follower.followed.hex()
 
     ros.executor.remove_node(controller)  # the followed commander is gone
+    # Only now a short lockstep deadline (its default is 2 s): earlier, a stall of a loaded machine would have
+    # counted as a lost commander.
+    sim.set_parameters([Parameter("command_timeout_s", value=0.05)])
     ros.spin_until(lambda: sim.world.braked, 60.0, "the watchdog's hold")
     before = sim.commander.follower.refused_total
     ros.spin_until(lambda: sim.commander.follower.refused_total > before + 5, 30.0, "more refused commands")
