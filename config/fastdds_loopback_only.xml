@@ -21,6 +21,16 @@
         <transport_id>shm</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <!-- The announcements of fastdds_discovery.xml (see there why). -->
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>10</count>
+            <period><sec>0</sec><nanosec>50000000</nanosec></period>
+          </initialAnnouncements>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>

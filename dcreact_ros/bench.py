@@ -46,7 +46,7 @@ from dcreact_ros.core.model import RobotModel
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
-from dcreact_ros.scenarios.runner import RunOptions, execute_run, plan_runs
+from dcreact_ros.scenarios.runner import RunOptions, execute_run, execute_runs, plan_runs
 
 __all__ = ["BenchConfig", "machine_description", "run_bench"]
 
@@ -409,7 +409,7 @@ def run_overhead(out: Path, duration_s: float | None) -> dict[str, float]:
     options = RunOptions(duration_s=duration_s)
     start = time.monotonic()
     planned = plan_runs("sim_sec4", out, options)
-    facts = [execute_run(run, progress=lambda line: None) for run in planned]
+    facts = execute_runs(planned, progress=lambda line: None)
     report_runs(planned, facts, out, progress=lambda line: None)
     wall = time.monotonic() - start
     phases = [f["phases_s"] for f in facts]

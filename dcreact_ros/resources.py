@@ -8,6 +8,7 @@ from pathlib import Path
 PACKAGE = "dcreact_ros"
 URDF_NAME = "lwr4plus.urdf"
 CONFIG_NAME = "dcreact.yaml"
+DISCOVERY_PROFILE_NAME = "fastdds_discovery.xml"
 
 
 def share_dir() -> Path:
@@ -40,3 +41,8 @@ def urdf_path() -> Path:
 def config_path() -> Path:
     """The default parameter file shipped with the package."""
     return share_dir() / "config" / CONFIG_NAME
+
+
+def discovery_profile_path() -> Path:
+    """The Fast DDS profile with the suite's participant announcements (``config/fastdds_discovery.xml``)."""
+    return share_dir() / "config" / DISCOVERY_PROFILE_NAME

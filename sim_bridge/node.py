@@ -29,7 +29,7 @@ from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, ns_to_stamp
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, ns_to_stamp
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros.publisher_gid import FollowedStream
@@ -171,6 +171,7 @@ class LwrSimNode(Node):
         self.stepper.q0 = np.array(values["q0"])
         self.stepper.faults.configure(fault_config(values))
         self.stepper.reconfigure(stepper_config(values))
+        self._publish(self.stepper.resume())
 
     # ------------------------------------------------------------------ inputs
     @property
@@ -195,17 +196,13 @@ class LwrSimNode(Node):
         else:
             self.commander.adopt()
             if not self.stepper.started and self.params["min_subscribers"]:
-                self.get_logger().info(
-                    f"waiting for {self.params['min_subscribers']} subscribers of /joint_states ({readers} so far)",
-                    throttle_duration_sec=1.0,
-                )
+                text = f"waiting for {self.params['min_subscribers']} subscribers of /joint_states ({readers} so far)"
+                log_throttled(self.get_logger(), "info", "readers", text)
         self._publish(outputs)
 
     def _log_reject(self, reason: str, detail: str) -> None:
-        self.get_logger().warning(
-            f"rejected {self._command_sub.topic_name} ({reason}; {self.rejects[reason]} so far) {detail}".rstrip(),
-            throttle_duration_sec=1.0,
-        )
+        text = f"rejected {self._command_sub.topic_name} ({reason}; {self.rejects[reason]} so far) {detail}"
+        log_throttled(self.get_logger(), "warning", "rejected_command", text.rstrip())
 
     def _count_readers(self) -> None:
         # Matched readers of each output, counted on the timer rather than at every step (4 calls, ~10 µs).
@@ -229,15 +226,13 @@ class LwrSimNode(Node):
                 self.world.clear_wrenches()  # a zero wrench without a link lifts every push
                 return
             self.wrench_rejects["no_link"] += 1
-            self.get_logger().warning(
-                "rejected /sim/apply_wrench: header.frame_id must name a link", throttle_duration_sec=1.0
-            )
+            log_throttled(self.get_logger(), "warning", "wrench", "rejected /sim/apply_wrench: no link in frame_id")
             return
         try:
             self.world.set_wrench(link, force, torque)
         except ScenarioError as exc:
             self.wrench_rejects["unknown_link" if "cannot push" in str(exc) else "invalid_wrench"] += 1
-            self.get_logger().warning(f"rejected /sim/apply_wrench: {exc}", throttle_duration_sec=1.0)
+            log_throttled(self.get_logger(), "warning", "wrench", f"rejected /sim/apply_wrench: {exc}")
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request

@@ -363,6 +363,17 @@ class Stepper:
             return out + self._free_run(now)
         return out
 
+    def resume(self) -> list[Output]:
+        """After a configuration change: if it released the pause, the held state again now, not at the next tick.
+
+        In lockstep the run goes on with the command for that state; without this it would wait up to
+        ``REPUBLISH_S`` of wall time for the timer.
+        """
+        if not (self.started and self.paused and not self._held_by_pause()):
+            return []
+        self._last_republish_ns = -math.inf
+        return self.on_timer()
+
     def needs_fast_timer(self) -> bool:
         """Whether the node's timer must tick at rate_hz now (real time or a lockstep free run)."""
         return self.started and not self._held_by_pause() and (not self.config.lockstep or self.free_running)

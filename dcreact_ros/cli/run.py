@@ -81,6 +81,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(two-cores), or wherever the scheduler puts them (none, the default)",
     )
     parser.add_argument(
+        "--new-processes",
+        action="store_true",
+        help="start new node processes for every run (default: one set of processes serves every run of the "
+        "study, each run's nodes built afresh in them from its own parameters, with the same results)",
+    )
+    parser.add_argument(
         "--sweep",
         action="store_true",
         help="sim_sec4 only: every reading of its direction × a_des profile × inertia set (54 runs), one table "
@@ -114,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         model=args.model,
         friction_compensation=args.friction_compensation,
         friction_error=args.friction_error,
+        reuse_processes=not args.new_processes,
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")
@@ -132,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     try:
         planned = plan_runs(args.scenario, out, options)
-        run_and_report(planned, out)
+        run_and_report(planned, out, reuse=options.reuse_processes)
     except RunError as exc:
         raise CliError(str(exc)) from exc
     return 0

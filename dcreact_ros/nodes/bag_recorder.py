@@ -50,7 +50,7 @@ from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWr
 from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
 from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.io import log_at
+from dcreact_ros.ros.io import log_at, log_throttled
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 
@@ -433,15 +433,24 @@ class BagRecorder(Node):
     def _on_incompatible_qos(self, record: _Recorded, event: QoSRequestedIncompatibleQoSInfo) -> None:
         record.incompatible_events += 1
         record.requeue_qos = True
-        self.get_logger().warning(
+        log_throttled(
+            self.get_logger(),
+            "warning",
+            f"incompatible_qos {record.name}",
             f"{record.name}: a publisher offers incompatible QoS (policy {event.last_policy_kind}); re-matching",
-            throttle_duration_sec=5.0,
+            period_s=5.0,
         )
 
     def _on_message_lost(self, record: _Recorded, event: QoSMessageLostInfo) -> None:
         record.lost += int(event.total_count_change)
         self.rejects["dds_lost"] += int(event.total_count_change)
-        self.get_logger().warning(f"{record.name}: DDS reports {record.lost} messages lost", throttle_duration_sec=5.0)
+        log_throttled(
+            self.get_logger(),
+            "warning",
+            f"lost {record.name}",
+            f"{record.name}: DDS reports {record.lost} messages lost",
+            period_s=5.0,
+        )
 
     def _scan_graph(self) -> None:
         """Subscribe to topics whose type became known, or that appeared (discover_topics); re-match QoS."""

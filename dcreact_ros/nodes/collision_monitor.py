@@ -36,7 +36,7 @@ from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
 from dcreact_ros.nodes.collision_monitor_params import SCHEMA, detector_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_QOS, JointStateWriter, heartbeat_qos
+from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_QOS, JointStateWriter, heartbeat_qos, log_throttled
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
 
@@ -87,9 +87,11 @@ class CollisionMonitorNode(Node):
     def _on_residual(self, data: bytes) -> None:
         sample = self.gate.admit(data)
         if sample is None:
-            self.get_logger().warning(
-                f"rejected a residual ({self.gate.last_reason}); rejected so far: {self.rejects.summary()}",
-                throttle_duration_sec=1.0,
+            log_throttled(
+                self.get_logger(),
+                "warning",
+                "rejected_residual",
+                lambda: f"rejected a residual ({self.gate.last_reason}); rejected so far: {self.rejects.summary()}",
             )
             return
         if sample.repeat:

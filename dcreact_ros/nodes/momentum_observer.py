@@ -29,7 +29,7 @@ from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
 from dcreact_ros.nodes.momentum_observer_params import SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, ns_to_stamp
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, log_throttled, ns_to_stamp
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
 
@@ -90,9 +90,11 @@ class MomentumObserverNode(Node):
     def _on_state(self, data: bytes) -> None:
         sample = self.gate.admit(data)
         if sample is None:
-            self.get_logger().warning(
-                f"rejected /joint_states ({self.gate.last_reason}); rejected so far: {self.rejects.summary()}",
-                throttle_duration_sec=1.0,
+            log_throttled(
+                self.get_logger(),
+                "warning",
+                "rejected_state",
+                lambda: f"rejected /joint_states ({self.gate.last_reason}); rejected so far: {self.rejects.summary()}",
             )
             return
         if sample.repeat:
@@ -112,12 +114,12 @@ class MomentumObserverNode(Node):
             # Finite but absurd values (e.g. |q̇| ~ 1e200 overflows Cᵀq̇): dropped, counted, re-seeded.
             self.observer.reset()
             self.rejects["state_not_usable"] += 1
-            self.get_logger().warning(
-                f"dropped an unusable state ({exc}); observer re-seeded", throttle_duration_sec=1.0
+            log_throttled(
+                self.get_logger(), "warning", "unusable_state", f"dropped an unusable state ({exc}); observer re-seeded"
             )
             return
         if self.observer.reseeds != reseeds:
-            self.get_logger().warning("a gap between states: observer re-seeded", throttle_duration_sec=1.0)
+            log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
         self._last_residual = self._torque_writer.serialize(sample.stamp_ns, effort=r)
         self._pub_torque.publish(self._last_residual)
         w = self._wrench

@@ -51,7 +51,7 @@ from dcreact_ros.nodes.reaction_controller_params import (
 )
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import CONTROL_QOS, HEARTBEAT_LEASE_S, LATCHED_QOS, heartbeat_qos, pose_in_frame
+from dcreact_ros.ros.io import CONTROL_QOS, HEARTBEAT_LEASE_S, LATCHED_QOS, heartbeat_qos, log_throttled, pose_in_frame
 from dcreact_ros.ros.lifecycle import ManagedNode
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
@@ -212,10 +212,8 @@ class ReactionControllerNode(ManagedNode):
             return  # never used, and never a reason to stop commanding: the followed source goes on
         sample = self.states.admit(data, now)
         if sample is None:
-            self.get_logger().warning(
-                f"rejected /joint_states ({self.states.last_reason}); rejected so far: {self.states.rejects.summary()}",
-                throttle_duration_sec=1.0,
-            )
+            text = f"rejected /joint_states ({self.states.last_reason}); so far: {self.states.rejects.summary()}"
+            log_throttled(self.get_logger(), "warning", "rejected_state", text)
             return
         self.sources.adopt()
         # The residuals' news, at every state, a repeated one too: a paused simulator repeats its last state,
@@ -257,7 +255,8 @@ class ReactionControllerNode(ManagedNode):
         sample = self.residuals.admit(data, time.monotonic())
         if sample is None:
             self.input_rejects["residual_invalid"] += 1
-            self.get_logger().warning(f"rejected a residual ({self.residuals.last_reason})", throttle_duration_sec=1.0)
+            text = f"rejected a residual ({self.residuals.last_reason})"
+            log_throttled(self.get_logger(), "warning", "rejected_residual", text)
             return
         if not sample.repeat:
             self.controller.observe_residual(sample.fields["effort"])
@@ -283,7 +282,7 @@ class ReactionControllerNode(ManagedNode):
 
     def _on_trigger(self, msg: Empty) -> None:
         if not self.controller.request_reaction("trigger"):
-            self.get_logger().info(f"trigger ignored in {self.controller.state.value}", throttle_duration_sec=1.0)
+            log_throttled(self.get_logger(), "info", "trigger", f"trigger ignored in {self.controller.state.value}")
 
     def _on_direction(self, msg: Vector3Stamped) -> None:
         vector = np.array([msg.vector.x, msg.vector.y, msg.vector.z])
@@ -293,7 +292,7 @@ class ReactionControllerNode(ManagedNode):
         except ValueError as exc:
             reason = "direction_frame_unknown" if "frame" in str(exc) else "direction_invalid"
             self.input_rejects[reason] += 1
-            self.get_logger().warning(f"refused /reaction/direction: {exc}", throttle_duration_sec=1.0)
+            log_throttled(self.get_logger(), "warning", "direction", f"refused /reaction/direction: {exc}")
 
     def _on_target(self, msg: PoseStamped) -> None:
         try:
@@ -301,7 +300,7 @@ class ReactionControllerNode(ManagedNode):
             self.controller.set_impedance_target(position, rotation)
         except ValueError as exc:
             self.input_rejects["impedance_target_invalid"] += 1
-            self.get_logger().warning(f"refused /impedance/target: {exc}", throttle_duration_sec=1.0)
+            log_throttled(self.get_logger(), "warning", "target", f"refused /impedance/target: {exc}")
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.active:

@@ -8,7 +8,9 @@ can report it (log, diagnostics) instead of crashing.
 from __future__ import annotations
 
 import array
-from collections.abc import Sequence
+import math
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -143,6 +145,27 @@ class JointStateWriter:
         if effort is not None:
             msg.effort = to_double_array(effort)
         return msg
+
+
+#: Steady time after which each throttled log site may log again [s], by (logger name, site).
+_NEXT_LOG_S: dict[tuple[str, str], float] = {}
+
+
+def log_throttled(logger: Any, level: str, site: str, text: str | Callable[[], str], period_s: float = 1.0) -> bool:
+    """Log at most once per ``period_s`` per (logger, ``site``); whether it logged.
+
+    The check comes before anything else: rclpy's own ``throttle_duration_sec`` inspects the caller's
+    frame and source file on every call, logged or not (measured: about 60 µs a call, so that a flood of
+    refused messages cost a node most of its time in logging). ``text`` may be a callable, formatted only
+    when it is logged.
+    """
+    key = (logger.name, site)
+    now = time.monotonic()
+    if now < _NEXT_LOG_S.get(key, -math.inf):
+        return False
+    _NEXT_LOG_S[key] = now + period_s
+    log_at(logger, level, text() if callable(text) else text)
+    return True
 
 
 def log_at(logger: Any, level: str, text: str) -> None:

@@ -7,10 +7,14 @@ that names the parameter, instead of a traceback.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import faulthandler
+import json
 import os
+import queue
 import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -19,6 +23,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.params import ParameterError
 
 __all__ = ["EXIT_BAD_PARAMETER", "apply_realtime_priority", "requested_priority", "run_node"]
@@ -115,13 +120,13 @@ def apply_realtime_priority(priority: int) -> str:
     return f"SCHED_FIFO priority {priority} for the spinning thread and the DDS threads"
 
 
-def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None) -> int:
+def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None = None) -> int:
     """Run one node until shutdown.
 
     Parameters
     ----------
     factory : callable
-        Builds the node (after ``rclpy.init``); may raise ParameterError.
+        Builds the node (after ``rclpy.init``), with rclpy Node's keyword arguments; may raise ParameterError.
     name : str
         Node name, for the error message.
     args : sequence of str, optional
@@ -157,21 +162,22 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
             node.get_logger().info(f"scheduling: {scheduling}")
         executor = make_executor()
         executor.add_node(node)
+        control = _SuiteControl.from_environment(executor)
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
             while not stop.requested and rclpy.ok():
                 executor.spin_once(timeout_sec=STOP_POLL_S)
+                if control is not None and control.pending():
+                    node = control.serve(node, factory, name, scheduling)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             if profiler is not None:
                 profiler.disable()
-                profiler.dump_stats(os.path.join(os.environ[PROFILE_DIR_VARIABLE], f"{node.get_name()}.prof"))
+                profiler.dump_stats(os.path.join(os.environ[PROFILE_DIR_VARIABLE], f"{name}.prof"))
             if node is not None:
-                close = getattr(node, "close", None)
-                if callable(close):
-                    close()
+                _close(node)
             executor.shutdown(timeout_sec=1.0)
         return 0
     finally:
@@ -179,6 +185,91 @@ def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None 
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _close(node: Node) -> None:
+    close = getattr(node, "close", None)
+    if callable(close):
+        close()
+
+
+class _SuiteControl:
+    """A new node in the same process, on the runner's request: one DDS participant, no imports, for every run.
+
+    Commands come on stdin, one JSON object per line; each is answered on the reply descriptor with
+    ``{"ok": bool, "error": str}``:
+
+    * ``{"op": "stop"}``: close the node (as at SIGINT) and destroy it; the process and its participant stay.
+    * ``{"op": "start", "args": [...], "log": path}``: log into ``path`` from now on, and build a new node with
+      ``args`` (``--ros-args ...``) as its only arguments, exactly as at start-up.
+
+    A node built like this is a fresh one: everything the run depends on is made by its constructor.
+    """
+
+    def __init__(self, executor: Executor, reply_fd: int) -> None:
+        self._executor = executor
+        self._reply_fd = reply_fd
+        self._commands: queue.Queue[dict[str, Any]] = queue.Queue()
+        threading.Thread(target=self._read, name="suite_control", daemon=True).start()
+
+    @classmethod
+    def from_environment(cls, executor: Executor) -> _SuiteControl | None:
+        fd = os.environ.get(SUITE_CONTROL_VARIABLE)
+        return cls(executor, int(fd)) if fd else None
+
+    def _read(self) -> None:
+        for line in sys.stdin:
+            try:
+                command = json.loads(line)
+            except ValueError:
+                command = {"op": "invalid", "line": line.strip()}
+            self._commands.put(command)
+            self._executor.wake()
+
+    def pending(self) -> bool:
+        return not self._commands.empty()
+
+    def serve(self, node: Node | None, factory: Callable[..., Node], name: str, scheduling: str) -> Node | None:
+        """Carry out the queued commands; the node the process runs afterwards (None after a stop)."""
+        while not self._commands.empty():
+            command = self._commands.get()
+            error = ""
+            try:
+                if command.get("op") == "stop":
+                    if node is not None:
+                        _close(node)
+                        self._executor.remove_node(node)
+                        node.destroy_node()
+                        node = None
+                elif command.get("op") == "start" and node is None:
+                    _log_into(str(command["log"]))
+                    node = factory(cli_args=list(command["args"]), use_global_arguments=False)
+                    if node.has_parameter("realtime_priority"):
+                        node.get_logger().info(f"scheduling: {scheduling}")
+                    self._executor.add_node(node)
+                else:
+                    error = f"cannot {command.get('op')!r} now (node {'running' if node else 'stopped'})"
+            except ParameterError as exc:
+                error = f"invalid parameter: {exc}"
+                print(f"[{name}] {error}", file=sys.stderr, flush=True)
+            except Exception as exc:  # the runner reports it and stops the suite; this process stays answerable
+                error = f"{type(exc).__name__}: {exc}"
+                print(f"[{name}] {error}", file=sys.stderr, flush=True)
+            os.write(self._reply_fd, (json.dumps({"ok": not error, "error": error}) + "\n").encode())
+        return node
+
+
+def _log_into(path: str) -> None:
+    """Point this process's stdout and stderr (Python's and rcutils' console output) at ``path``."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    ctypes.CDLL(None).fflush(None)  # C's buffered stdout too (PyBullet prints there)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+    finally:
+        os.close(fd)
 
 
 #: A directory in this variable makes every node profile its spin loop with cProfile and write

@@ -29,6 +29,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from dcreact_ros.gate import SourceFollower
+from dcreact_ros.ros.io import log_throttled
 
 __all__ = ["GID_SIZE", "FollowedStream", "PublisherGidTake", "gid_text", "take_with_publisher_gid"]
 
@@ -225,10 +226,15 @@ class FollowedStream:
                 )
             return True
         self._rejects[self._reason] += 1
-        self._node.get_logger().error(
-            f"refused {self._topic} from publisher {gid_text(gid)}: following {gid_text(self.follower.followed)} "
-            f"({self.follower.refused_total} refused; ~/reset follows the next valid one)",
-            throttle_duration_sec=1.0,
+        log_throttled(
+            self._node.get_logger(),
+            "error",
+            f"refused {self._topic}",
+            lambda: (
+                f"refused {self._topic} from publisher {gid_text(gid)}: following "
+                f"{gid_text(self.follower.followed)} ({self.follower.refused_total} refused; ~/reset follows the next "
+                "valid one)"
+            ),
         )
         if self.follower.refused_total == 1:
             self._report()

@@ -12,7 +12,6 @@ import json
 import math
 import os
 import platform
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ from dcreact_ros.analysis.metrics import RunAnalysis, analyze_run
 from dcreact_ros.core.detection import propose_thresholds
 from dcreact_ros.core.model import DEFAULT_EE_FRAME, RobotModel
 from dcreact_ros.resources import urdf_path
-from dcreact_ros.scenarios.runner import PlannedRun, execute_run
+from dcreact_ros.scenarios.runner import PlannedRun, execute_runs
 
 __all__ = ["run_and_report", "summary_table", "write_scenario_report"]
 
@@ -286,21 +285,17 @@ def write_scenario_report(
 
 
 def run_and_report(
-    planned: Sequence[PlannedRun], out_dir: Path, progress: Callable[[str], None] = print
+    planned: Sequence[PlannedRun], out_dir: Path, progress: Callable[[str], None] = print, reuse: bool = True
 ) -> dict[str, Any]:
-    """Execute every run, analyse the bags, write metrics.json, the figures and report.md; print the table."""
+    """Execute every run (in one reused suite, see :func:`execute_runs`), analyse the bags, write metrics.json,
+    the figures and report.md; print the table."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario = planned[0].scenario
     progress(f"{scenario.name}: {scenario.title}")
     for i, run in enumerate(planned, 1):
         progress(f"  [{i}/{len(planned)}] {run.label}: {run.spec.strategy}, a_des0 = {run.a_des0:.2f} m/s²")
-    facts = []
-    for i, run in enumerate(planned, 1):
-        progress(f"[{i}/{len(planned)}] running {run.label} ...")
-        started = time.monotonic()
-        facts.append(execute_run(run, progress))
-        progress(f"[{i}/{len(planned)}] {run.label} done in {time.monotonic() - started:.1f} s")
+    facts = execute_runs(planned, progress, reuse=reuse)
     return report_runs(planned, facts, out_dir, progress)
 
 

@@ -1,18 +1,21 @@
-"""``dcreact run``: the whole node suite, launch-free, once per run of a scenario.
+"""``dcreact run``: the whole node suite, launch-free, for the runs of a scenario.
 
-For every run the runner claims a ROS domain of its own, writes the run's parameter
-file, starts the recorder, the observer, the monitor, the controller and ``lwr_sim`` at once
-from their installed executables, with lwr_sim holding at t = 0 (``pause_at_s`` 0) until they
-all see each other; then it sets lwr_sim's ``pause_at_s`` to the run's duration (the bag misses
-nothing, and no start-up waits for another), follows the simulated time (publishing
-``/reaction/trigger`` for the paper's manual trigger), and stops everything with SIGINT once
-lwr_sim has paused at the run's end and every node has sent its last status.
+The runner claims a ROS domain of its own, writes each run's parameter file, and starts the recorder,
+the observer, the monitor, the controller and ``lwr_sim`` at once from their installed executables,
+with lwr_sim holding at t = 0 (``pause_at_s`` 0) until they all see each other; then it sets lwr_sim's
+``pause_at_s`` to the run's duration (the bag misses nothing, and no start-up waits for another),
+follows the simulated time (publishing ``/reaction/trigger`` for the paper's manual trigger), and stops
+the nodes once lwr_sim has paused at the run's end and every node has sent its last status. The same
+processes then serve the study's next run (:class:`_Suite`): each builds that run's node afresh from the
+run's own parameter file, with its own bag and logs (``--new-processes``: new processes every run).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -34,10 +37,19 @@ from dcreact_ros.core.reaction import STRATEGIES, split_task
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.resources import config_path, urdf_path
 from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
-from dcreact_ros.ros.domains import claim_domain
+from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE, claim_domain
 from dcreact_ros.scenarios.catalog import SCENARIOS, RunSpec, Scenario
 
-__all__ = ["PlannedRun", "RunError", "RunOptions", "execute_run", "find_executable", "plan_runs", "run_urdf"]
+__all__ = [
+    "PlannedRun",
+    "RunError",
+    "RunOptions",
+    "execute_run",
+    "execute_runs",
+    "find_executable",
+    "plan_runs",
+    "run_urdf",
+]
 
 #: Nodes started for every run, in start order (lwr_sim comes last, see the module docstring).
 SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reaction_controller")
@@ -87,6 +99,9 @@ class RunOptions:
     #: Where the 1 kHz loop runs: ``none`` (the scheduler decides), ``same-core`` (lwr_sim and the
     #: controller on CPU 0), ``two-cores`` (lwr_sim on CPU 0, the controller on CPU 1).
     placement: str = "none"
+    #: One set of node processes for every run of the study (each run's nodes built afresh in them), instead of
+    #: new processes for every run (``dcreact run --new-processes``).
+    reuse_processes: bool = True
 
 
 #: CPUs of lwr_sim and the controller for each ``RunOptions.placement``.
@@ -289,7 +304,7 @@ def _node_parameters(
     # With a manual trigger the runner reads the states too (its clock), and lwr_sim waits for it as well:
     # a late-matching /clock reader once saw the simulated time only from 0.94 s on, too late to trigger.
     readers = JOINT_STATE_READERS + (1 if scenario.trigger == "topic" else 0)
-    sim.update({"q0": list(scenario.q0), "min_subscribers": readers, "diagnostics_rate_hz": 10.0})
+    sim.update({"q0": list(scenario.q0), "min_subscribers": readers})
     # The simulator stops at the run's end by itself: stopping the nodes afterwards cannot leave late
     # cycles or a watchdog hold in the record.
     sim["pause_at_s"] = float(scenario.duration_s)
@@ -341,7 +356,10 @@ def _node_parameters(
         if options.ee_frame is not None:
             params[node]["ee_frame"] = options.ee_frame
     params["bag_recorder"]["output"] = str(run.bag_dir.resolve())
-    params["bag_recorder"]["diagnostics_rate_hz"] = 10.0  # its matches gate the start (Follower.recorder_matched)
+    # The recorder's matches gate the start (Follower.recorder_matched), and every node's last two statuses
+    # its end (Follower.statuses_settled).
+    for node in ("bag_recorder", *STATUS_NODES):
+        params[node]["diagnostics_rate_hz"] = RUN_STATUS_RATE_HZ
     return params
 
 
@@ -361,22 +379,72 @@ def params_yaml(params: dict[str, dict[str, Any]]) -> str:
 
 # ---------------------------------------------------------------------------------------------- execution
 class _Process:
+    """One node's process; with ``control``, one that builds a new node for every run on request (see _Suite)."""
+
     def __init__(
-        self, name: str, params_file: Path, log_dir: Path, cpus: Sequence[int] = (), extra: Sequence[str] = ()
+        self,
+        name: str,
+        args: Sequence[str],
+        log_path: Path,
+        cpus: Sequence[int] = (),
+        control: bool = False,
     ) -> None:
         self.name = name
-        self.log_path = log_dir / f"{name}.log"
+        self.log_path = log_path
         self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
-        cmd = [str(find_executable(name)), "--ros-args", "--params-file", str(params_file), *extra]
+        cmd = [str(find_executable(name)), *args]
         if cpus:
             # Pinned from its start (taskset execs it), so that every thread it starts, DDS's too, inherits the
             # CPU set (a preexec_fn is unsafe in this process, which runs DDS threads).
             cmd = ["taskset", "-c", ",".join(str(c) for c in cpus), *cmd]
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=dict(os.environ))
+        env = dict(os.environ)
+        self._replies: IO[bytes] | None = None
+        pass_fds: tuple[int, ...] = ()
+        if control:
+            read_fd, write_fd = os.pipe()
+            env[SUITE_CONTROL_VARIABLE] = str(write_fd)
+            pass_fds = (write_fd,)
+            self._replies = os.fdopen(read_fd, "rb", buffering=0)
+        try:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE if control else subprocess.DEVNULL,
+                stdout=self._log,
+                stderr=subprocess.STDOUT,
+                env=env,
+                pass_fds=pass_fds,
+            )
+        finally:
+            for fd in pass_fds:
+                os.close(fd)
         self._interrupted = False
+        self._pending = b""
 
     def alive(self) -> bool:
         return self.proc.poll() is None
+
+    def send(self, command: dict[str, Any]) -> None:
+        """A command to a process started with ``control`` (answered by :meth:`reply`)."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.write((json.dumps(command) + "\n").encode())
+        self.proc.stdin.flush()
+
+    def reply(self, timeout_s: float) -> dict[str, Any]:
+        """The answer to the last command; RunError if none comes within ``timeout_s`` or the process died."""
+        assert self._replies is not None
+        end = time.monotonic() + timeout_s
+        while b"\n" not in self._pending:
+            left = end - time.monotonic()
+            if left <= 0 or not self.alive():
+                raise RunError(f"{self.name} did not answer the runner within {timeout_s:g} s:\n{self.tail()}")
+            ready, _, _ = select.select([self._replies], [], [], min(left, 0.1))
+            if ready:
+                chunk = self._replies.read(4096)
+                if not chunk:
+                    raise RunError(f"{self.name} closed its answers to the runner:\n{self.tail()}")
+                self._pending += chunk
+        line, _, self._pending = self._pending.partition(b"\n")
+        return json.loads(line)
 
     def interrupt(self) -> None:
         """Ask the process to stop (SIGINT, once: a second one interrupts its clean stop)."""
@@ -394,12 +462,100 @@ class _Process:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
         self._log.close()
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        if self._replies is not None:
+            self._replies.close()
         return int(self.proc.returncode)
 
     def tail(self, lines: int = 15) -> str:
         if not self._log.closed:
             self._log.flush()
         return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+
+
+def _node_args(name: str, params_file: Path) -> list[str]:
+    # lwr_sim holds at t = 0 (pause_at_s = 0) until every node is up (see execute_runs).
+    extra = ["-p", "pause_at_s:=0.0"] if name == "lwr_sim" else []
+    return ["--ros-args", "--params-file", str(params_file), *extra]
+
+
+#: Longest wait for a reused process to close its node or build the next one [s].
+SUITE_COMMAND_TIMEOUT_S = 60.0
+
+
+class _Suite:
+    """The node processes of one or more runs.
+
+    Started for a run (every node at once, as ``dcreact run`` always has). With ``reuse``, the same processes
+    then serve the study's next runs: at a run's end each closes and destroys its node (the stop it would do
+    at SIGINT: the recorder closes the bag), and for the next run builds a new one from that run's parameter
+    file, logging into that run's folder. A node built so is made by the same constructor as at start-up,
+    so the runs stay as separate as with new processes, without the imports and the DDS discovery.
+    """
+
+    def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path, reuse: bool) -> None:
+        self.reuse = reuse
+        self.first = run
+        self.processes: dict[str, _Process] = {}
+        try:
+            for name in (*SUITE_NODES, "lwr_sim"):
+                self.processes[name] = _Process(
+                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), reuse
+                )
+        except BaseException:
+            self.close()
+            raise
+
+    def can_host(self, run: PlannedRun) -> bool:
+        """Whether the next run can reuse these processes (see :func:`_shareable`)."""
+        return self.reuse and _shareable(self.first, run)
+
+    def _command_all(self, names: Sequence[str], command: Callable[[str], dict[str, Any]], codes: dict) -> None:
+        for name in names:
+            self.processes[name].send(command(name))
+        for name in names:
+            answer = self.processes[name].reply(SUITE_COMMAND_TIMEOUT_S)
+            codes[name] = 0 if answer.get("ok") else 1
+            if not answer.get("ok") and command(name)["op"] == "start":
+                raise RunError(f"{name} could not start the run's node: {answer.get('error')}")
+
+    def end_run(self, codes: dict[str, int]) -> None:
+        """Stop the run's nodes, keeping the processes."""
+        for names in STOP_GROUPS:
+            self._command_all(names, lambda name: {"op": "stop"}, codes)
+
+    def begin_run(self, params_file: Path, log_dir: Path) -> None:
+        """Build the next run's nodes in the running processes."""
+        for process in self.processes.values():
+            process.log_path = log_dir / f"{process.name}.log"
+        codes: dict[str, int] = {}
+        self._command_all(
+            list(self.processes),
+            lambda name: {"op": "start", "args": _node_args(name, params_file), "log": str(log_dir / f"{name}.log")},
+            codes,
+        )
+
+    def close(self) -> dict[str, int]:
+        """Stop every process (SIGINT); their exit codes."""
+        codes: dict[str, int] = {}
+        for names in STOP_GROUPS:
+            _stop_together(self.processes, names, codes)
+        return codes
+
+
+#: The order in which a run's nodes stop: the loop first (its last messages still reach the recorder), the
+#: recorder last.
+STOP_GROUPS = (("reaction_controller", "lwr_sim"), ("momentum_observer", "collision_monitor", "bag_recorder"))
+
+
+def _priorities(run: PlannedRun) -> dict[str, Any]:
+    return {name: block.get("realtime_priority", 0) for name, block in run.params.items()}
+
+
+def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
+    """Whether ``following`` can run in ``run``'s processes: the CPUs and the scheduling are set per process."""
+    return following.cpus == run.cpus and _priorities(following) == _priorities(run)
 
 
 class _Follower:
@@ -447,6 +603,9 @@ class _Follower:
         self.status_wall: dict[str, float] = {}
         self.status_history: dict[str, list[tuple[float, dict[str, str]]]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, CONTROL_QOS)
+        # lwr_sim's, made now so that it matches the service while the nodes start.
+        self._parameter_clients: dict[str, Any] = {}
+        self._parameter_client("lwr_sim")
 
     def _on_reaction(self, msg: Any) -> None:
         self.reactions += 1
@@ -515,29 +674,33 @@ class _Follower:
                 return False
         return True
 
+    def _parameter_client(self, node: str) -> Any:
+        from rcl_interfaces.srv import SetParameters
+
+        if node not in self._parameter_clients:
+            self._parameter_clients[node] = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+        return self._parameter_clients[node]
+
     def set_parameter(self, node: str, name: str, value: Any, timeout_s: float = 30.0) -> None:
         """A SetParameters call to ``/node``; raises RunError when it is not answered or refused."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
-        client = self.node.create_client(SetParameters, f"/{node}/set_parameters")
-        try:
-            end = time.monotonic() + timeout_s
-            while not client.service_is_ready():
-                if time.monotonic() > end:
-                    raise RunError(f"/{node}/set_parameters not available after {timeout_s:g} s")
-                self.spin(0.02)
-            request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-            future = client.call_async(request)
-            while not future.done():
-                if time.monotonic() > end:
-                    raise RunError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
-                self.spin(0.02)
-            result = future.result().results[0]
-            if not result.successful:
-                raise RunError(f"{node} refused {name} = {value!r}: {result.reason}")
-        finally:
-            self.node.destroy_client(client)
+        client = self._parameter_client(node)
+        end = time.monotonic() + timeout_s
+        while not client.service_is_ready():
+            if time.monotonic() > end:
+                raise RunError(f"/{node}/set_parameters not available after {timeout_s:g} s")
+            self.spin(0.02)
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > end:
+                raise RunError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
+            self.spin(0.02)
+        result = future.result().results[0]
+        if not result.successful:
+            raise RunError(f"{node} refused {name} = {value!r}: {result.reason}")
 
     def sim_paused(self) -> bool:
         values = self.diagnostics.get("lwr_sim", {})
@@ -561,142 +724,205 @@ def rss_mb(pid: int) -> float | None:
 
 
 def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_period_s: float = 0.0) -> dict[str, Any]:
-    """Run one planned run to its end; returns facts about it.
+    """Run one planned run to its end, in processes of its own; returns facts about it (see :func:`execute_runs`)."""
+    return execute_runs([run], progress, rss_period_s)[0]
 
-    Keys: ``exit_codes``, ``wall_time_s`` (all of it), ``rtf`` (simulated seconds per wall second
-    while running), ``domain_id``, ``controller_states``, ``diagnostics`` (the last /diagnostics
-    status of every node, key/values), ``controller_fault_s`` (about the simulated time at which a
-    controller FAULT ended the run early, from lwr_sim's status, else None; ``report_runs`` dates it
-    from the bag), and with ``rss_period_s`` > 0 ``rss_mb``: per node a list of (wall seconds since
-    the simulator started, resident memory [MB]) samples.
+
+def execute_runs(
+    runs: Sequence[PlannedRun],
+    progress: Callable[[str], None] = print,
+    rss_period_s: float = 0.0,
+    reuse: bool = True,
+) -> list[dict[str, Any]]:
+    """Run planned runs one after the other; returns facts about each.
+
+    With ``reuse`` (and more than one run), one set of node processes serves every run that can share them
+    (:class:`_Suite`): each run still gets nodes built afresh from its own parameter file, its own bag, logs
+    and ROS graph, and the same results as in processes of its own; without the start-up of five Python
+    processes and their discovery, which took more wall time than a Sec. IV run itself.
+
+    Keys of each: ``exit_codes``, ``wall_time_s`` (all of it), ``phases_s`` (``startup``, ``running``,
+    ``closing``), ``rtf`` (simulated seconds per wall second while running), ``domain_id``, ``reused``
+    (whether the run's nodes were built in the processes of an earlier run), ``controller_states``,
+    ``diagnostics`` (the last /diagnostics status of every node, key/values), ``controller_fault_s``
+    (about the simulated time at which a controller FAULT ended the run early, from lwr_sim's status,
+    else None; ``report_runs`` dates it from the bag), and with ``rss_period_s`` > 0 ``rss_mb``: per node
+    a list of (wall seconds since the simulator started, resident memory [MB]) samples.
 
     Raises
     ------
     RunError
         If a node dies, the graph does not come up, or simulated time stops advancing.
     """
-    if run.bag_dir.exists() and any(run.bag_dir.iterdir()):
-        raise RunError(f"{run.bag_dir} already holds a bag; choose another --out or remove it")
-    log_dir = run.out_dir / "logs"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    params_file = run.out_dir / "params.yaml"
-    params_file.write_text(params_yaml(run.params))
+    for run in runs:
+        if run.bag_dir.exists() and any(run.bag_dir.iterdir()):
+            raise RunError(f"{run.bag_dir} already holds a bag; choose another --out or remove it")
+    reuse = reuse and len(runs) > 1
+    facts: list[dict[str, Any]] = []
+    with claim_domain() as domain:
+        suite: _Suite | None = None
+        try:
+            for k, run in enumerate(runs):
+                log_dir = run.out_dir / "logs"
+                log_dir.mkdir(parents=True, exist_ok=True)
+                params_file = run.out_dir / "params.yaml"
+                params_file.write_text(params_yaml(run.params))
+                if suite is not None and not suite.can_host(run):
+                    suite.close()
+                    suite = None
+                last = k == len(runs) - 1 or not (reuse and _shareable(run, runs[k + 1]))
+                progress(f"[{k + 1}/{len(runs)}] running {run.label} ...")
+                facts.append(_execute(run, domain, suite, params_file, log_dir, reuse, last, progress, rss_period_s))
+                suite = facts[-1].pop("_suite")
+                progress(f"[{k + 1}/{len(runs)}] {run.label} done in {facts[-1]['wall_time_s']:.1f} s")
+        finally:
+            if suite is not None:
+                suite.close()
+    return facts
+
+
+def _execute(
+    run: PlannedRun,
+    domain: int,
+    suite: _Suite | None,
+    params_file: Path,
+    log_dir: Path,
+    reuse: bool,
+    last: bool,
+    progress: Callable[[str], None],
+    rss_period_s: float,
+) -> dict[str, Any]:
+    """One run, in ``suite``'s processes (a new suite if None); ends it, and closes the suite if ``last``."""
     scenario = run.scenario
     duration = scenario.duration_s
     options_realtime = run.params["lwr_sim"].get("mode") == "realtime"
-    with claim_domain() as domain:
-        follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
-        processes: dict[str, _Process] = {}
-        started = time.monotonic()
-        try:
+    reused = suite is not None
+    codes: dict[str, int] = {}
+    failed = True
+    started = time.monotonic()
+    follower: _Follower | None = None
+    try:
+        # A follower of the run's own: it has seen nothing of an earlier run's nodes (their writers are gone). Made
+        # while the new processes import, or before the reused ones build their nodes.
+        if suite is None:
             # Every node at once; lwr_sim holds at t = 0 (pause_at_s = 0) until every node is up and the run's
             # duration is set: the bag misses nothing, and no start-up waits for another.
-            for name in (*SUITE_NODES, "lwr_sim"):
-                extra = ("-p", "pause_at_s:=0.0") if name == "lwr_sim" else ()
-                processes[name] = _Process(name, params_file, log_dir, run.cpus.get(name, ()), extra)
-            _wait(
-                follower,
-                processes,
-                lambda: follower.graph_ready() and follower.sim_paused(),
-                60.0,
-                "the nodes to discover each other and lwr_sim to hold at t = 0",
-            )
-            follower.spin(START_SETTLE_S)  # the nodes' own discovery of each other, beyond the follower's view
-            follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
-            _wait(follower, processes, lambda: not follower.sim_paused(), 60.0, "lwr_sim to resume")
-            triggers_sent, last_trigger = 0, -math.inf
-            last_report = last_progress = running_since = last_rss = time.monotonic()
-            last_time = first_time = follower.sim_time
-            rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
-            fault_at_s = None
-            while follower.sim_time < duration:
-                follower.spin(0.05)
-                _check_alive(processes)
-                now = time.monotonic()
-                if "FAULT" in follower.states:
-                    # Nothing the controller does after a FAULT is part of the study (and in lockstep the
-                    # simulator would wait for commands that never come).
-                    fault_at_s = follower.sim_time
-                    progress(f"  {run.label}: the controller went to FAULT at about t = {fault_at_s:.3f} s; run ended")
-                    break
-                losses = follower.diagnostics.get("lwr_sim", {}).get("commander_losses", "0")
-                if not options_realtime and losses not in ("", "0"):
-                    # Lockstep waited command_timeout_s (2 s) for a command without a FAULT: the run is no
-                    # longer a reproduction of the study.
-                    raise RunError(
-                        f"lwr_sim got no command for {run.params['lwr_sim'].get('command_timeout_s', 2.0)} s of wall "
-                        f"time at t = {follower.sim_time:.3f} s and lost its commander: the run is not a "
-                        "reproduction\n" + _tails(processes)
-                    )
-                if rss_period_s > 0 and now - last_rss >= rss_period_s:
-                    last_rss = now
-                    for name, process in processes.items():
-                        value = rss_mb(process.proc.pid)
-                        if value is not None:
-                            rss[name].append((now - running_since, value))
-                if (
-                    scenario.trigger == "topic"
-                    and follower.sim_time >= scenario.trigger_time_s
-                    and not follower.reactions
-                    and now - last_trigger >= TRIGGER_RETRY_S
-                ):
-                    # Like an operator pressing the button again: on a loaded machine a first sample can
-                    # miss a reader still matching the publisher, and DDS repairs it only seconds later.
-                    follower.trigger()
-                    last_trigger = now
-                    triggers_sent += 1
-                if follower.sim_time > last_time:
-                    last_time, last_progress = follower.sim_time, now
-                elif now - last_progress > STALL_TIMEOUT_S:
-                    raise RunError(f"simulated time stuck at {follower.sim_time:.3f} s\n" + _tails(processes))
-                if now - last_report > 2.0:
-                    last_report = now
-                    rate = follower.sim_time / max(now - started, 1e-9)
-                    progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
-            running_until = time.monotonic()
-            rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
-            # The last statuses: every node has taken all that was queued for it (they publish at 2 to 10 Hz).
-            _wait(
-                follower,
-                processes,
-                lambda: follower.statuses_settled(running_until),
-                STATUS_WAIT_S,
-                "the last status of every node",
-                fail=False,
-            )
-            diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
-            # The command for the last state must be in the bag before the controller stops: DDS can hold a
-            # stream back for a while (repairing a dropped sample), and a writer that exits takes the rest
-            # with it (a quiet run's bag once lacked its last 50 commands).
-            last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
-            _wait(
-                follower,
-                processes,
-                # (A controller in FAULT sends nothing more: nothing to wait for.)
-                lambda: (
-                    follower.newest_recorded_command_ns() >= last_state_ns - 500_000
-                    or (bool(follower.states) and follower.states[-1] == "FAULT")
-                ),
-                RECORDER_DRAIN_S,
-                "the recorder to receive the command for the last state",
-                fail=False,
-            )
-            # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
-            # follower's view of the simulated time can lag or jump when a status sample is late.
-            sim_rtf = float(diagnostics.get("lwr_sim", {}).get("realtime_factor", "0") or 0)
-            if sim_rtf > 0:
-                rtf = sim_rtf
+            suite = _Suite(run, params_file, log_dir, reuse)
+            follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
+        else:
+            follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
+            suite.begin_run(params_file, log_dir)
+        processes = suite.processes
+        _wait(
+            follower,
+            processes,
+            lambda: follower.graph_ready() and follower.sim_paused(),
+            60.0,
+            "the nodes to discover each other and lwr_sim to hold at t = 0",
+        )
+        # The nodes' own discovery of each other, beyond the follower's view (in reused processes the participants
+        # know each other already: only the new endpoints match).
+        follower.spin(REUSED_SETTLE_S if reused else START_SETTLE_S)
+        # Applied when the call returns, and lwr_sim steps on at once (its stall is caught below).
+        follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
+        triggers_sent, last_trigger = 0, -math.inf
+        last_report = last_progress = running_since = last_rss = time.monotonic()
+        last_time = first_time = follower.sim_time
+        rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
+        fault_at_s = None
+        while follower.sim_time < duration:
+            follower.spin(0.05)
+            _check_alive(processes)
+            now = time.monotonic()
+            if "FAULT" in follower.states:
+                # Nothing the controller does after a FAULT is part of the study (and in lockstep the
+                # simulator would wait for commands that never come).
+                fault_at_s = follower.sim_time
+                progress(f"  {run.label}: the controller went to FAULT at about t = {fault_at_s:.3f} s; run ended")
+                break
+            losses = follower.diagnostics.get("lwr_sim", {}).get("commander_losses", "0")
+            if not options_realtime and losses not in ("", "0"):
+                # Lockstep waited command_timeout_s (2 s) for a command without a FAULT: the run is no
+                # longer a reproduction of the study.
+                raise RunError(
+                    f"lwr_sim got no command for {run.params['lwr_sim'].get('command_timeout_s', 2.0)} s of wall "
+                    f"time at t = {follower.sim_time:.3f} s and lost its commander: the run is not a "
+                    "reproduction\n" + _tails(processes)
+                )
+            if rss_period_s > 0 and now - last_rss >= rss_period_s:
+                last_rss = now
+                for name, process in processes.items():
+                    value = rss_mb(process.proc.pid)
+                    if value is not None:
+                        rss[name].append((now - running_since, value))
+            if (
+                scenario.trigger == "topic"
+                and follower.sim_time >= scenario.trigger_time_s
+                and not follower.reactions
+                and now - last_trigger >= TRIGGER_RETRY_S
+            ):
+                # Like an operator pressing the button again: on a loaded machine a first sample can
+                # miss a reader still matching the publisher, and DDS repairs it only seconds later.
+                follower.trigger()
+                last_trigger = now
+                triggers_sent += 1
+            if follower.sim_time > last_time:
+                last_time, last_progress = follower.sim_time, now
+            elif now - last_progress > STALL_TIMEOUT_S:
+                raise RunError(f"simulated time stuck at {follower.sim_time:.3f} s\n" + _tails(processes))
+            if now - last_report > 2.0:
+                last_report = now
+                rate = follower.sim_time / max(now - started, 1e-9)
+                progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
+        running_until = time.monotonic()
+        rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
+        # The last statuses: every node has taken all that was queued for it (they publish at 2 to 10 Hz).
+        _wait(
+            follower,
+            processes,
+            lambda: follower.statuses_settled(running_until),
+            STATUS_WAIT_S,
+            "the last status of every node",
+            fail=False,
+        )
+        diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
+        # The command for the last state must be in the bag before the controller stops: DDS can hold a
+        # stream back for a while (repairing a dropped sample), and a writer that exits takes the rest
+        # with it (a quiet run's bag once lacked its last 50 commands).
+        last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
+        _wait(
+            follower,
+            processes,
+            # (A controller in FAULT sends nothing more: nothing to wait for.)
+            lambda: (
+                follower.newest_recorded_command_ns() >= last_state_ns - 500_000
+                or (bool(follower.states) and follower.states[-1] == "FAULT")
+            ),
+            RECORDER_DRAIN_S,
+            "the recorder to receive the command for the last state",
+            fail=False,
+        )
+        # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
+        # follower's view of the simulated time can lag or jump when a status sample is late.
+        sim_rtf = float(diagnostics.get("lwr_sim", {}).get("realtime_factor", "0") or 0)
+        if sim_rtf > 0:
+            rtf = sim_rtf
+        failed = False
+    finally:
+        # lwr_sim has paused (the run's end) and every node has sent its last status since. The loop stops
+        # first (its last messages, answers to the paused state, still reach the recorder), then the rest.
+        # A run that failed takes its processes with it: none is left for the next run.
+        try:
+            if suite is not None:
+                if last or failed:
+                    codes.update(suite.close())
+                    suite = None
+                else:
+                    suite.end_run(codes)
         finally:
-            # The controller first (the simulator's watchdog then holds the arm; the controller never
-            # sees its states stop, so the bag does not end on a FAULT), then the simulator, the rest,
-            # and the recorder last, once the last messages reached it.
-            # lwr_sim has paused (the run's end) and every node has sent its last status since. The loop stops
-            # first (its last messages, answers to the paused state, still reach the recorder), then the rest.
-            codes: dict[str, int] = {}
-            _stop_together(processes, ("reaction_controller", "lwr_sim"), codes)
-            _stop_together(processes, SUITE_NODES, codes)
-            controller_states = list(follower.states)
-            follower.close()
+            controller_states = list(follower.states) if follower is not None else []
+            if follower is not None:
+                follower.close()
     wall = time.monotonic() - started
     recovered_bag = False
     if codes.get("bag_recorder", 0) != 0:
@@ -727,12 +953,14 @@ def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_pe
         "wall_time_s": wall,
         "rtf": rtf,
         "domain_id": domain,
+        "reused": reused,
         "controller_states": controller_states,
         "controller_fault_s": fault_at_s,
         "diagnostics": diagnostics,
     }
     if rss_period_s > 0:
         facts["rss_mb"] = rss
+    facts["_suite"] = suite
     return facts
 
 
@@ -769,6 +997,11 @@ def _counters(values: dict[str, str]) -> dict[str, str]:
 
 #: After every node is up and discovered by the runner: time for their discovery of each other [s].
 START_SETTLE_S = 0.2
+#: The same for nodes built in reused processes, whose DDS participants have discovered each other [s].
+REUSED_SETTLE_S = 0.05
+#: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)
+#: and end (two equal statuses of every node) wait for statuses.
+RUN_STATUS_RATE_HZ = 20.0
 
 
 def _stop_together(processes: dict[str, _Process], names: Sequence[str], codes: dict[str, int]) -> None:

@@ -24,7 +24,7 @@ from dcreact_ros.analysis.metrics import RunAnalysis
 from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.robot_models import MODELS
 from dcreact_ros.scenarios.report import report_runs
-from dcreact_ros.scenarios.runner import RunOptions, execute_run, plan_runs
+from dcreact_ros.scenarios.runner import RunOptions, execute_runs, plan_runs
 
 __all__ = ["PAPER_MM", "run_sweep"]
 
@@ -47,7 +47,7 @@ def run_sweep(out_dir: Path, options: RunOptions, progress: Callable[[str], None
         setup_options = replace(options, model=model, profile=profile, label_prefix=prefix)
         setup_dir = out_dir / f"{model}_{profile}"
         planned = plan_runs("sim_sec4", setup_dir, setup_options)
-        facts = [execute_run(run, progress=lambda line: None) for run in planned]
+        facts = execute_runs(planned, progress=lambda line: None, reuse=options.reuse_processes)
         found: list[RunAnalysis] = []
         document = report_runs(planned, facts, setup_dir, progress=lambda line: None, analyses_out=found)
         for run, row, analysis in zip(planned, document["runs"], found, strict=True):

@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
-from dcreact_ros.ros.domains import claim_domain
+from dcreact_ros.ros.domains import claim_domain, use_discovery_profile
 from dcreact_ros.ros.executor import WaitSetExecutor
 
 __all__ = ["BIN", "CONFIG", "RECORD_QOS", "ROOT", "NodeProcess", "RosHarness", "call_service", "claim_domain"]
@@ -41,6 +41,7 @@ CONFIG = ROOT / "config" / "dcreact.yaml"
 RECORD_QOS = QoSProfile(depth=1000)
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+use_discovery_profile()  # before any participant of this process
 
 
 class RosHarness:

@@ -189,6 +189,8 @@ def test_the_controller_follows_one_source_of_states(ros: RosHarness, model: Rob
 
     def on_state(data: bytes) -> None:
         state = decode_joint_state(data)
+        if state.stamp_ns % 1_000_000:
+            return  # one of its own (lwr_sim's states are on the 1 ms grid): answering those would feed back
         fake = JointState(name=list(JOINTS), position=(Q0 + 0.1).tolist(), velocity=[0.0] * 7, effort=[0.0] * 7)
         ns_to_stamp(state.stamp_ns + 500_000, fake.header.stamp)
         fake_pub.publish(fake)

@@ -20,9 +20,10 @@ import pytest
 from helpers.ros import BIN
 
 from dcreact_ros.bag.reader import iter_messages
+from dcreact_ros.joint_state import header_stamp_ns
 
 #: Keys of a run's metrics that measure wall time or the run's own set-up, not the simulation.
-WALL_KEYS = {"wall_time_s", "phases_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states"}
+WALL_KEYS = {"wall_time_s", "phases_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states", "reused"}
 #: Diagnostics that count wall-time things (re-published states and their answers, rates, latencies), and the
 #: publisher GIDs each node follows (``commander``, ``state_source``): they name the run's processes, new every run.
 WALL_DIAGNOSTICS = (
@@ -38,18 +39,19 @@ WALL_DIAGNOSTICS = (
 STREAMS = ("/joint_states", "/torque_command")
 
 
-def _run(out: Path) -> dict:
+def _run(out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options: str) -> dict:
     result = subprocess.run(
         [
             str(BIN / "dcreact"),
             "run",
             "sim_sec4",
             "--strategy",
-            "projected_exact",
+            *strategies,
             "--duration",
             "0.4",
             "--out",
             str(out),
+            *options,
         ],
         capture_output=True,
         text=True,
@@ -111,3 +113,35 @@ def test_a_run_beside_a_cpu_hog_equals_the_run_alone(tmp_path: Path) -> None:
     (run,) = quiet["runs"]
     assert run["late_cycles"] == 0 and "FAULT" not in run["extra"]["controller_states"]
     assert pytest.approx(run["trigger_time_s"]) == 0.1
+
+
+def _stamps(stream: list[bytes]) -> list[int]:
+    return [header_stamp_ns(data) for data in stream]
+
+
+def test_runs_in_one_reused_suite_equal_runs_in_processes_of_their_own(tmp_path: Path) -> None:
+    """``dcreact run`` builds every run's nodes afresh in one set of processes: same results, separate bags."""
+    strategies = ("projected_exact", "unprojected")
+    reused = _run(tmp_path / "reused", strategies)
+    fresh = _run(tmp_path / "fresh", strategies, "--new-processes")
+    assert [run["extra"]["reused"] for run in reused["runs"]] == [False, True]
+    assert [run["extra"]["reused"] for run in fresh["runs"]] == [False, False]
+    assert _without_wall(reused) == _without_wall(fresh)
+    for strategy in strategies:
+        a = _streams(tmp_path / "reused" / strategy / "bag")
+        b = _streams(tmp_path / "fresh" / strategy / "bag")
+        for topic in STREAMS:
+            assert a[topic] == b[topic], (strategy, topic)
+            # Each bag holds its own run alone: from t = 0 to its end, never back to an earlier run's time or on
+            # to a later one's start.
+            stamps = _stamps(a[topic])
+            assert stamps == sorted(set(stamps)), (strategy, topic)
+            assert stamps[0] == 0 and len(stamps) == 401, (strategy, topic)
+    # The second run's parameters took effect (its own strategy), and its nodes logged into its own folder.
+    assert [run["strategy"] for run in reused["runs"]] == list(strategies)
+    for name in ("lwr_sim", "reaction_controller", "bag_recorder"):
+        log = (tmp_path / "reused" / "unprojected" / "logs" / f"{name}.log").read_text()
+        assert str(tmp_path / "reused" / "projected_exact") not in log, name
+    assert (
+        "strategy unprojected" in (tmp_path / "reused" / "unprojected" / "logs" / "reaction_controller.log").read_text()
+    )

@@ -24,6 +24,7 @@ import os
 import time
 from pathlib import Path
 
+import pytest
 from helpers.reliability import (
     PEER_SCRIPT,
     SUITE,
@@ -237,3 +238,28 @@ def test_environment_of_the_suite_is_localhost() -> None:
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     with claim_domain():
         assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+def test_the_suite_announces_itself_with_the_package_profile_unless_the_user_has_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """claim_domain exports config/fastdds_discovery.xml for the processes it starts, and leaves a user's own
+    profile file (either variable name) alone; the profile sets the announcements it documents."""
+    from dcreact_ros.resources import discovery_profile_path
+    from dcreact_ros.ros.domains import PROFILE_FILE_VARIABLES
+
+    for name in PROFILE_FILE_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    with claim_domain():
+        assert os.environ[PROFILE_FILE_VARIABLES[0]] == str(discovery_profile_path())
+    assert PROFILE_FILE_VARIABLES[0] not in os.environ  # restored on leaving
+    for name in PROFILE_FILE_VARIABLES:
+        monkeypatch.setenv(name, "/users/own_profile.xml")
+        with claim_domain():
+            assert os.environ[name] == "/users/own_profile.xml"
+            assert all(os.environ.get(other) in (None, "/users/own_profile.xml") for other in PROFILE_FILE_VARIABLES)
+        monkeypatch.delenv(name)
+    text = discovery_profile_path().read_text()
+    for profile in (text, LOOPBACK_ONLY_PROFILE.read_text()):
+        assert "<leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>" in profile
+        assert "<count>10</count>" in profile

@@ -313,3 +313,17 @@ def test_a_controller_fault_ends_the_run_and_the_report_says_so(tmp_path: Path) 
     assert "FAULT" in extra["controller_states"]
     report = (tmp_path / "report.md").read_text()
     assert "`flange_projected`: the controller went to FAULT at about t = " in report
+
+
+def test_a_run_whose_nodes_cannot_start_in_the_reused_processes_ends_the_study(tmp_path: Path) -> None:
+    """The second run's controller refuses its parameters when the reused process builds it: a RunError that names
+    the node and the parameter, the first run's results intact, and no process of the suite left running."""
+    from dcreact_ros.scenarios.runner import execute_runs
+
+    planned = plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected_exact", "unprojected"], duration_s=0.2))
+    planned[1].params["reaction_controller"]["a_des0"] = -5.0
+    with pytest.raises(RunError, match=r"reaction_controller could not start the run's node: .*a_des0"):
+        execute_runs(planned, progress=lambda line: None)
+    assert (planned[0].bag_dir / "metadata.yaml").is_file()  # the first run's bag, closed
+    left = subprocess.run(["pgrep", "-f", str(planned[0].out_dir / "params.yaml")], capture_output=True, text=True)
+    assert left.stdout == "", left.stdout

@@ -1,4 +1,4 @@
-"""The ROS adapters' pure helpers (no DDS): the pose of an impedance target."""
+"""The ROS adapters' pure helpers (no DDS): the pose of an impedance target, throttled logging."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import pinocchio as pin
 import pytest
 from geometry_msgs.msg import PoseStamped
 
-from dcreact_ros.ros.io import pose_in_frame
+from dcreact_ros.ros import io as ros_io
+from dcreact_ros.ros.io import log_throttled, pose_in_frame
 
 
 def _pose(frame: str, position: list[float], quat_xyzw: list[float]) -> PoseStamped:
@@ -37,3 +38,32 @@ def test_an_empty_frame_is_the_base_and_bad_poses_are_refused() -> None:
     for position, quat in (([0, 0, 0], [0, 0, 0, 0]), ([np.nan, 0, 0], [0, 0, 0, 1]), ([0, 0, 0], [np.inf, 0, 0, 1])):
         with pytest.raises(ValueError, match="finite"):
             pose_in_frame(_pose("base", position, quat), "base")
+
+
+class _Logger:
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.lines: list[str] = []
+
+    def warning(self, text: str) -> None:
+        self.lines.append(text)
+
+
+def test_a_throttled_site_logs_once_per_period_and_formats_only_what_it_logs(monkeypatch: pytest.MonkeyPatch) -> None:
+    now = [100.0]
+    monkeypatch.setattr(ros_io.time, "monotonic", lambda: now[0])
+    logger, other = _Logger("node_a"), _Logger("node_b")
+    formatted = []
+
+    def text() -> str:
+        formatted.append(now[0])
+        return f"at {now[0]}"
+
+    for step in range(25):  # 0.1 s apart: 2.5 s
+        now[0] = 100.0 + 0.1 * step
+        log_throttled(logger, "warning", "site", text)
+        log_throttled(other, "warning", "site", "plain")
+    assert logger.lines == ["at 100.0", "at 101.0", "at 102.0"]
+    assert formatted == [100.0, 101.0, 102.0]  # the callable only when it logged
+    assert other.lines == ["plain"] * 3  # another logger (node) has its own period
+    assert log_throttled(logger, "warning", "another_site", "x")  # and so has another site

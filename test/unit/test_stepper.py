@@ -343,6 +343,23 @@ def test_a_later_pause_set_at_run_time_resumes_the_run(lockstep: bool) -> None:
     assert stepper.realtime_factor() > 0.4  # 10 ms in about 10-20 ms, not in 5 s
 
 
+def test_a_resume_publishes_the_held_state_at_once_in_lockstep() -> None:
+    """``resume()`` after the pause_at_s change: the held state goes out now, not at the timer's next tick, and its
+    command steps; before the change (still held) and while running it does nothing."""
+    stepper, world, clock, _ = make(pause_at_s=0.0)
+    stepper.on_command(0, command(), 3)
+    clock.advance(1e-4)
+    stepper.on_timer()  # a republication just now: the timer would not publish again for REPUBLISH_S
+    assert stepper.resume() == []  # still held by pause_at_s = 0
+    stepper.reconfigure(StepperConfig(pause_at_s=0.01))
+    clock.advance(1e-4)
+    again = stepper.resume()
+    assert [(o.stepped, o.state.t_ns) for o in again] == [(False, 0)]
+    stepper.on_command(0, command(), 3)
+    assert stepper.steps == 1 and world.t_ns == DT_NS and not stepper.paused
+    assert stepper.resume() == []  # running: nothing to publish again
+
+
 def test_a_prompt_commander_steps_at_once_when_it_returns() -> None:
     """Its answer to the newest state of the free run ends the free run and steps (not once per deadline)."""
     stepper, _, clock, _ = make(command_timeout_s=2.0)
