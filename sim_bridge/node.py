@@ -29,7 +29,7 @@ from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
 from dcreact_ros.joint_state import RejectCounter
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, ns_to_stamp
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, ns_to_stamp, with_message_info
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros.publisher_gid import FollowedStream
@@ -89,7 +89,11 @@ class LwrSimNode(Node):
         self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", CONTROL_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
         self._command_sub = self.create_subscription(
-            JointState if stamped else Float64MultiArray, P["command_topic"], self._on_command, CONTROL_QOS, raw=True
+            JointState if stamped else Float64MultiArray,
+            P["command_topic"],
+            with_message_info(self._on_command),
+            CONTROL_QOS,
+            raw=True,
         )
         # One commander (FRI accepts one remote): the first publisher of a valid command, by its GID.
         self.commander = FollowedStream(

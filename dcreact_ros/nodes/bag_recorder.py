@@ -50,7 +50,7 @@ from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWr
 from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
 from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.io import log_at, log_throttled
+from dcreact_ros.ros.io import log_at, log_throttled, with_message_info
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 
@@ -347,7 +347,7 @@ class BagRecorder(Node):
         record.subscription = self.create_subscription(
             record.msg_class,
             record.requested,
-            partial(self._on_message, record),
+            with_message_info(partial(self._on_message, record)),
             record.qos,
             raw=True,
             event_callbacks=events,

@@ -49,6 +49,7 @@ from dcreact_ros.nodes.reaction_controller_params import (
     plausible_bounds,
     supervision_config,
 )
+from dcreact_ros.ros import io as ros_io
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.executor import take_polled
 from dcreact_ros.ros.io import CONTROL_QOS, HEARTBEAT_LEASE_S, LATCHED_QOS, heartbeat_qos, log_throttled, pose_in_frame
@@ -128,7 +129,8 @@ class ReactionControllerNode(ManagedNode):
         )
         # The residual is read once per control cycle, at the state (not a wake-up per message).
         self._residual_sub.dcreact_polled = True
-        state_sub = self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
+        on_state = ros_io.with_message_info(self._on_state)
+        state_sub = self.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
         # One source of states, by its publisher's GID: a second one is refused, never used.
         report = self._diagnostics.publish
         self.sources = FollowedStream(self, state_sub, "states", self.input_rejects, "other_source", report)

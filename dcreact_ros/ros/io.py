@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import array
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -145,6 +146,22 @@ class JointStateWriter:
         if effort is not None:
             msg.effort = to_double_array(effort)
         return msg
+
+
+#: The environment variable naming the executor every node spins in (``node_runner.make_executor``).
+EXECUTOR_VARIABLE = "DCREACT_EXECUTOR"
+
+
+def with_message_info(callback: Callable[[Any, dict[str, Any]], None]) -> Callable[..., None]:
+    """``callback(message, info)`` in the form the process's executor can call.
+
+    rclpy 7.1.6's EventsExecutor fails on every callback that takes the message info (``SystemError: null
+    argument to internal routine``, raw or not; measured), so under it the callback gets an empty ``info``:
+    no publisher GID, no receive time, as that executor's messages have none anyway.
+    """
+    if os.environ.get(EXECUTOR_VARIABLE) == "events":
+        return lambda message: callback(message, {})
+    return callback
 
 
 #: Steady time after which each throttled log site may log again [s], by (logger name, site).

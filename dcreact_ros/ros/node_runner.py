@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
+from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
 
 __all__ = ["EXIT_BAD_PARAMETER", "apply_realtime_priority", "requested_priority", "run_node"]
@@ -44,7 +45,7 @@ def make_executor(kind: str | None = None) -> Executor:
     ``waitset`` (default): :class:`dcreact_ros.ros.executor.WaitSetExecutor`; ``single``: rclpy's
     SingleThreadedExecutor; ``events``: rclpy's experimental EventsExecutor.
     """
-    kind = kind or os.environ.get("DCREACT_EXECUTOR", "waitset")
+    kind = kind or os.environ.get(EXECUTOR_VARIABLE, "waitset")
     if kind == "waitset":
         from dcreact_ros.ros.executor import WaitSetExecutor
 

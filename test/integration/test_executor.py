@@ -300,3 +300,45 @@ def test_shutdown_lets_go_of_everything_and_a_lost_context_ends_the_spin(ros_dom
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize("kind", ["waitset", "single", "events"])
+def test_callbacks_with_the_message_info_run_under_every_executor(
+    ros_domain: int, kind: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ``(data, info)`` raw callback wrapped by ``with_message_info`` gets every message under each executor a
+    node can spin in: rclpy 7.1.6's EventsExecutor fails on any callback taking the info (``SystemError: null
+    argument to internal routine``), so there the wrapper passes ``{}``; the others pass the real info."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+
+    from dcreact_ros.ros.io import EXECUTOR_VARIABLE, with_message_info
+
+    monkeypatch.setenv(EXECUTOR_VARIABLE, kind)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        node = Node("info_callbacks", context=context)
+        received: list[tuple[bytes, dict]] = []
+        callback = with_message_info(lambda data, info: received.append((data, info)))
+        node.create_subscription(String, "/info", callback, DEPTH, raw=True)
+        publisher = node.create_publisher(String, "/info", DEPTH)
+        executor = {"waitset": WaitSetExecutor, "single": SingleThreadedExecutor, "events": EventsExecutor}[kind](
+            context=context
+        )
+        executor.add_node(node)
+        end = time.monotonic() + 10.0
+        while len(received) < 5 and time.monotonic() < end:
+            publisher.publish(String(data="x"))
+            executor.spin_once(timeout_sec=0.05)
+        assert len(received) >= 5
+        assert all(deserialize_message(data, String).data == "x" for data, _ in received)
+        infos = [info for _, info in received]
+        if kind == "events":
+            assert infos[0] == {}
+        else:
+            assert infos[0]["received_timestamp"] > 0
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -70,7 +70,8 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert _number(doc["lockstep_rtf_default_scheduling"])
     by_executor = doc["lockstep_rtf_by_executor"]
     assert set(by_executor) == {"waitset", "single", "events"}
-    assert _number(by_executor["waitset"]["rtf"]) and _number(by_executor["single"]["rtf"])
+    # rclpy's EventsExecutor too, since the callbacks taking the message info are wrapped for it (with_message_info).
+    assert all(_number(by_executor[kind]["rtf"]) for kind in ("waitset", "single", "events")), by_executor
     assert all(_number(e["rtf"]) or e["error"] for e in by_executor.values())
     assert (
         _number(doc["lockstep_trivial_controller_steps_per_s"]) and doc["lockstep_trivial_controller_steps_per_s"] > 10
