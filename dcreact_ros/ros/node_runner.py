@@ -21,6 +21,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
@@ -153,6 +154,7 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
         return EXIT_BAD_PARAMETER
     stop = _StopRequest()
     node: Node | None = None
+    control: _SuiteControl | None = None
     try:
         try:
             node = factory()
@@ -163,7 +165,7 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
             node.get_logger().info(f"scheduling: {scheduling}")
         executor = make_executor()
         executor.add_node(node)
-        control = _SuiteControl.from_environment(executor)
+        control = _SuiteControl.from_environment(executor, name)
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
@@ -185,6 +187,8 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
         stop.restore()
         if node is not None:
             node.destroy_node()
+        if control is not None:
+            control.close()
         rclpy.try_shutdown()
 
 
@@ -207,16 +211,28 @@ class _SuiteControl:
     A node built like this is a fresh one: everything the run depends on is made by its constructor.
     """
 
-    def __init__(self, executor: Executor, reply_fd: int) -> None:
+    def __init__(self, executor: Executor, reply_fd: int, name: str) -> None:
         self._executor = executor
         self._reply_fd = reply_fd
+        # rmw_fastrtps destroys the process's DDS participant with its last node: a node of its own (hidden, no
+        # services, not spun) keeps it, so that a new node needs no discovery, and the participant's destruction
+        # (it hung once in some 40 stops, in DomainParticipant::set_listener) happens only at the process's end.
+        self._anchor = Node(
+            f"_{name}_process",
+            enable_rosout=False,
+            start_parameter_services=False,
+            parameter_overrides=[Parameter("start_type_description_service", value=False)],
+        )
         self._commands: queue.Queue[dict[str, Any]] = queue.Queue()
         threading.Thread(target=self._read, name="suite_control", daemon=True).start()
 
     @classmethod
-    def from_environment(cls, executor: Executor) -> _SuiteControl | None:
+    def from_environment(cls, executor: Executor, name: str) -> _SuiteControl | None:
         fd = os.environ.get(SUITE_CONTROL_VARIABLE)
-        return cls(executor, int(fd)) if fd else None
+        return cls(executor, int(fd), name) if fd else None
+
+    def close(self) -> None:
+        self._anchor.destroy_node()
 
     def _read(self) -> None:
         for line in sys.stdin:
@@ -240,6 +256,7 @@ class _SuiteControl:
                     if node is not None:
                         _close(node)
                         self._executor.remove_node(node)
+                        # Answered once it is gone: the next run's nodes must not meet any of its endpoints.
                         node.destroy_node()
                         node = None
                 elif command.get("op") == "start" and node is None:
@@ -256,8 +273,11 @@ class _SuiteControl:
             except Exception as exc:  # the runner reports it and stops the suite; this process stays answerable
                 error = f"{type(exc).__name__}: {exc}"
                 print(f"[{name}] {error}", file=sys.stderr, flush=True)
-            os.write(self._reply_fd, (json.dumps({"ok": not error, "error": error}) + "\n").encode())
+            self._answer(error)
         return node
+
+    def _answer(self, error: str) -> None:
+        os.write(self._reply_fd, (json.dumps({"ok": not error, "error": error}) + "\n").encode())
 
 
 def _log_into(path: str) -> None:

@@ -471,6 +471,8 @@ class _Process:
     def tail(self, lines: int = 15) -> str:
         if not self._log.closed:
             self._log.flush()
+        if not self.log_path.is_file():
+            return f"(no log at {self.log_path} yet)"
         return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
 
 
@@ -480,8 +482,10 @@ def _node_args(name: str, params_file: Path) -> list[str]:
     return ["--ros-args", "--params-file", str(params_file), *extra]
 
 
-#: Longest wait for a reused process to close its node or build the next one [s].
-SUITE_COMMAND_TIMEOUT_S = 60.0
+#: Longest wait for a reused process to close and destroy its node (well under 0.1 s) [s].
+SUITE_COMMAND_TIMEOUT_S = 20.0
+#: Longest wait for a reused process to build the next run's node (about 0.1 s; a loaded machine is slower) [s].
+SUITE_START_TIMEOUT_S = 20.0
 
 
 class _Suite:
@@ -497,6 +501,9 @@ class _Suite:
     def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path, reuse: bool) -> None:
         self.reuse = reuse
         self.first = run
+        #: Nodes whose process was replaced by a new one (see begin_run), and those to replace at the next start.
+        self.replaced: list[str] = []
+        self._hung: set[str] = set()
         self.processes: dict[str, _Process] = {}
         try:
             for name in (*SUITE_NODES, "lwr_sim"):
@@ -511,30 +518,51 @@ class _Suite:
         """Whether the next run can reuse these processes (see :func:`_shareable`)."""
         return self.reuse and _shareable(self.first, run)
 
-    def _command_all(self, names: Sequence[str], command: Callable[[str], dict[str, Any]], codes: dict) -> None:
-        for name in names:
-            self.processes[name].send(command(name))
-        for name in names:
-            answer = self.processes[name].reply(SUITE_COMMAND_TIMEOUT_S)
-            codes[name] = 0 if answer.get("ok") else 1
-            if not answer.get("ok") and command(name)["op"] == "start":
-                raise RunError(f"{name} could not start the run's node: {answer.get('error')}")
-
     def end_run(self, codes: dict[str, int]) -> None:
-        """Stop the run's nodes, keeping the processes."""
-        for names in STOP_GROUPS:
-            self._command_all(names, lambda name: {"op": "stop"}, codes)
+        """Stop the run's nodes, keeping the processes (each answers once its node is closed and destroyed).
 
-    def begin_run(self, params_file: Path, log_dir: Path) -> None:
-        """Build the next run's nodes in the running processes."""
-        for process in self.processes.values():
-            process.log_path = log_dir / f"{process.name}.log"
-        codes: dict[str, int] = {}
-        self._command_all(
-            list(self.processes),
-            lambda name: {"op": "start", "args": _node_args(name, params_file), "log": str(log_dir / f"{name}.log")},
-            codes,
-        )
+        A process that does not answer within ``SUITE_COMMAND_TIMEOUT_S`` is given up on (code 1): the next run
+        starts a new one in its place.
+        """
+        for names in STOP_GROUPS:
+            for name in names:
+                self.processes[name].send({"op": "stop"})
+            for name in names:
+                try:
+                    codes[name] = 0 if self.processes[name].reply(SUITE_COMMAND_TIMEOUT_S).get("ok") else 1
+                except RunError:
+                    if not self.processes[name].alive():
+                        raise
+                    codes[name] = 1
+                    self._hung.add(name)
+
+    def begin_run(self, run: PlannedRun, params_file: Path, log_dir: Path, progress: Callable[[str], None]) -> None:
+        """Build the next run's nodes: in the running processes, and in new ones for those :meth:`end_run` gave up
+        on; likewise a process that does not build its node within ``SUITE_START_TIMEOUT_S`` is replaced."""
+        names = [name for name in self.processes if name not in self._hung]
+        for name in names:
+            process = self.processes[name]
+            process.log_path = log_dir / f"{name}.log"
+            process.send({"op": "start", "args": _node_args(name, params_file), "log": str(process.log_path)})
+        for name in names:
+            try:
+                answer = self.processes[name].reply(SUITE_START_TIMEOUT_S)
+            except RunError:
+                if not self.processes[name].alive():
+                    raise
+                self._hung.add(name)
+                continue
+            if not answer.get("ok"):
+                raise RunError(f"{name} could not start the run's node: {answer.get('error')}")
+        for name in sorted(self._hung):
+            progress(f"  {run.label}: {name}'s process did not answer the runner; a new process replaces it")
+            self.processes[name].proc.kill()
+            self.processes[name].stop()
+            self.processes[name] = _Process(
+                name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), True
+            )
+            self.replaced.append(name)
+        self._hung.clear()
 
     def close(self) -> dict[str, int]:
         """Stop every process (SIGINT); their exit codes."""
@@ -811,7 +839,7 @@ def _execute(
             follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
         else:
             follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
-            suite.begin_run(params_file, log_dir)
+            suite.begin_run(run, params_file, log_dir, progress)
         processes = suite.processes
         _wait(
             follower,

@@ -327,3 +327,43 @@ def test_a_run_whose_nodes_cannot_start_in_the_reused_processes_ends_the_study(t
     assert (planned[0].bag_dir / "metadata.yaml").is_file()  # the first run's bag, closed
     left = subprocess.run(["pgrep", "-f", str(planned[0].out_dir / "params.yaml")], capture_output=True, text=True)
     assert left.stdout == "", left.stdout
+
+
+@pytest.mark.parametrize("when", ["after_its_stop", "before_its_stop"])
+def test_a_process_that_stops_answering_is_replaced(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, when: str) -> None:
+    """lwr_sim's process hangs (frozen with SIGSTOP) after answering its stop, or before it: the runner gives up on
+    it (at the next start, or at the stop itself: exit code 1 for that run), kills it, starts a new lwr_sim process
+    for the second run, and the run completes like one in a suite of its own."""
+    import os
+    import signal
+
+    from dcreact_ros.scenarios import runner
+
+    monkeypatch.setattr(runner, "SUITE_START_TIMEOUT_S", 3.0)
+    monkeypatch.setattr(runner, "SUITE_COMMAND_TIMEOUT_S", 3.0)
+    frozen: list[int] = []
+    end_run = runner._Suite.end_run
+
+    def freezing_end_run(self: runner._Suite, codes: dict[str, int]) -> None:
+        pid = self.processes["lwr_sim"].proc.pid
+        if when == "before_its_stop":
+            os.kill(pid, signal.SIGSTOP)
+        end_run(self, codes)
+        if when == "after_its_stop":
+            os.kill(pid, signal.SIGSTOP)
+        frozen.append(pid)
+
+    monkeypatch.setattr(runner._Suite, "end_run", freezing_end_run)
+    options = RunOptions(strategies=["projected_exact", "unprojected"], duration_s=0.2)
+    planned = plan_runs("sim_sec4", tmp_path / "reused", options)
+    lines: list[str] = []
+    facts = runner.execute_runs(planned, progress=lines.append)
+    assert len(frozen) == 1, frozen
+    assert any("lwr_sim's process did not answer the runner; a new process replaces it" in line for line in lines)
+    left = subprocess.run(["ps", "-o", "stat=", "-p", str(frozen[0])], capture_output=True, text=True)
+    assert left.stdout.strip() in ("", "Z"), left.stdout  # killed (at most not yet reaped)
+    assert facts[0]["exit_codes"]["lwr_sim"] == (1 if when == "before_its_stop" else 0), facts[0]["exit_codes"]
+    assert facts[1]["reused"] and facts[1]["exit_codes"].get("lwr_sim") == 0, facts[1]["exit_codes"]
+    monkeypatch.setattr(runner._Suite, "end_run", end_run)
+    alone = runner.execute_runs(plan_runs("sim_sec4", tmp_path / "alone", options)[1:], progress=lambda line: None)
+    assert facts[1]["diagnostics"]["lwr_sim"]["steps"] == alone[0]["diagnostics"]["lwr_sim"]["steps"] == "200"
