@@ -173,6 +173,8 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
                 executor.spin_once(timeout_sec=STOP_POLL_S)
                 if control is not None and control.pending():
                     node = control.serve(node, factory, name, scheduling)
+                if control is not None and control.runner_gone:
+                    break
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
@@ -224,6 +226,7 @@ class _SuiteControl:
             parameter_overrides=[Parameter("start_type_description_service", value=False)],
         )
         self._commands: queue.Queue[dict[str, Any]] = queue.Queue()
+        self.runner_gone = False
         threading.Thread(target=self._read, name="suite_control", daemon=True).start()
 
     @classmethod
@@ -242,6 +245,10 @@ class _SuiteControl:
                 command = {"op": "invalid", "line": line.strip()}
             self._commands.put(command)
             self._executor.wake()
+        # End of stdin: the runner is gone (killed, say). The process stops as at SIGINT rather than stay on the
+        # ROS domain, which the next run on this machine may claim.
+        self.runner_gone = True
+        self._executor.wake()
 
     def pending(self) -> bool:
         return not self._commands.empty()

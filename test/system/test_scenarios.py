@@ -367,3 +367,32 @@ def test_a_process_that_stops_answering_is_replaced(tmp_path: Path, monkeypatch:
     monkeypatch.setattr(runner._Suite, "end_run", end_run)
     alone = runner.execute_runs(plan_runs("sim_sec4", tmp_path / "alone", options)[1:], progress=lambda line: None)
     assert facts[1]["diagnostics"]["lwr_sim"]["steps"] == alone[0]["diagnostics"]["lwr_sim"]["steps"] == "200"
+
+
+def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path) -> None:
+    """``dcreact run`` killed with SIGKILL mid-study (no clean-up of its own): its node processes see their control
+    pipe close and stop, instead of staying on a ROS domain that the next run on the machine may claim."""
+    import signal
+    import time
+
+    runner = subprocess.Popen(
+        [str(BIN / "dcreact"), "run", "sim_sec4", "--strategy", "projected", "unprojected", "--out", str(tmp_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    first = tmp_path / "projected" / "logs" / "lwr_sim.log"
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end and "paused at" not in (first.read_text() if first.is_file() else ""):
+        time.sleep(0.1)
+    assert first.is_file(), "the suite never started"
+    runner.send_signal(signal.SIGKILL)
+    runner.wait()
+
+    def left() -> str:
+        found = subprocess.run(["pgrep", "-af", str(tmp_path)], capture_output=True, text=True).stdout
+        return "\n".join(line for line in found.splitlines() if "pgrep" not in line)
+
+    end = time.monotonic() + 20.0
+    while left() and time.monotonic() < end:
+        time.sleep(0.2)
+    assert left() == "", left()
