@@ -501,6 +501,8 @@ class _Suite:
     def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path, reuse: bool) -> None:
         self.reuse = reuse
         self.first = run
+        #: The runner's node on the study's domain, one participant for every run (see _Follower.forget).
+        self.follower: _Follower | None = None
         #: Nodes whose process was replaced by a new one (see begin_run), and those to replace at the next start.
         self.replaced: list[str] = []
         self._hung: set[str] = set()
@@ -565,10 +567,15 @@ class _Suite:
         self._hung.clear()
 
     def close(self) -> dict[str, int]:
-        """Stop every process (SIGINT); their exit codes."""
+        """Stop every process (SIGINT), then the follower; the processes' exit codes."""
         codes: dict[str, int] = {}
-        for names in STOP_GROUPS:
-            _stop_together(self.processes, names, codes)
+        try:
+            for names in STOP_GROUPS:
+                _stop_together(self.processes, names, codes)
+        finally:
+            if self.follower is not None:
+                self.follower.close()
+                self.follower = None
         return codes
 
 
@@ -582,8 +589,13 @@ def _priorities(run: PlannedRun) -> dict[str, Any]:
 
 
 def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
-    """Whether ``following`` can run in ``run``'s processes: the CPUs and the scheduling are set per process."""
-    return following.cpus == run.cpus and _priorities(following) == _priorities(run)
+    """Whether ``following`` can run in ``run``'s processes: the CPUs and the scheduling are set per process, and
+    the follower follows the clock for a manual trigger only."""
+    return (
+        following.cpus == run.cpus
+        and _priorities(following) == _priorities(run)
+        and (following.scenario.trigger == "topic") == (run.scenario.trigger == "topic")
+    )
 
 
 class _Follower:
@@ -734,6 +746,17 @@ class _Follower:
         values = self.diagnostics.get("lwr_sim", {})
         return values.get("started") == "true" and values.get("paused") == "true"
 
+    def forget(self) -> None:
+        """Empty it for the next run of a reused suite, once the last run's nodes are destroyed (none of their
+        writers is left to send anything): what was still on its way is taken first, then dropped."""
+        self.spin(FORGET_DRAIN_S)
+        self.sim_time = -1.0
+        self.states = []
+        self.reactions = 0
+        self.diagnostics = {}
+        self.status_wall = {}
+        self.status_history = {}
+
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
@@ -830,15 +853,16 @@ def _execute(
     started = time.monotonic()
     follower: _Follower | None = None
     try:
-        # A follower of the run's own: it has seen nothing of an earlier run's nodes (their writers are gone). Made
-        # while the new processes import, or before the reused ones build their nodes.
         if suite is None:
             # Every node at once; lwr_sim holds at t = 0 (pause_at_s = 0) until every node is up and the run's
-            # duration is set: the bag misses nothing, and no start-up waits for another.
+            # duration is set: the bag misses nothing, and no start-up waits for another. The follower is made
+            # while the processes import.
             suite = _Suite(run, params_file, log_dir, reuse)
-            follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
+            follower = suite.follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
         else:
-            follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
+            # The suite's follower, emptied at the last run's end, after that run's nodes were destroyed.
+            follower = suite.follower
+            assert follower is not None
             suite.begin_run(run, params_file, log_dir, progress)
         processes = suite.processes
         _wait(
@@ -940,17 +964,18 @@ def _execute(
         # lwr_sim has paused (the run's end) and every node has sent its last status since. The loop stops
         # first (its last messages, answers to the paused state, still reach the recorder), then the rest.
         # A run that failed takes its processes with it: none is left for the next run.
+        controller_states: list[str] = []
         try:
-            if suite is not None:
-                if last or failed:
-                    codes.update(suite.close())
-                    suite = None
-                else:
-                    suite.end_run(codes)
+            if suite is not None and not (last or failed):
+                suite.end_run(codes)
         finally:
-            controller_states = list(follower.states) if follower is not None else []
             if follower is not None:
-                follower.close()
+                controller_states = list(follower.states)
+            if suite is not None and (last or failed):
+                codes.update(suite.close())
+                suite = None
+            elif follower is not None:
+                follower.forget()
     wall = time.monotonic() - started
     recovered_bag = False
     if codes.get("bag_recorder", 0) != 0:
@@ -1027,6 +1052,8 @@ def _counters(values: dict[str, str]) -> dict[str, str]:
 START_SETTLE_S = 0.2
 #: The same for nodes built in reused processes, whose DDS participants have discovered each other [s].
 REUSED_SETTLE_S = 0.05
+#: How long the follower takes what was still on its way before it forgets a run [s].
+FORGET_DRAIN_S = 0.05
 #: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)
 #: and end (two equal statuses of every node) wait for statuses.
 RUN_STATUS_RATE_HZ = 20.0
