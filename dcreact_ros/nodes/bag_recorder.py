@@ -304,6 +304,7 @@ class BagRecorder(Node):
             "recording",
             {
                 "messages": sum(r.count for r in self._records.values()),
+                "output": str(self.output),
                 "unmatched_topics": ",".join(unmatched),
                 # What a runner needs to know that the last command reached the bag (-1: none yet).
                 "newest_command_stamp_ns": self._records["/torque_command"].newest_stamp_ns if commands else -1,

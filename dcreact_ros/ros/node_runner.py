@@ -226,6 +226,7 @@ class _SuiteControl:
             parameter_overrides=[Parameter("start_type_description_service", value=False)],
         )
         self._commands: queue.Queue[dict[str, Any]] = queue.Queue()
+        self._pending = threading.Event()
         self.runner_gone = False
         threading.Thread(target=self._read, name="suite_control", daemon=True).start()
 
@@ -244,6 +245,7 @@ class _SuiteControl:
             except ValueError:
                 command = {"op": "invalid", "line": line.strip()}
             self._commands.put(command)
+            self._pending.set()
             self._executor.wake()
         # End of stdin: the runner is gone (killed, say). The process stops as at SIGINT rather than stay on the
         # ROS domain, which the next run on this machine may claim.
@@ -251,10 +253,12 @@ class _SuiteControl:
         self._executor.wake()
 
     def pending(self) -> bool:
-        return not self._commands.empty()
+        # An Event's flag, read without a lock: this is asked after every wake-up of the 1 kHz loop.
+        return self._pending.is_set()
 
     def serve(self, node: Node | None, factory: Callable[..., Node], name: str, scheduling: str) -> Node | None:
         """Carry out the queued commands; the node the process runs afterwards (None after a stop)."""
+        self._pending.clear()
         while not self._commands.empty():
             command = self._commands.get()
             error = ""

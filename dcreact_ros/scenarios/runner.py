@@ -500,7 +500,6 @@ class _Suite:
 
     def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path, reuse: bool) -> None:
         self.reuse = reuse
-        self.first = run
         #: The runner's node on the study's domain, one participant for every run (see _Follower.forget).
         self.follower: _Follower | None = None
         #: Nodes whose process was replaced by a new one (see begin_run), and those to replace at the next start.
@@ -515,10 +514,6 @@ class _Suite:
         except BaseException:
             self.close()
             raise
-
-    def can_host(self, run: PlannedRun) -> bool:
-        """Whether the next run can reuse these processes (see :func:`_shareable`)."""
-        return self.reuse and _shareable(self.first, run)
 
     def end_run(self, codes: dict[str, int]) -> None:
         """Stop the run's nodes, keeping the processes (each answers once its node is closed and destroyed).
@@ -623,6 +618,8 @@ class _Follower:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sim_time = -1.0
+        #: The bag the run's recorder must report (its status's ``output``) before the run starts.
+        self.bag_output = ""
         self.states: list[str] = []
         self._empty = Empty
         if follow_clock:
@@ -697,8 +694,8 @@ class _Follower:
         reader matched its writer would reach it only at the match, after the run had it stopped.
         """
         status = self.diagnostics.get("bag_recorder")
-        if status is None or "unmatched_topics" not in status:
-            return False
+        if status is None or "unmatched_topics" not in status or status.get("output") != self.bag_output:
+            return False  # (a recorder's status of another run, e.g. late from a reused suite's last one)
         unmatched = set(filter(None, status["unmatched_topics"].split(",")))
         return not unmatched & RECORDER_MATCHES
 
@@ -745,6 +742,10 @@ class _Follower:
     def sim_paused(self) -> bool:
         values = self.diagnostics.get("lwr_sim", {})
         return values.get("started") == "true" and values.get("paused") == "true"
+
+    def held_at_start(self) -> bool:
+        """lwr_sim holds at t = 0: a run's start, never the end of an earlier run of a reused suite."""
+        return self.sim_paused() and float(self.diagnostics["lwr_sim"].get("sim_time_s") or "nan") == 0.0
 
     def forget(self) -> None:
         """Empty it for the next run of a reused suite, once the last run's nodes are destroyed (none of their
@@ -818,9 +819,6 @@ def execute_runs(
                 log_dir.mkdir(parents=True, exist_ok=True)
                 params_file = run.out_dir / "params.yaml"
                 params_file.write_text(params_yaml(run.params))
-                if suite is not None and not suite.can_host(run):
-                    suite.close()
-                    suite = None
                 last = k == len(runs) - 1 or not (reuse and _shareable(run, runs[k + 1]))
                 progress(f"[{k + 1}/{len(runs)}] running {run.label} ...")
                 facts.append(_execute(run, domain, suite, params_file, log_dir, reuse, last, progress, rss_period_s))
@@ -865,10 +863,11 @@ def _execute(
             assert follower is not None
             suite.begin_run(run, params_file, log_dir, progress)
         processes = suite.processes
+        follower.bag_output = str(run.bag_dir.resolve())
         _wait(
             follower,
             processes,
-            lambda: follower.graph_ready() and follower.sim_paused(),
+            lambda: follower.graph_ready() and follower.held_at_start(),
             60.0,
             "the nodes to discover each other and lwr_sim to hold at t = 0",
         )
@@ -964,13 +963,13 @@ def _execute(
         # lwr_sim has paused (the run's end) and every node has sent its last status since. The loop stops
         # first (its last messages, answers to the paused state, still reach the recorder), then the rest.
         # A run that failed takes its processes with it: none is left for the next run.
-        controller_states: list[str] = []
+        # The states of the run, taken before its nodes stop: what a stopping controller says (INACTIVE) reaches
+        # the follower or not, depending on when the stop comes.
+        controller_states = list(follower.states) if follower is not None else []
         try:
             if suite is not None and not (last or failed):
                 suite.end_run(codes)
         finally:
-            if follower is not None:
-                controller_states = list(follower.states)
             if suite is not None and (last or failed):
                 codes.update(suite.close())
                 suite = None

@@ -396,3 +396,26 @@ def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path) -> None:
     while left() and time.monotonic() < end:
         time.sleep(0.2)
     assert left() == "", left()
+
+
+def test_statuses_of_an_earlier_run_cannot_open_the_next_runs_start(tmp_path: Path) -> None:
+    """The runner starts a run only on statuses of that run: lwr_sim holding at t = 0 (not paused at an earlier
+    run's end) and the recorder reporting this run's bag; a reused suite's follower may still hold late ones."""
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.scenarios.runner import RECORDER_MATCHES, _Follower
+
+    with claim_domain() as domain:
+        follower = _Follower(domain, follow_clock=False)
+        try:
+            follower.bag_output = str(tmp_path / "run2" / "bag")
+            recorder = {"unmatched_topics": "", "output": str(tmp_path / "run1" / "bag")}
+            sim = {"started": "true", "paused": "true", "sim_time_s": "1.500000"}
+            follower.diagnostics = {"bag_recorder": dict(recorder), "lwr_sim": dict(sim)}
+            assert follower.sim_paused() and not follower.held_at_start() and not follower.recorder_matched()
+            follower.diagnostics["lwr_sim"]["sim_time_s"] = "0.000000"
+            follower.diagnostics["bag_recorder"]["output"] = follower.bag_output
+            assert follower.held_at_start() and follower.recorder_matched()
+            follower.diagnostics["bag_recorder"]["unmatched_topics"] = sorted(RECORDER_MATCHES)[0]
+            assert not follower.recorder_matched()
+        finally:
+            follower.close()
