@@ -296,7 +296,6 @@ class BagRecorder(Node):
         # Matched publishers, as DDS matched them: the graph can list a publisher seconds before its
         # writer and our reader match (a lost discovery packet waits for the next heartbeat), and a latched
         # value published before the match arrives only at the match, so a run must not start before it.
-        commands = "/torque_command" in self._records
         subscriptions = {name: r.subscription for name, r in self._records.items() if r.subscription is not None}
         unmatched = sorted(name for name, sub in subscriptions.items() if not sub.get_publisher_count())
         return (
@@ -306,10 +305,15 @@ class BagRecorder(Node):
                 "messages": sum(r.count for r in self._records.values()),
                 "output": str(self.output),
                 "unmatched_topics": ",".join(unmatched),
-                # What a runner needs to know that the last command reached the bag (-1: none yet).
-                "newest_command_stamp_ns": self._records["/torque_command"].newest_stamp_ns if commands else -1,
+                # What a runner needs to know that the last state and its command reached the bag (-1: none yet).
+                "newest_state_stamp_ns": self._newest_stamp_ns("/joint_states"),
+                "newest_command_stamp_ns": self._newest_stamp_ns("/torque_command"),
             },
         )
+
+    def _newest_stamp_ns(self, topic: str) -> int:
+        record = self._records.get(topic)
+        return -1 if record is None else record.newest_stamp_ns
 
     def _resolve(self, topic: str, parameter: str) -> str:
         try:

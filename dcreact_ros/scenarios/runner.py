@@ -682,9 +682,27 @@ class _Follower:
             and self.recorder_matched()
         )
 
-    def newest_recorded_command_ns(self) -> int:
-        """The newest command stamp in the bag, by the recorder's status (-1 before it reported one)."""
-        return int(self.diagnostics.get("bag_recorder", {}).get("newest_command_stamp_ns", "-1") or -1)
+    def recorded_up_to(self, last_state_ns: int) -> bool:
+        """Whether the bag holds the state stamped ``last_state_ns`` and its command, by the recorder's status.
+
+        Both streams: each is delivered on its own, and a reliable stream waiting for the repair of one lost
+        sample holds back every later one (a loaded run's bag once lacked its last 15 states, while every
+        command had arrived). ``last_state_ns`` comes from a status's decimal seconds: 0.5 ms of slack.
+        """
+        status = self.diagnostics.get("bag_recorder", {})
+        return all(
+            int(status.get(key, "-1") or -1) >= last_state_ns - 500_000
+            for key in ("newest_state_stamp_ns", "newest_command_stamp_ns")
+        )
+
+    def statuses_seen(self) -> bool:
+        """Whether a status of every node has arrived: the follower's reader matched each node's writer.
+
+        The graph lists a writer as soon as its process announces it; the match of two endpoints can come
+        seconds later, after the repair of a lost discovery sample. A run that started before it ended once
+        with none of three nodes' statuses.
+        """
+        return all(name in self.diagnostics for name in STATUS_NODES)
 
     def recorder_matched(self) -> bool:
         """Whether the recorder's readers of the run's essential topics have matched a publisher (its status).
@@ -867,9 +885,9 @@ def _execute(
         _wait(
             follower,
             processes,
-            lambda: follower.graph_ready() and follower.held_at_start(),
+            lambda: follower.graph_ready() and follower.held_at_start() and follower.statuses_seen(),
             60.0,
-            "the nodes to discover each other and lwr_sim to hold at t = 0",
+            "the nodes to discover each other, a status of each, and lwr_sim to hold at t = 0",
         )
         # The nodes' own discovery of each other, beyond the follower's view (in reused processes the participants
         # know each other already: only the new endpoints match).
@@ -937,21 +955,24 @@ def _execute(
             fail=False,
         )
         diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
-        # The command for the last state must be in the bag before the controller stops: DDS can hold a
-        # stream back for a while (repairing a dropped sample), and a writer that exits takes the rest
-        # with it (a quiet run's bag once lacked its last 50 commands).
+        if not follower.statuses_settled(running_until):
+            progress(f"  WARNING: {run.label}: not every node sent its last status within {STATUS_WAIT_S:g} s")
+        # The last state and its command must be in the bag before the nodes stop: DDS can hold a stream back
+        # for a while (repairing a dropped sample), and a writer that exits takes the rest with it (a quiet
+        # run's bag once lacked its last 50 commands). In lockstep nothing may be missing; in real time the
+        # recorder's losses are a measured figure.
         last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
         _wait(
             follower,
             processes,
             # (A controller in FAULT sends nothing more: nothing to wait for.)
             lambda: (
-                follower.newest_recorded_command_ns() >= last_state_ns - 500_000
-                or (bool(follower.states) and follower.states[-1] == "FAULT")
+                follower.recorded_up_to(last_state_ns) or (bool(follower.states) and follower.states[-1] == "FAULT")
             ),
             RECORDER_DRAIN_S,
-            "the recorder to receive the command for the last state",
-            fail=False,
+            f"the recorder to receive the last state (t = {last_state_ns * 1e-9:.3f} s) and its command; "
+            "the bag would miss the run's end",
+            fail=not options_realtime,
         )
         # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
         # follower's view of the simulated time can lag or jump when a status sample is late.

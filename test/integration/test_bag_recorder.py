@@ -121,6 +121,9 @@ def test_in_process_records_every_message_and_the_latched_values(ros: RosHarness
     publish_joint_states(ros, joints, n)
     ros.spin_until(lambda: rec.counts()["/joint_states"] == n, 10.0, f"{n} joint states at the recorder")
     stats = rec.stats()
+    # What a runner waits for before it stops a run: the newest state and command stamps in the bag.
+    status = rec._status()[2]
+    assert status["newest_state_stamp_ns"] == T0_NS + (n - 1) * PERIOD_NS and status["newest_command_stamp_ns"] == -1
     summary = rec.close()
     assert rec.close() is summary
     assert summary is not None and summary.counts()["/joint_states"] == n

@@ -160,7 +160,7 @@ def test_stopping_the_controller_executable_mid_reaction_leaves_the_safe_command
     ros: RosHarness, model: RobotModel, tmp_path: Path
 ) -> None:
     """The controller runs as its executable with the example file (plus the reaction) against lwr_sim; SIGTERM
-    6 ms into the reaction.
+    once a command of the reaction (more than 1 Nm from g(q) of every state) has arrived.
 
     Pass: the process exits 0 and logged its deactivation; the last message on the command topic is the safe one,
     exactly g(q) of one of the states (the controller's last), while the message before it (the reaction's torque)
@@ -172,10 +172,16 @@ def test_stopping_the_controller_executable_mid_reaction_leaves_the_safe_command
     values = {**example_params("reaction_controller"), **REACTION, "require_observer": False, "require_monitor": False}
     process = NodeProcess("reaction_controller", ros_args_for(values), log_dir=tmp_path)
     try:
-        # 6 ms in: still in the retreat's acceleration (a_des0 until 0.4 m/s, about 17 ms), far from g(q).
-        watch.until(ros, 0.106, "6 ms of reaction")
-        reaction_torque = watch.commands[-1].copy()
-        assert np.abs(reaction_torque - model.gravity(sim.world.state.q_true)).max() > 1.0
+        # Stopped while the reaction's torque is the newest command here. In real time a loaded machine can
+        # hold the controller's answers back for several cycles, so the test waits for one rather than for a
+        # simulated time; a reaction that never starts fails it at t = 0.3 s.
+        def reacting() -> bool:
+            watch.sample()
+            late = sim.world.t >= 0.3 or sim.stepper.safety_stops > 0
+            return late or bool(watch.commands and watch.gravity_gap(watch.commands[-1]) > 1.0)
+
+        ros.spin_until(reacting, 60.0, "a command of the reaction")
+        assert sim.world.t < 0.3 and sim.stepper.safety_stops == 0, (sim.world.t, sim.stepper.safety_stops)
         process.send_signal(signal.SIGTERM)
         assert process.wait(30.0) == 0, process.log()
     finally:

@@ -419,3 +419,30 @@ def test_statuses_of_an_earlier_run_cannot_open_the_next_runs_start(tmp_path: Pa
             assert not follower.recorder_matched()
         finally:
             follower.close()
+
+
+def test_a_run_starts_on_a_status_of_every_node_and_ends_with_its_last_state_and_command_in_the_bag(
+    tmp_path: Path,
+) -> None:
+    """The follower must have a status of every node before a run starts (its reader matched each writer), and
+    the recorder must report both the last state's stamp and its command's before the nodes stop."""
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.scenarios.runner import STATUS_NODES, _Follower
+
+    with claim_domain() as domain:
+        follower = _Follower(domain, follow_clock=False)
+        try:
+            follower.diagnostics = {name: {} for name in STATUS_NODES[:-1]}
+            assert not follower.statuses_seen()
+            follower.diagnostics[STATUS_NODES[-1]] = {}
+            assert follower.statuses_seen()
+            last = 400_000_000
+            recorder = {"newest_state_stamp_ns": str(last - 15_000_000), "newest_command_stamp_ns": str(last)}
+            follower.diagnostics["bag_recorder"] = recorder
+            assert not follower.recorded_up_to(last)  # every command, but the last 15 states still on their way
+            recorder.update(newest_state_stamp_ns=str(last), newest_command_stamp_ns=str(last - 1_000_000))
+            assert not follower.recorded_up_to(last)
+            recorder["newest_command_stamp_ns"] = str(last)
+            assert follower.recorded_up_to(last) and follower.recorded_up_to(last + 400_000)
+        finally:
+            follower.close()
