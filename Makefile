@@ -8,6 +8,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
+# Test processes (pytest-xdist): every test claims a ROS domain of its own, and lockstep results do not
+# depend on the machine's load, so two run side by side on the 2-core machines. 0 runs them in one process.
+PYTEST_JOBS ?= 2
 
 .PHONY: venv test test-unit soak lint format demo clean
 
@@ -29,11 +32,11 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: venv lint
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) $(PYTEST_ARGS)
 
 # The unit layer alone (no DDS), for the edit loop: under a minute.
 test-unit: venv
-	$(BIN)/python -m pytest test/unit $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/unit $(PYTEST_ARGS)
 
 # The long versions of the reliability tests (10 minutes of noisy free motion, every fault at length).
 soak: venv
