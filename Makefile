@@ -8,8 +8,10 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
-# Test processes (pytest-xdist): every test claims a ROS domain of its own, and lockstep results do not
-# depend on the machine's load, so two run side by side on the 2-core machines. 0 runs them in one process.
+# Test processes (pytest-xdist) for the unit and system layers: every test claims a ROS domain of its own,
+# and lockstep results do not depend on the machine's load, so two run side by side on the 2-core machines.
+# The integration layer runs alone: its in-process nodes keep the nodes' wall-clock timeouts and liveliness
+# leases (0.5 s), which two test processes side by side broke (measured: 2 of 138 failed). 0 = one process.
 PYTEST_JOBS ?= 2
 
 .PHONY: venv test test-unit soak lint format demo clean
@@ -32,7 +34,10 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: venv lint
-	$(BIN)/python -m pytest -n $(PYTEST_JOBS) $(PYTEST_ARGS)
+	@# Both layers run, whatever the first gives; exit code 5 (no test selected, e.g. by -k) is no failure.
+	$(BIN)/python -m pytest test/integration $(PYTEST_ARGS); first=$$?; [ $$first -eq 5 ] && first=0; \
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/unit test/system $(PYTEST_ARGS); second=$$?; \
+	[ $$second -eq 5 ] && second=0; [ $$first -eq 0 ] && [ $$second -eq 0 ]
 
 # The unit layer alone (no DDS), for the edit loop: under a minute.
 test-unit: venv
