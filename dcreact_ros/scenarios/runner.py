@@ -863,6 +863,8 @@ def _execute(
     scenario = run.scenario
     duration = scenario.duration_s
     options_realtime = run.params["lwr_sim"].get("mode") == "realtime"
+    # lwr_sim's own faults can drop, delay or corrupt the last state: then nothing may be waited for.
+    sim_faults = any(run.params["lwr_sim"].get(key) for key in SIM_STREAM_FAULTS)
     reused = suite is not None
     codes: dict[str, int] = {}
     failed = True
@@ -960,7 +962,7 @@ def _execute(
         # The last state and its command must be in the bag before the nodes stop: DDS can hold a stream back
         # for a while (repairing a dropped sample), and a writer that exits takes the rest with it (a quiet
         # run's bag once lacked its last 50 commands). In lockstep nothing may be missing; in real time the
-        # recorder's losses are a measured figure.
+        # recorder's losses are a measured figure, and lwr_sim's fault injection can drop the last state.
         last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
         _wait(
             follower,
@@ -972,7 +974,7 @@ def _execute(
             RECORDER_DRAIN_S,
             f"the recorder to receive the last state (t = {last_state_ns * 1e-9:.3f} s) and its command; "
             "the bag would miss the run's end",
-            fail=not options_realtime,
+            fail=not (options_realtime or sim_faults),
         )
         # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
         # follower's view of the simulated time can lag or jump when a status sample is late.
@@ -1041,6 +1043,14 @@ def _execute(
 TRIGGER_RETRY_S = 0.05
 
 
+#: lwr_sim's fault injections that can keep a state from its readers (see sim_bridge.faults).
+SIM_STREAM_FAULTS = (
+    "fault_drop_probability",
+    "fault_delay_steps",
+    "fault_corrupt_probability",
+    "fault_reorder_probability",
+    "fault_stall_ms",
+)
 #: The nodes that publish a status on /diagnostics.
 STATUS_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
 #: Longest wait at a run's end for the recorder to hold every command sent [s, wall time].

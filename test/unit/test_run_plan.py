@@ -105,3 +105,17 @@ def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_p
 def test_bad_options_are_refused_before_anything_starts(tmp_path: Path, options: RunOptions, message: str) -> None:
     with pytest.raises(RunError, match=message):
         plan_runs("sim_sec4", tmp_path, options)
+
+
+def test_the_faults_that_can_keep_the_last_state_from_the_bag_are_lwr_sims_and_off_in_every_study(
+    tmp_path: Path,
+) -> None:
+    """A lockstep run ends with an error when the bag lacks its last state, unless one of these is on."""
+    from dcreact_ros.scenarios.catalog import SCENARIOS
+    from dcreact_ros.scenarios.runner import SIM_STREAM_FAULTS
+    from sim_bridge.params import SCHEMA
+
+    assert set(SIM_STREAM_FAULTS) <= set(SCHEMA.names)
+    for name in SCENARIOS:
+        for run in plan_runs(name, tmp_path / name, RunOptions()):
+            assert not any(run.params["lwr_sim"][key] for key in SIM_STREAM_FAULTS), (name, run.label)
