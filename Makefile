@@ -34,10 +34,15 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: venv lint
-	@# Both layers run, whatever the first gives; exit code 5 (no test selected, e.g. by -k) is no failure.
-	$(BIN)/python -m pytest test/integration $(PYTEST_ARGS); first=$$?; [ $$first -eq 5 ] && first=0; \
-	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/unit test/system $(PYTEST_ARGS); second=$$?; \
-	[ $$second -eq 5 ] && second=0; [ $$first -eq 0 ] && [ $$second -eq 0 ]
+ifeq ($(strip $(PYTEST_ARGS)),)
+	@# Both layers run whatever the first gives, unless it was interrupted or could not run (exit code > 1).
+	$(BIN)/python -m pytest test/integration; first=$$?; [ $$first -le 1 ] || exit $$first; \
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/unit test/system; second=$$?; \
+	[ $$first -eq 0 ] && [ $$second -eq 0 ]
+else
+	@# A selection of one's own (files, -k, -x, ...): one pytest, in one process.
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+endif
 
 # The unit layer alone (no DDS), for the edit loop: under a minute.
 test-unit: venv

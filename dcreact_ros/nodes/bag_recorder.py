@@ -397,11 +397,11 @@ class BagRecorder(Node):
         if received <= 0:
             received = time.time_ns()
         stamp = header_stamp_ns(data) if record.stamped else None
-        if stamp is not None and stamp > record.newest_stamp_ns:
-            record.newest_stamp_ns = stamp
         assert record.topic_id is not None and self._writer is not None
         if self._writer.write(record.topic_id, data, received, stamp, info.get("publication_sequence_number") or 0):
             record.count += 1
+            if stamp is not None and stamp > record.newest_stamp_ns:
+                record.newest_stamp_ns = stamp  # of what the bag holds: a refused message is not in it
         else:
             self.rejects["queue_full"] += 1
 

@@ -636,6 +636,8 @@ class _Follower:
         self.node.create_subscription(String, "/reaction/active", self._on_reaction, LATCHED_LOG_QOS)
         self.trigger_pub = self.node.create_publisher(Empty, "/reaction/trigger", CONTROL_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
+        #: System time of the last :meth:`forget` [ns]: a status stamped before it is an earlier run's.
+        self.forgot_ns = 0
         #: Wall time at which each node's status last arrived, and every status with its arrival.
         self.status_wall: dict[str, float] = {}
         self.status_history: dict[str, list[tuple[float, dict[str, str]]]] = {}
@@ -653,6 +655,11 @@ class _Follower:
             self.sim_time = max(self.sim_time, stamp_ns * 1e-9)
 
     def _on_diagnostics(self, msg: Any) -> None:
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.forgot_ns - STAMP_CLOCK_WINDOW_NS < stamp_ns < self.forgot_ns:
+            # Sent by a node of the last run before it was destroyed, late through DDS. (The window keeps a
+            # node on simulated time, which stamps near 0, from being taken for one.)
+            return
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             self.diagnostics[status.name] = values
@@ -682,16 +689,17 @@ class _Follower:
             and self.recorder_matched()
         )
 
-    def recorded_up_to(self, last_state_ns: int) -> bool:
+    def recorded_up_to(self, last_state_ns: int, slack_ns: int) -> bool:
         """Whether the bag holds the state stamped ``last_state_ns`` and its command, by the recorder's status.
 
         Both streams: each is delivered on its own, and a reliable stream waiting for the repair of one lost
         sample holds back every later one (a loaded run's bag once lacked its last 15 states, while every
-        command had arrived). ``last_state_ns`` comes from a status's decimal seconds: 0.5 ms of slack.
+        command had arrived). ``last_state_ns`` comes from a status's decimal seconds, ``slack_ns`` less than
+        a period.
         """
         status = self.diagnostics.get("bag_recorder", {})
         return all(
-            int(status.get(key, "-1") or -1) >= last_state_ns - 500_000
+            int(status.get(key, "-1") or -1) >= last_state_ns - slack_ns
             for key in ("newest_state_stamp_ns", "newest_command_stamp_ns")
         )
 
@@ -769,6 +777,7 @@ class _Follower:
         """Empty it for the next run of a reused suite, once the last run's nodes are destroyed (none of their
         writers is left to send anything): what was still on its way is taken first, then dropped."""
         self.spin(FORGET_DRAIN_S)
+        self.forgot_ns = time.time_ns()
         self.sim_time = -1.0
         self.states = []
         self.reactions = 0
@@ -863,8 +872,6 @@ def _execute(
     scenario = run.scenario
     duration = scenario.duration_s
     options_realtime = run.params["lwr_sim"].get("mode") == "realtime"
-    # lwr_sim's own faults can drop, delay or corrupt the last state: then nothing may be waited for.
-    sim_faults = any(run.params["lwr_sim"].get(key) for key in SIM_STREAM_FAULTS)
     reused = suite is not None
     codes: dict[str, int] = {}
     failed = True
@@ -961,20 +968,23 @@ def _execute(
             progress(f"  WARNING: {run.label}: not every node sent its last status within {STATUS_WAIT_S:g} s")
         # The last state and its command must be in the bag before the nodes stop: DDS can hold a stream back
         # for a while (repairing a dropped sample), and a writer that exits takes the rest with it (a quiet
-        # run's bag once lacked its last 50 commands). In lockstep nothing may be missing; in real time the
-        # recorder's losses are a measured figure, and lwr_sim's fault injection can drop the last state.
-        last_state_ns = round(float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0) * 1e9)
+        # run's bag once lacked its last 50 commands). See bag_end_required for when that is an error.
+        # (The newest simulated time seen: a status taken before the pause would name an earlier state.)
+        status_time = float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0)
+        last_state_ns = round(max(status_time, follower.sim_time) * 1e9)
+        slack_ns = round(min(500_000.0, 0.5e9 / float(run.params["lwr_sim"].get("rate_hz", 1000.0))))
         _wait(
             follower,
             processes,
             # (A controller in FAULT sends nothing more: nothing to wait for.)
             lambda: (
-                follower.recorded_up_to(last_state_ns) or (bool(follower.states) and follower.states[-1] == "FAULT")
+                follower.recorded_up_to(last_state_ns, slack_ns)
+                or (bool(follower.states) and follower.states[-1] == "FAULT")
             ),
             RECORDER_DRAIN_S,
             f"the recorder to receive the last state (t = {last_state_ns * 1e-9:.3f} s) and its command; "
             "the bag would miss the run's end",
-            fail=not (options_realtime or sim_faults),
+            fail=bag_end_required(run.params["lwr_sim"]),
         )
         # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the
         # follower's view of the simulated time can lag or jump when a status sample is late.
@@ -1043,6 +1053,15 @@ def _execute(
 TRIGGER_RETRY_S = 0.05
 
 
+def bag_end_required(sim_params: dict[str, Any]) -> bool:
+    """Whether a run with these lwr_sim parameters ends with an error when its bag lacks the last state.
+
+    In lockstep nothing may be missing. In real time the recorder's losses are a measured figure, and
+    lwr_sim's own stream faults can drop, delay or corrupt the last state.
+    """
+    return sim_params.get("mode") != "realtime" and not any(sim_params.get(key) for key in SIM_STREAM_FAULTS)
+
+
 #: lwr_sim's fault injections that can keep a state from its readers (see sim_bridge.faults).
 SIM_STREAM_FAULTS = (
     "fault_drop_probability",
@@ -1082,6 +1101,9 @@ def _counters(values: dict[str, str]) -> dict[str, str]:
 START_SETTLE_S = 0.2
 #: The same for nodes built in reused processes, whose DDS participants have discovered each other [s].
 REUSED_SETTLE_S = 0.05
+#: How far before a forget() a status stamp counts as an earlier run's [ns]: statuses are stamped with the
+#: system clock (a node on simulated time would stamp near 0, far outside).
+STAMP_CLOCK_WINDOW_NS = 86_400 * 1_000_000_000
 #: How long the follower takes what was still on its way before it forgets a run [s].
 FORGET_DRAIN_S = 0.05
 #: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)

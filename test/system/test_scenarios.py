@@ -436,13 +436,44 @@ def test_a_run_starts_on_a_status_of_every_node_and_ends_with_its_last_state_and
             assert not follower.statuses_seen()
             follower.diagnostics[STATUS_NODES[-1]] = {}
             assert follower.statuses_seen()
-            last = 400_000_000
+            last, slack = 400_000_000, 50_000
             recorder = {"newest_state_stamp_ns": str(last - 15_000_000), "newest_command_stamp_ns": str(last)}
             follower.diagnostics["bag_recorder"] = recorder
-            assert not follower.recorded_up_to(last)  # every command, but the last 15 states still on their way
-            recorder.update(newest_state_stamp_ns=str(last), newest_command_stamp_ns=str(last - 1_000_000))
-            assert not follower.recorded_up_to(last)
+            assert not follower.recorded_up_to(last, slack)  # every command, but the last 15 states on their way
+            recorder.update(newest_state_stamp_ns=str(last), newest_command_stamp_ns=str(last - 100_000))
+            assert not follower.recorded_up_to(last, slack)  # one state's command short at 10 kHz
             recorder["newest_command_stamp_ns"] = str(last)
-            assert follower.recorded_up_to(last) and follower.recorded_up_to(last + 400_000)
+            assert follower.recorded_up_to(last, slack) and follower.recorded_up_to(last + slack, slack)
+        finally:
+            follower.close()
+
+
+def test_a_status_sent_before_the_follower_forgot_the_last_run_is_not_taken_for_the_next_runs() -> None:
+    """A reused suite's follower drops a status stamped (system clock) before it forgot the last run, late through
+    DDS, so that it cannot open the next run's start; one stamped after it, or on simulated time, it takes."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.scenarios.runner import _Follower
+
+    def status(stamp_ns: int) -> DiagnosticArray:
+        msg = DiagnosticArray(status=[DiagnosticStatus(name="collision_monitor")])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        return msg
+
+    with claim_domain() as domain:
+        follower = _Follower(domain, follow_clock=False)
+        try:
+            before = time.time_ns()
+            follower.forget()
+            follower._on_diagnostics(status(before))
+            assert "collision_monitor" not in follower.diagnostics
+            follower._on_diagnostics(status(2_000_000))  # a node on simulated time: t = 2 ms
+            assert "collision_monitor" in follower.diagnostics
+            follower.forget()
+            follower._on_diagnostics(status(time.time_ns()))
+            assert "collision_monitor" in follower.diagnostics
         finally:
             follower.close()

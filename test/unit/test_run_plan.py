@@ -107,15 +107,21 @@ def test_bad_options_are_refused_before_anything_starts(tmp_path: Path, options:
         plan_runs("sim_sec4", tmp_path, options)
 
 
-def test_the_faults_that_can_keep_the_last_state_from_the_bag_are_lwr_sims_and_off_in_every_study(
-    tmp_path: Path,
-) -> None:
-    """A lockstep run ends with an error when the bag lacks its last state, unless one of these is on."""
+def test_a_lockstep_bag_must_hold_its_last_state_unless_a_fault_of_lwr_sims_can_keep_it_away(tmp_path: Path) -> None:
+    """A lockstep run ends with an error when the bag lacks its last state; a real-time run, or one with any of
+    lwr_sim's stream faults switched on, does not. Every fault parameter that switches a fault on is listed
+    (the others only shape a fault), and every study runs with them off."""
     from dcreact_ros.scenarios.catalog import SCENARIOS
-    from dcreact_ros.scenarios.runner import SIM_STREAM_FAULTS
+    from dcreact_ros.scenarios.runner import SIM_STREAM_FAULTS, bag_end_required
     from sim_bridge.params import SCHEMA
 
-    assert set(SIM_STREAM_FAULTS) <= set(SCHEMA.names)
+    shaping = {"fault_stall_at_s", "fault_corrupt_kind", "fault_corrupt_std", "fault_corrupt_burst_steps"}
+    assert set(SIM_STREAM_FAULTS) == {name for name in SCHEMA.names if name.startswith("fault_")} - shaping
+    lockstep = plan_runs("sim_sec4", tmp_path / "plain", RunOptions(strategies=["projected"]))[0].params["lwr_sim"]
+    assert bag_end_required(lockstep)
+    assert not bag_end_required({**lockstep, "mode": "realtime"})
+    for key in SIM_STREAM_FAULTS:
+        assert not bag_end_required({**lockstep, key: 1}), key
     for name in SCENARIOS:
         for run in plan_runs(name, tmp_path / name, RunOptions()):
-            assert not any(run.params["lwr_sim"][key] for key in SIM_STREAM_FAULTS), (name, run.label)
+            assert bag_end_required(run.params["lwr_sim"]), (name, run.label)
