@@ -42,7 +42,11 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert 0.0 <= realtime["late_fraction"] <= 1.0
         assert realtime["steps"] > 50
         latency = realtime["latency_us"]
-        assert latency["samples"] > 0 and _number(latency["median"])
+        assert latency["samples"] > 0 and 0.0 <= latency["never_fraction"] <= 1.0
+        # A step whose command never came counts as "never" (infinite): when more than half did (a loaded
+        # machine, seen beside a CPU hog and a second test process), the median is "never", written as null.
+        median = latency["median"]
+        assert (_number(median) and median > 0) or (median is None and latency["never_fraction"] >= 0.5), latency
         # Every step's latency is recorded, the late ones too: the histogram holds them all.
         assert sum(realtime["latency_histogram_us"].values()) == min(latency["samples"], 1 << 17)
         assert _number(realtime["responsiveness"]["wakeup_delay_ms_max"])
