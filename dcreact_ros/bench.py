@@ -276,20 +276,19 @@ class _Responsiveness:
     of this one would measure this process's own GIL).
     """
 
-    # Until its stdin closes (the run's end), at most ``argv[1]`` seconds.
+    # Until its stdin closes: at the run's end, or with this process.
     _PROBE = (
         "import json, select, sys, time\n"
         "delays = []\n"
-        "end = time.monotonic() + float(sys.argv[1])\n"
-        "while time.monotonic() < end and not select.select([sys.stdin], [], [], 0)[0]:\n"
+        "while not select.select([sys.stdin], [], [], 0)[0]:\n"
         "    start = time.perf_counter(); time.sleep(0.01); delays.append((time.perf_counter() - start - 0.01) * 1e3)\n"
         "delays = sorted(delays) or [float('nan')]\n"
         "print(json.dumps({'wakeup_delay_ms_median': delays[len(delays) // 2], 'wakeup_delay_ms_max': delays[-1]}))\n"
     )
 
-    def __init__(self, seconds: float) -> None:
+    def __init__(self) -> None:
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", self._PROBE, str(seconds)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+            [sys.executable, "-c", self._PROBE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
 
     def stop(self) -> dict[str, float]:
@@ -308,7 +307,7 @@ def _realtime_run(label: str, work: Path, duration: float, priority: int, rate_h
         strategies=["projected"], duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz
     )
     run = plan_runs("sim_sec4", work / label, options)[0]
-    watch = _Responsiveness(duration + 600.0)  # the run, its start-up and its end included
+    watch = _Responsiveness()  # the run, its start-up and its end included
     try:
         facts = execute_run(run, progress=lambda line: None)
     finally:

@@ -502,8 +502,7 @@ class _Suite:
         self.reuse = reuse
         #: The runner's node on the study's domain, one participant for every run (see _Follower.forget).
         self.follower: _Follower | None = None
-        #: Nodes whose process was replaced by a new one (see begin_run), and those to replace at the next start.
-        self.replaced: list[str] = []
+        #: Nodes whose process did not answer (see end_run): replaced by new ones at the next start.
         self._hung: set[str] = set()
         self.processes: dict[str, _Process] = {}
         try:
@@ -558,7 +557,6 @@ class _Suite:
             self.processes[name] = _Process(
                 name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), True
             )
-            self.replaced.append(name)
         self._hung.clear()
 
     def close(self) -> dict[str, int]:
@@ -955,7 +953,7 @@ def _execute(
         running_until = time.monotonic()
         rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
         # The last statuses: every node has taken all that was queued for it (they publish at 2 to 10 Hz).
-        _wait(
+        settled = _wait(
             follower,
             processes,
             lambda: follower.statuses_settled(running_until),
@@ -964,15 +962,14 @@ def _execute(
             fail=False,
         )
         diagnostics = {name: dict(values) for name, values in follower.diagnostics.items() if name in STATUS_NODES}
-        if not follower.statuses_settled(running_until):
+        if not settled:
             progress(f"  WARNING: {run.label}: not every node sent its last status within {STATUS_WAIT_S:g} s")
         # The last state and its command must be in the bag before the nodes stop: DDS can hold a stream back
         # for a while (repairing a dropped sample), and a writer that exits takes the rest with it (a quiet
         # run's bag once lacked its last 50 commands). See bag_end_required for when that is an error.
-        # (The newest simulated time seen: a status taken before the pause would name an earlier state.)
-        status_time = float(diagnostics.get("lwr_sim", {}).get("sim_time_s", "0") or 0)
-        last_state_ns = round(max(status_time, follower.sim_time) * 1e9)
-        slack_ns = round(min(500_000.0, 0.5e9 / float(run.params["lwr_sim"].get("rate_hz", 1000.0))))
+        # (The newest simulated time seen, the pause's: a status snapshot can be older.)
+        last_state_ns = round(follower.sim_time * 1e9)
+        slack_ns = round(min(500_000.0, 0.5e9 / float(run.params["lwr_sim"]["rate_hz"])))
         _wait(
             follower,
             processes,
@@ -1127,16 +1124,17 @@ def _wait(
     timeout_s: float,
     what: str,
     fail: bool = True,
-) -> None:
-    """Spin until ``ready()``; after ``timeout_s`` raise RunError (or, with ``fail=False``, return)."""
+) -> bool:
+    """Spin until ``ready()``; after ``timeout_s`` raise RunError (or, with ``fail=False``, return False)."""
     end = time.monotonic() + timeout_s
     while not ready():
         if time.monotonic() > end:
             if not fail:
-                return
+                return False
             raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}\n" + _tails(processes))
         follower.spin(0.02)
         _check_alive(processes)
+    return True
 
 
 def _check_alive(processes: dict[str, _Process]) -> None:

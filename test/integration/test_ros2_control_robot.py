@@ -174,14 +174,15 @@ def test_stopping_the_controller_executable_mid_reaction_leaves_the_safe_command
     try:
         # Stopped while the reaction's torque is the newest command here. In real time a loaded machine can
         # hold the controller's answers back for several cycles, so the test waits for one rather than for a
-        # simulated time; a reaction that never starts fails it at t = 0.3 s.
+        # simulated time; a reaction that never starts fails it at t = 0.5 s (its retreat lasts until about
+        # 0.6 s, so the stop still comes mid-reaction with 0.4 s of the controller lagging behind).
         def reacting() -> bool:
             watch.sample()
-            late = sim.world.t >= 0.3 or sim.stepper.safety_stops > 0
+            late = sim.world.t >= 0.5 or sim.stepper.safety_stops > 0
             return late or bool(watch.commands and watch.gravity_gap(watch.commands[-1]) > 1.0)
 
         ros.spin_until(reacting, 60.0, "a command of the reaction")
-        assert sim.world.t < 0.3 and sim.stepper.safety_stops == 0, (sim.world.t, sim.stepper.safety_stops)
+        assert sim.world.t < 0.5 and sim.stepper.safety_stops == 0, (sim.world.t, sim.stepper.safety_stops)
         process.send_signal(signal.SIGTERM)
         assert process.wait(30.0) == 0, process.log()
     finally:
