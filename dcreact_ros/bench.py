@@ -13,8 +13,11 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
   processes) in lockstep at 1 kHz; ``lockstep_rtf_by_placement`` and ``lockstep_rtf_by_executor``
   the same with lwr_sim and the controller pinned to one core or two, and with each executor;
+* ``lockstep_cpu_us_per_step``: the CPU time (user and system, every thread) each process of the
+  default-scheduling lockstep run used per step while it ran, and their ``total``: where the two cores go;
 * ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
-  clock: late fraction, latency of every step (late ones included) with its histogram;
+  clock: late fraction, latency of every step (late ones included) with its histogram, and the CPU time
+  per step of each process (``cpu_us_per_step``);
 * ``realtime_floor_rate`` {``default``, ``priority``}: the same at the largest multiple of 100 Hz the
   floor allows (≤ 1e6 / (3 × the pingpong median)), with the priority run's effect on a normal process;
 * ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
@@ -80,10 +83,19 @@ class BenchConfig:
         )
 
 
+def cpu_per_step(facts: dict[str, Any]) -> dict[str, float]:
+    """CPU time [µs] per simulated step of each process of a run (``facts["cpu_s"]``), and their ``total``."""
+    steps = max(_int(facts["diagnostics"].get("lwr_sim", {}), "steps"), 1)
+    per_step = {name: 1e6 * seconds / steps for name, seconds in sorted(facts.get("cpu_s", {}).items())}
+    per_step["total"] = sum(per_step.values())
+    return per_step
+
+
 def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
     sim = facts["diagnostics"].get("lwr_sim", {})
     steps = max(_int(sim, "steps"), 1)
     return {
+        "cpu_us_per_step": cpu_per_step(facts),
         "rate_hz": 1000,
         "duration_s": duration,
         "steps": steps,
@@ -351,6 +363,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
     _, facts = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
     result["lockstep_rtf_default_scheduling"] = facts["rtf"]
+    result["lockstep_cpu_us_per_step"] = cpu_per_step(facts)
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
     result["lockstep_rtf"] = facts["rtf"]
 

@@ -155,4 +155,27 @@ def markdown_report(doc: dict[str, Any]) -> str:
         if run:
             out += f"\nLatency of every step, {title} ({_fmt(run.get('rate_hz'), 0)} Hz, {run.get('steps')} steps):\n\n"
             out += _histogram(run)
+    out += _cpu_table(doc)
+    return out
+
+
+def _cpu_table(doc: dict[str, Any]) -> str:
+    """CPU time per step of each process, in lockstep and in real time at 1 kHz (where both were measured)."""
+    columns = [
+        (title, _get(doc, *keys))
+        for title, keys in (
+            ("lockstep, default scheduling", ("lockstep_cpu_us_per_step",)),
+            ("real time 1 kHz, priority option", ("realtime", "cpu_us_per_step")),
+            ("real time 1 kHz, default scheduling", ("realtime_default_scheduling", "cpu_us_per_step")),
+        )
+    ]
+    columns = [(title, values) for title, values in columns if values]
+    if not columns:
+        return ""
+    names = [name for name in columns[0][1] if name != "total"] + ["total"]
+    out = "\nCPU time per step of each process [µs] (user and system, every thread, while the run ran):\n\n"
+    out += "| process | " + " | ".join(title for title, _ in columns) + " |\n"
+    out += "|---|" + "---|" * len(columns) + "\n"
+    for name in names:
+        out += f"| {name} | " + " | ".join(_fmt(values.get(name), 0) for _, values in columns) + " |\n"
     return out

@@ -50,6 +50,7 @@ from dcreact_ros.bag.writer import BackgroundWriter, BagError, BagSummary, BagWr
 from dcreact_ros.joint_state import RejectCounter, header_stamp_ns
 from dcreact_ros.nodes.bag_recorder_params import LATCHED_TOPICS, SCHEMA, SUITE_TOPICS
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
+from dcreact_ros.ros.executor import take_polled
 from dcreact_ros.ros.io import log_at, log_throttled, with_message_info
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
@@ -238,6 +239,7 @@ class BagRecorder(Node):
         self.rejects = RejectCounter()
         self._cost = _Cost()
         self._depth = int(p["queue_depth"])
+        self._take_period_s = float(p["take_period_s"])
         self._excluded = {self._resolve(t, "exclude_topics") for t in p["exclude_topics"] if t}
         self._discover_all = bool(p["discover_topics"])
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -285,6 +287,7 @@ class BagRecorder(Node):
                 latched = requested in LATCHED_TOPICS or resolved in LATCHED_TOPICS
                 self._subscribe(requested, resolved, msgtype, _stream_qos(self._depth, latched), latched)
         self._timer = self.create_timer(float(p["discovery_period_s"]), self._scan_graph)
+        self._take_timer = self.create_timer(self._take_period_s, self._take_queued) if self._take_period_s else None
         self._diagnostics = DiagnosticsPublisher(self, self._status, p["diagnostics_rate_hz"])
         waiting = f"; waiting for the type of {sorted(self._pending)}" if self._pending else ""
         self.get_logger().info(
@@ -357,6 +360,9 @@ class BagRecorder(Node):
             raw=True,
             event_callbacks=events,
         )
+        # Taken by _take_queued, not waited on (the WaitSetExecutor leaves it out of its wait set; another executor
+        # still wakes on it, and whichever takes a message first records it, once).
+        record.subscription.dcreact_polled = bool(self._take_period_s)
 
     def _refuse(self, topic: str, reason: str, detail: str) -> None:
         if topic in self._unavailable:
@@ -390,6 +396,17 @@ class BagRecorder(Node):
             except InvalidHandle:
                 pass  # destroyed while re-matching QoS
         self._cost.add(time.perf_counter_ns() - start, handled)
+
+    def _take_queued(self) -> None:
+        """Every take_period_s: what is queued on every subscription (_on_message takes the rest of each burst)."""
+        if self._closed:
+            return
+        for record in list(self._records.values()):
+            if record.subscription is not None:
+                try:
+                    take_polled(record.subscription, limit=1)
+                except InvalidHandle:
+                    continue  # destroyed while re-matching QoS
 
     def _store(self, record: _Recorded, data: bytes, info: Mapping[str, Any]) -> None:
         # rmw's receive time (system clock) is when the sample arrived, not when we got to it.
@@ -536,6 +553,8 @@ class BagRecorder(Node):
         self._drain()
         self._closed = True
         self._timer.cancel()
+        if self._take_timer is not None:
+            self._take_timer.cancel()
         writer = self._writer
         assert writer is not None
         # Topics that stayed silent are still listed (0 messages): "nothing happened" is data too.

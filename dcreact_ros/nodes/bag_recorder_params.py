@@ -88,6 +88,18 @@ SCHEMA = Schema(
             read_only=True,
         ),
         Param(
+            "take_period_s",
+            0.005,
+            "0 = take each message when it arrives (a wake-up of the process per message); > 0 = take everything "
+            "queued on every subscription once per period (one wake-up for all topics: half the recorder's CPU in the "
+            "suite at 1 kHz, measured). The subscriptions' history (queue_depth) must hold a period of the busiest "
+            "topic; the receive times in the bag are DDS's, unchanged",
+            unit="s",
+            min=0.0,
+            max=0.1,
+            read_only=True,
+        ),
+        Param(
             "chunk_size_bytes",
             786432,
             "MCAP chunk size, uncompressed",

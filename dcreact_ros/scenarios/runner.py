@@ -507,8 +507,10 @@ class _Suite:
         self.processes: dict[str, _Process] = {}
         try:
             for name in (*SUITE_NODES, "lwr_sim"):
+                # Every process gets the control pipe, reused or not: it stops when the pipe closes, so that none
+                # outlives a runner that was killed (and stays on a domain the next run may claim).
                 self.processes[name] = _Process(
-                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), reuse
+                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), True
                 )
         except BaseException:
             self.close()
@@ -607,7 +609,7 @@ class _Follower:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Empty, String
 
-        from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_LOG_QOS
+        from dcreact_ros.ros.io import CONTROL_QOS, LATCHED_LOG_QOS, with_message_info
 
         self._rclpy = rclpy
         self.context = Context()
@@ -623,7 +625,9 @@ class _Follower:
         if follow_clock:
             # The stamps of /joint_states (raw CDR: sec at bytes 4-8, nanosec at 8-12), a stream lwr_sim
             # does not start before all its readers, this one included, are matched.
-            self.node.create_subscription(JointState, "/joint_states", self._on_state_bytes, CONTROL_QOS, raw=True)
+            self.node.create_subscription(
+                JointState, "/joint_states", with_message_info(self._on_state_bytes), CONTROL_QOS, raw=True
+            )
         self._follow_clock = follow_clock
         self.node.create_subscription(
             String, "/controller/state", lambda m: self.states.append(m.data), LATCHED_LOG_QOS
@@ -647,7 +651,11 @@ class _Follower:
     def _on_reaction(self, msg: Any) -> None:
         self.reactions += 1
 
-    def _on_state_bytes(self, data: bytes) -> None:
+    def _on_state_bytes(self, data: bytes, info: dict[str, Any]) -> None:
+        if info.get("source_timestamp", self.forgot_ns) < self.forgot_ns:
+            # Published by the last run's lwr_sim (system clock), late through DDS: its simulated time is not
+            # this run's, and would send the manual trigger too early. (No info: the EventsExecutor's.)
+            return
         stamp_ns = header_stamp_ns(data)
         if stamp_ns is not None:
             self.sim_time = max(self.sim_time, stamp_ns * 1e-9)
@@ -800,6 +808,19 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """CPU time a process has used so far, user and system, all its threads [s] (from /proc); None if it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_of(processes: dict[str, _Process]) -> dict[str, float | None]:
+    return {name: cpu_seconds(process.proc.pid) for name, process in processes.items()}
+
+
 def execute_run(run: PlannedRun, progress: Callable[[str], None] = print, rss_period_s: float = 0.0) -> dict[str, Any]:
     """Run one planned run to its end, in processes of its own; returns facts about it (see :func:`execute_runs`)."""
     return execute_runs([run], progress, rss_period_s)[0]
@@ -902,6 +923,7 @@ def _execute(
         # Applied when the call returns, and lwr_sim steps on at once (its stall is caught below).
         follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
         triggers_sent, last_trigger = 0, -math.inf
+        cpu_since = _cpu_of(processes)
         last_report = last_progress = running_since = last_rss = time.monotonic()
         last_time = first_time = follower.sim_time
         rss: dict[str, list[tuple[float, float]]] = {name: [] for name in processes}
@@ -951,6 +973,12 @@ def _execute(
                 rate = follower.sim_time / max(now - started, 1e-9)
                 progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
         running_until = time.monotonic()
+        cpu_until = _cpu_of(processes)
+        cpu_s = {
+            name: until - cpu_since[name]
+            for name, until in cpu_until.items()
+            if until is not None and cpu_since.get(name) is not None
+        }
         rtf = (follower.sim_time - first_time) / max(running_until - running_since, 1e-9)
         # The last statuses: every node has taken all that was queued for it (they publish at 2 to 10 Hz).
         settled = _wait(
@@ -1039,6 +1067,8 @@ def _execute(
         "controller_states": controller_states,
         "controller_fault_s": fault_at_s,
         "diagnostics": diagnostics,
+        # CPU time of each node's process while the run ran (user and system, every thread) [s].
+        "cpu_s": cpu_s,
     }
     if rss_period_s > 0:
         facts["rss_mb"] = rss

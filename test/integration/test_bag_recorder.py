@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
@@ -141,6 +142,44 @@ def test_in_process_records_every_message_and_the_latched_values(ros: RosHarness
     detected_qos = topics["/collision/detected"]["offered_qos_profiles"]
     assert [(q["reliability"], q["durability"]) for q in detected_qos] == [("reliable", "transient_local")]
     assert topics["/joint_states"]["offered_qos_profiles"][0]["durability"] == "volatile"
+    del latched
+
+
+@pytest.mark.parametrize("take_period_s", [0.0, 0.1])
+def test_messages_taken_once_per_period_are_all_recorded_in_order(
+    ros: RosHarness, tmp_path: Path, take_period_s: float
+) -> None:
+    """take_period_s > 0: the recorder's subscriptions are left out of the executor's wait set (no wake-up per
+    message) and a timer takes what is queued; at the longest period (0.1 s, 100 states at 1 kHz) every state
+    is in the bag, in order, with its receive time from DDS. 0: the subscriptions are waited on, as before."""
+    source = ros.node("source")
+    latched = publish_latched(source)
+    joints = source.create_publisher(JointState, "/joint_states", CONTROL_QOS)
+    bag = tmp_path / "bag"
+    rec = recorder(ros, output=str(bag), take_period_s=take_period_s)
+    ros.spin_until(
+        lambda: joints.get_subscription_count() > 0 and all(rec.counts()[t] == 1 for t in LATCHED),
+        10.0,
+        "the recorder to match /joint_states and receive the latched values",
+    )
+    waited = {id(sub) for sub in ros.executor._entities["subs"]}
+    recorded = [record.subscription for record in rec._records.values()]
+    assert recorded and all((id(sub) in waited) == (take_period_s == 0.0) for sub in recorded)
+    n = 2000
+    published = publish_joint_states(ros, joints, n)
+    ros.spin_until(lambda: rec.counts()["/joint_states"] == n, 10.0, f"{n} joint states at the recorder")
+    summary = rec.close()
+    assert summary is not None and summary.counts()["/joint_states"] == n
+    assert joint_stamps(bag) == [T0_NS + k * PERIOD_NS for k in range(n)]
+    assert latched_values(bag) == {t: [m.data] for t, (_c, m) in LATCHED.items()}
+    # The receive times are DDS's, not the takes': a take every 0.1 s would leave gaps of about 0.1 s between
+    # bunches of states. No gap is more than 30 ms longer than the longest between two publishes.
+    with Reader(bag) as reader:
+        received = [t for c, t, _ in reader.messages() if c.topic == "/joint_states"]
+    assert received == sorted(received)
+    gap_received_s = max(b - a for a, b in itertools.pairwise(received)) * 1e-9
+    gap_published_s = max(b - a for a, b in itertools.pairwise(published))
+    assert gap_received_s < gap_published_s + 0.03, (gap_received_s, gap_published_s)
     del latched
 
 

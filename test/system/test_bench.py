@@ -7,6 +7,7 @@ import math
 import subprocess
 from pathlib import Path
 
+import pytest
 from helpers.ros import BIN
 
 from dcreact_ros.scenarios.runner import RunOptions, plan_runs
@@ -88,12 +89,18 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         "bag_recorder",
     }
     assert all(_number(v) for v in doc["rss_growth_mb"].values())
+    # Where the cores go: the CPU time of every process per step, lockstep and real time, with their total.
+    for cpu in (doc["lockstep_cpu_us_per_step"], doc["realtime"]["cpu_us_per_step"]):
+        assert set(cpu) == {*doc["rss_growth_mb"], "total"}, cpu
+        assert all(_number(v) and v > 0 for v in cpu.values()), cpu
+        assert cpu["total"] == pytest.approx(sum(v for name, v in cpu.items() if name != "total"))
     report = subprocess.run(
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )
     assert report.returncode == 0, report.stderr
     assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == 7
     assert "Latency of every step, floor rate, priority option" in report.stdout
+    assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout
     # The runs it measured left their bags and logs where asked.
     assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()
 

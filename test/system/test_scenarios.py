@@ -369,14 +369,17 @@ def test_a_process_that_stops_answering_is_replaced(tmp_path: Path, monkeypatch:
     assert facts[1]["diagnostics"]["lwr_sim"]["steps"] == alone[0]["diagnostics"]["lwr_sim"]["steps"] == "200"
 
 
-def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path) -> None:
+@pytest.mark.parametrize("processes", [[], ["--new-processes"]], ids=["reused", "new_processes"])
+def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path, processes: list[str]) -> None:
     """``dcreact run`` killed with SIGKILL mid-study (no clean-up of its own): its node processes see their control
-    pipe close and stop, instead of staying on a ROS domain that the next run on the machine may claim."""
+    pipe close and stop, instead of staying on a ROS domain that the next run on the machine may claim. Processes
+    of their own for every run (``--new-processes``) too."""
     import signal
     import time
 
+    command = ["run", "sim_sec4", "--strategy", "projected", "unprojected", "--out", str(tmp_path), *processes]
     runner = subprocess.Popen(
-        [str(BIN / "dcreact"), "run", "sim_sec4", "--strategy", "projected", "unprojected", "--out", str(tmp_path)],
+        [str(BIN / "dcreact"), *command],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -396,6 +399,62 @@ def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path) -> None:
     while left() and time.monotonic() < end:
         time.sleep(0.2)
     assert left() == "", left()
+
+
+def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The recorder frozen (SIGSTOP) mid-run: the bag cannot hold the last state, and the lockstep run ends with a
+    RunError that says so, instead of a result from a shorter record. The recorder is let go once the runner has
+    asked it to stop (SIGINT pending), so that the suite closes without waiting for the kill."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from dcreact_ros.scenarios import runner
+
+    monkeypatch.setattr(runner, "RECORDER_DRAIN_S", 1.0)
+    suites: list[runner._Suite] = []
+    make_suite = runner._Suite.__init__
+
+    def keep_suite(self: runner._Suite, *args: object, **kwargs: object) -> None:
+        make_suite(self, *args, **kwargs)
+        suites.append(self)
+
+    monkeypatch.setattr(runner._Suite, "__init__", keep_suite)
+    run = plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], duration_s=2.0))[0]
+    done = threading.Event()
+    frozen_at_s: list[float] = []
+
+    def freeze_the_recorder() -> None:
+        # Once the run is 0.2 s in (of 2 s), by the runner's own view of the simulated time.
+        while not done.is_set() and not (suites and suites[0].follower and suites[0].follower.sim_time >= 0.2):
+            time.sleep(0.01)
+        if done.is_set():
+            return
+        process = suites[0].processes["bag_recorder"].proc
+        os.kill(process.pid, signal.SIGSTOP)
+        frozen_at_s.append(suites[0].follower.sim_time)
+        status = Path(f"/proc/{process.pid}/status")
+        # Until SIGINT (signal 2, bit 1 of ShdPnd) is pending for it: the runner's stop.
+        while not done.is_set() and process.poll() is None:
+            pending = [line for line in status.read_text().splitlines() if line.startswith("ShdPnd:")]
+            if pending and int(pending[0].split()[1], 16) & 0b10:
+                break
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGCONT)
+
+    helper = threading.Thread(target=freeze_the_recorder, daemon=True)
+    helper.start()
+    error = ""
+    try:
+        runner.execute_run(run, progress=lambda line: None)
+    except RunError as exc:
+        error = str(exc)
+    finally:
+        done.set()
+        helper.join(timeout=30.0)
+    assert frozen_at_s and frozen_at_s[0] < 2.0, f"the recorder was not frozen mid-run: {frozen_at_s}"
+    assert "the bag would miss the run's end" in error, error or "no RunError"
 
 
 def test_statuses_of_an_earlier_run_cannot_open_the_next_runs_start(tmp_path: Path) -> None:
@@ -475,5 +534,42 @@ def test_a_status_sent_before_the_follower_forgot_the_last_run_is_not_taken_for_
             follower.forget()
             follower._on_diagnostics(status(time.time_ns()))
             assert "collision_monitor" in follower.diagnostics
+        finally:
+            follower.close()
+
+
+def test_a_state_published_before_the_follower_forgot_the_last_run_does_not_set_the_next_runs_time() -> None:
+    """With a manual trigger the follower takes the simulated time from /joint_states: a state the last run's lwr_sim
+    published (system clock) before the follower forgot that run, late through DDS, is dropped. A state of the new
+    run, sent over DDS, sets the time."""
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from dcreact_ros.joint_state import header_stamp_ns
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter
+    from dcreact_ros.scenarios.runner import _Follower
+
+    writer = JointStateWriter([f"lwr_joint_{i}" for i in range(1, 8)])
+    late = writer.serialize(1_500_000_000, effort=np.zeros(7))  # the last run's end, t = 1.5 s
+    with claim_domain() as domain:
+        follower = _Follower(domain, follow_clock=True)
+        try:
+            before = time.time_ns()
+            follower.forget()
+            follower._on_state_bytes(late, {"source_timestamp": before})
+            assert follower.sim_time == -1.0
+            follower._on_state_bytes(late, {"source_timestamp": time.time_ns()})
+            assert follower.sim_time == pytest.approx(1.5)
+            follower.forget()
+            publisher = follower.node.create_publisher(JointState, "/joint_states", CONTROL_QOS)
+            end = time.monotonic() + 30.0
+            fresh = writer.serialize(2_000_000, effort=np.zeros(7))  # the new run, t = 2 ms
+            assert header_stamp_ns(fresh) == 2_000_000
+            while follower.sim_time < 0.0 and time.monotonic() < end:
+                publisher.publish(fresh)
+                follower.spin(0.05)
+            assert follower.sim_time == pytest.approx(0.002)
         finally:
             follower.close()

@@ -125,3 +125,29 @@ def test_a_lockstep_bag_must_hold_its_last_state_unless_a_fault_of_lwr_sims_can_
     for name in SCENARIOS:
         for run in plan_runs(name, tmp_path / name, RunOptions()):
             assert bag_end_required(run.params["lwr_sim"]), (name, run.label)
+
+
+def test_cpu_seconds_counts_a_process_s_own_cpu_time_and_none_once_it_is_gone() -> None:
+    """The runner's per-process CPU time (the bench's CPU per step): a child that burns 0.3 s of CPU and then sleeps
+    shows at least 0.3 s, and nothing more while it sleeps; a process that has exited has none."""
+    import subprocess
+    import sys
+    import time
+
+    from dcreact_ros.scenarios.runner import cpu_seconds
+
+    burn = "import time\nwhile time.process_time() < 0.3: pass\nprint('done', flush=True)\ntime.sleep(30)"
+    child = subprocess.Popen([sys.executable, "-c", burn], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "done"
+        burnt = cpu_seconds(child.pid)
+        # /proc counts in clock ticks (10 ms here), each of user and system time rounded down.
+        tick = 1.0 / os.sysconf("SC_CLK_TCK")
+        assert burnt is not None and burnt >= 0.3 - 2 * tick
+        time.sleep(0.3)
+        slept = cpu_seconds(child.pid)
+        assert slept is not None and slept - burnt < 0.05
+    finally:
+        child.kill()
+        child.wait()
+    assert cpu_seconds(child.pid) is None
