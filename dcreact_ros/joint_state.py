@@ -19,6 +19,13 @@ Layout of a JointState::
     header.frame_id  uint32 length (with NUL), bytes, NUL
     name           uint32 count, then per string: uint32 length (with NUL), bytes, NUL (4-aligned)
     position, velocity, effort   uint32 count, then doubles (8-aligned)
+
+The other two messages of the 1 kHz paths have a fixed layout and are only encoded here
+(:class:`WrenchStampedCodec`, :func:`encode_clock`): ``geometry_msgs/WrenchStamped`` (lwr_sim's contact
+force, the observer's wrench) and ``rosgraph_msgs/Clock``::
+
+    WrenchStamped  stamp (int32, uint32), frame_id (uint32 length, bytes, NUL), pad to 8, 6 doubles
+    Clock          int32 sec, uint32 nanosec
 """
 
 from __future__ import annotations
@@ -37,7 +44,9 @@ __all__ = [
     "JointStateCodec",
     "JointStateReader",
     "RejectCounter",
+    "WrenchStampedCodec",
     "decode_joint_state",
+    "encode_clock",
     "header_stamp_ns",
 ]
 
@@ -251,6 +260,28 @@ class JointStateCodec:
                 parts.append(np.ascontiguousarray(values, dtype="<f8").tobytes())
                 offset += 8 * count
         return b"".join(parts)
+
+
+class WrenchStampedCodec:
+    """Encodes ``geometry_msgs/WrenchStamped`` with a fixed frame_id (the part after the stamp is laid out once)."""
+
+    def __init__(self, frame_id: str = "") -> None:
+        raw = frame_id.encode("utf-8") + b"\x00"
+        end = 8 + 4 + len(raw)  # payload offset after the stamp and the string
+        self._frame = _U32.pack(len(raw)) + raw + b"\x00" * (_align(end, 8) - end)
+
+    def encode(self, stamp_ns: int, force: Sequence[float], torque: Sequence[float]) -> bytes:
+        """Serialized WrenchStamped: ``force`` (3,) [N] and ``torque`` (3,) [Nm] in the frame given at construction."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return b"".join((_ENCAPSULATION, _STAMP.pack(sec, nanosec), self._frame, _WRENCH.pack(*force, *torque)))
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """Serialized ``rosgraph_msgs/Clock`` at ``stamp_ns`` [ns]."""
+    return _ENCAPSULATION + _STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
+
+
+_WRENCH = struct.Struct("<6d")
 
 
 # ---------------------------------------------------------------------------------------------- validation

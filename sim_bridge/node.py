@@ -27,9 +27,9 @@ from std_srvs.srv import Trigger
 from dcreact_ros.commands import ArrayCommandGate
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
-from dcreact_ros.joint_state import RejectCounter
+from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec, encode_clock
 from dcreact_ros.ros.executor import take_polled
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, ns_to_stamp, with_message_info
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, with_message_info
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterError, ParameterSet, destroyed_if_init_fails
 from dcreact_ros.ros.publisher_gid import FollowedStream
@@ -78,9 +78,7 @@ class LwrSimNode(Node):
         self.wrench_rejects = RejectCounter()  # /sim/apply_wrench, by reason
         self._state_writer = JointStateWriter(world.joint_names)
         self._ext_writer = JointStateWriter(world.joint_names)
-        self._clock_msg = ClockMsg()
-        self._wrench_msg = WrenchStamped()
-        self._wrench_msg.header.frame_id = world.model.base_frame
+        self._wrench_codec = WrenchStampedCodec(world.model.base_frame)
         self._reported: tuple[object, ...] = ()  # the transitions last reported on /diagnostics
 
         self._pub_state = self.create_publisher(JointState, "joint_states", CONTROL_QOS)
@@ -273,17 +271,11 @@ class LwrSimNode(Node):
         # The other streams are skipped while nobody listens: a publish costs ~50 µs, a third of a step.
         _, clock_readers, ext_readers, wrench_readers = self._readers
         if clock_readers:
-            ns_to_stamp(t_ns, self._clock_msg.clock)
-            self._pub_clock.publish(self._clock_msg)
+            self._pub_clock.publish(encode_clock(t_ns))
         if ext_readers:
             self._pub_ext.publish(self._ext_writer.serialize(t_ns, effort=state.tau_ext_true))
         if wrench_readers:
-            msg = self._wrench_msg
-            ns_to_stamp(t_ns, msg.header.stamp)
-            force, torque = state.external_force, state.external_torque
-            msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force)
-            msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in torque)
-            self._pub_wrench.publish(msg)
+            self._pub_wrench.publish(self._wrench_codec.encode(t_ns, state.external_force, state.external_torque))
 
     def _update_fast_timer(self) -> None:
         """A timer at rate_hz only while the stepper needs one (real time, or a lockstep without commander)."""

@@ -26,10 +26,10 @@ from std_srvs.srv import Trigger
 
 from dcreact_ros.core.observer import MomentumObserver
 from dcreact_ros.gate import StateGate
-from dcreact_ros.joint_state import RejectCounter
+from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec
 from dcreact_ros.nodes.momentum_observer_params import SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, log_throttled, ns_to_stamp
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, log_throttled
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
 
@@ -54,8 +54,7 @@ class MomentumObserverNode(Node):
         self.published = 0
         self._last_residual: bytes | None = None
         self._torque_writer = JointStateWriter(self.model.joint_names)
-        self._wrench = WrenchStamped()
-        self._wrench.header.frame_id = self.model.base_frame
+        self._wrench_codec = WrenchStampedCodec(self.model.base_frame)
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
         self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
@@ -122,11 +121,7 @@ class MomentumObserverNode(Node):
             log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
         self._last_residual = self._torque_writer.serialize(sample.stamp_ns, effort=r)
         self._pub_torque.publish(self._last_residual)
-        w = self._wrench
-        ns_to_stamp(sample.stamp_ns, w.header.stamp)
-        w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (float(v) for v in wrench[:3])
-        w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in wrench[3:])
-        self._pub_wrench.publish(w)
+        self._pub_wrench.publish(self._wrench_codec.encode(sample.stamp_ns, wrench[:3], wrench[3:]))
         self.published += 1
 
     def _status(self) -> tuple[bytes, str, dict[str, object]]:

@@ -135,3 +135,30 @@ def test_optional_fields_are_nan_when_empty_and_checked_when_present() -> None:
     assert from_object is None and a.last_reason == "velocity_length"
     with pytest.raises(ValueError, match="torque"):
         JointStateReader(NAMES, optional=("torque",))
+
+
+@pytest.mark.parametrize("frame_id", ["", "w", "base", "lwr_base_link", "ümlaut_frame"])
+def test_wrench_stamped_and_clock_encode_as_rclpy_reads_them(frame_id: str) -> None:
+    """The fixed-layout codecs of the 1 kHz paths: every padding after the frame_id (lengths 0 to 13 bytes, UTF-8
+    too), stamps at both ends of the nanoseconds, and the values bit for bit."""
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+
+    from dcreact_ros.joint_state import WrenchStampedCodec, encode_clock
+
+    rng = np.random.default_rng(len(frame_id))
+    codec = WrenchStampedCodec(frame_id)
+    for stamp_ns in (0, 1, 999_999_999, 1_750_000_000_123_456_789):
+        force, torque = rng.normal(0.0, 100.0, 3), rng.normal(0.0, 10.0, 3)
+        msg = deserialize_message(codec.encode(stamp_ns, force, torque), WrenchStamped)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(stamp_ns, 1_000_000_000)
+        assert msg.header.frame_id == frame_id
+        w = msg.wrench
+        assert_array_equal([w.force.x, w.force.y, w.force.z], force)
+        assert_array_equal([w.torque.x, w.torque.y, w.torque.z], torque)
+        clock = deserialize_message(encode_clock(stamp_ns), Clock).clock
+        assert (clock.sec, clock.nanosec) == divmod(stamp_ns, 1_000_000_000)
+    # The same length as rclpy's own serialization (whose padding bytes are not zeroed, so only the length compares).
+    reference = WrenchStamped()
+    reference.header.frame_id = frame_id
+    assert len(codec.encode(5, np.zeros(3), np.zeros(3))) == len(serialize_message(reference))
