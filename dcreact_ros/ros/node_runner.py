@@ -34,6 +34,8 @@ EXIT_BAD_PARAMETER = 2
 
 #: Longest wait of a node's executor before it looks for a stop request [s].
 STOP_POLL_S = 0.1
+#: Longest teardown of rcl and DDS after the node has finished [s] (about 0.3 s; a loaded machine is slower).
+TEARDOWN_TIMEOUT_S = 10.0
 
 
 #: Executors a node can spin in (``DCREACT_EXECUTOR``); see BENCHMARKS.md for their cost.
@@ -186,12 +188,18 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
             executor.shutdown(timeout_sec=1.0)
         return 0
     finally:
+        # The node's work is done (a recorder's bag is closed); what is left is rcl's and DDS's teardown, in which
+        # Fast DDS's participant destruction can deadlock (seen once at the end of a study: the process waited for
+        # the runner's SIGKILL). Bounded: after TEARDOWN_TIMEOUT_S the threads' stacks go to the log and the
+        # process ends with code 1.
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
         stop.restore()
         if node is not None:
             node.destroy_node()
         if control is not None:
             control.close()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _close(node: Node) -> None:

@@ -679,6 +679,19 @@ class _Follower:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
+    def spin_until(self, ready: Callable[[], bool], seconds: float) -> bool:
+        """Spin until ``ready()`` (asked after every callback, and every 5 ms) or ``seconds`` pass; whether it is.
+
+        The waits at a run's edges end when their condition does, not at the next slice of a fixed spin.
+        """
+        end = time.monotonic() + seconds
+        while not ready():
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            self.executor.spin_once(timeout_sec=min(0.005, left))
+        return True
+
     def graph_ready(self) -> bool:
         n = self.node
         return (
@@ -760,13 +773,13 @@ class _Follower:
         while not client.service_is_ready():
             if time.monotonic() > end:
                 raise RunError(f"/{node}/set_parameters not available after {timeout_s:g} s")
-            self.spin(0.02)
+            self.spin_until(client.service_is_ready, 0.02)
         request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
         future = client.call_async(request)
         while not future.done():
             if time.monotonic() > end:
                 raise RunError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
-            self.spin(0.02)
+            self.spin_until(future.done, 0.02)
         result = future.result().results[0]
         if not result.successful:
             raise RunError(f"{node} refused {name} = {value!r}: {result.reason}")
@@ -1034,6 +1047,10 @@ def _execute(
             elif follower is not None:
                 follower.forget()
     wall = time.monotonic() - started
+    for name, code in sorted(codes.items()):
+        if code != 0 and name != "bag_recorder":
+            # After the run's results (a teardown that hung ends with 1, see run_node; killed: negative).
+            progress(f"  WARNING: {name} exited with {code} (see {log_dir / (name + '.log')})")
     recovered_bag = False
     if codes.get("bag_recorder", 0) != 0:
         # A recorder that died on its way out leaves every chunk but the open one: recover them, say so.
@@ -1162,7 +1179,7 @@ def _wait(
             if not fail:
                 return False
             raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}\n" + _tails(processes))
-        follower.spin(0.02)
+        follower.spin_until(ready, 0.02)
         _check_alive(processes)
     return True
 

@@ -10,8 +10,10 @@ import time
 from typing import Any
 
 import pytest
+from geometry_msgs.msg import WrenchStamped
 from helpers.ros import RosHarness, publish_robot_description
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 
 from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
@@ -41,7 +43,9 @@ def test_the_observer_and_the_monitor_build_their_model_from_the_latched_descrip
     assert (observer.model.ee_frame, observer.model.base_frame) == ("arm_tool_tip", "arm_link_0")
     assert observer.model.urdf_path == "/robot_description"
     assert observer.params["urdf_path"] == ""  # the package's LWR file, not what was loaded
-    assert observer._wrench.header.frame_id == "arm_link_0"
+    # Its wrench is published in the loaded model's base frame.
+    wrench = deserialize_message(observer._wrench_codec.encode(0, [0.0] * 3, [0.0] * 3), WrenchStamped)
+    assert wrench.header.frame_id == "arm_link_0"
     monitor = ros.add(CollisionMonitorNode(context=ros.context, parameter_overrides=_overrides(params)))
     assert monitor.joint_names == ARM_JOINTS
     # Both went into the test's executor afterwards and still serve it (their local spin let them go).

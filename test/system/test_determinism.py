@@ -22,8 +22,20 @@ from helpers.ros import BIN
 from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.joint_state import header_stamp_ns
 
-#: Keys of a run's metrics that measure wall time or the run's own set-up, not the simulation.
-WALL_KEYS = {"wall_time_s", "phases_s", "rtf", "domain_id", "bag", "triggers_sent", "dropped_states", "reused"}
+#: Keys of a run's metrics that measure wall time or the run's own set-up and end, not the simulation. (The exit
+#: codes: a process whose DDS teardown deadlocks ends with 1 after its work, see run_node; the runner warns.)
+WALL_KEYS = {
+    "wall_time_s",
+    "phases_s",
+    "cpu_s",
+    "exit_codes",
+    "rtf",
+    "domain_id",
+    "bag",
+    "triggers_sent",
+    "dropped_states",
+    "reused",
+}
 #: Diagnostics that count wall-time things (re-published states and their answers, rates, latencies), and the
 #: publisher GIDs each node follows (``commander``, ``state_source``): they name the run's processes, new every run.
 WALL_DIAGNOSTICS = (

@@ -1,0 +1,59 @@
+"""A node process's end: rcl's and DDS's teardown after the node has finished is bounded (run_node)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from dcreact_ros.ros.domains import claim_domain
+
+# A node that asks for its own stop (SIGINT) once it runs, then blocks in destroy_node as a deadlocked DDS
+# teardown would (``block_s``), or not at all.
+SCRIPT = """
+import os, signal, sys, time
+from rclpy.node import Node
+from dcreact_ros.ros import node_runner
+
+node_runner.TEARDOWN_TIMEOUT_S = 1.0
+block_s = float(sys.argv[1])
+
+
+class Stuck(Node):
+    def __init__(self, **kwargs):
+        super().__init__("teardown_probe", **kwargs)
+        self.create_timer(0.1, lambda: os.kill(os.getpid(), signal.SIGINT))
+
+    def close(self):
+        print("closed: the node's work is done", flush=True)
+
+    def destroy_node(self):
+        time.sleep(block_s)
+        super().destroy_node()
+
+
+sys.exit(node_runner.run_node(Stuck, "teardown_probe", ["teardown_probe"]))
+"""
+
+
+@pytest.mark.parametrize(("block_s", "code"), [(0.0, 0), (60.0, 1)], ids=["clean", "stuck_teardown"])
+def test_a_teardown_that_does_not_end_ends_the_process_with_its_stacks_in_the_log(block_s: float, code: int) -> None:
+    """The node closes (its work done), then its teardown blocks for 60 s: after TEARDOWN_TIMEOUT_S (1 s here) the
+    process ends with code 1 and every thread's stack on stderr, long before the 60 s. A clean end exits 0."""
+    with claim_domain() as domain:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        start = time.monotonic()
+        result = subprocess.run(
+            [sys.executable, "-c", SCRIPT, str(block_s)], env=env, capture_output=True, text=True, timeout=50
+        )
+        took = time.monotonic() - start
+    assert result.returncode == code, result.stdout + result.stderr
+    assert "closed: the node's work is done" in result.stdout
+    if code:
+        assert "Timeout (0:00:01)!" in result.stderr and "destroy_node" in result.stderr, result.stderr
+        assert took < 40.0  # not the 60 s of the block
+    else:
+        assert "Timeout" not in result.stderr
