@@ -504,6 +504,8 @@ class _Suite:
         self.follower: _Follower | None = None
         #: Nodes whose process did not answer (see end_run): replaced by new ones at the next start.
         self._hung: set[str] = set()
+        #: Whether end_run stopped the run's nodes (and begin_run has not built new ones).
+        self._nodes_stopped = False
         self.processes: dict[str, _Process] = {}
         try:
             for name in (*SUITE_NODES, "lwr_sim"):
@@ -533,10 +535,12 @@ class _Suite:
                         raise
                     codes[name] = 1
                     self._hung.add(name)
+        self._nodes_stopped = True
 
     def begin_run(self, run: PlannedRun, params_file: Path, log_dir: Path, progress: Callable[[str], None]) -> None:
         """Build the next run's nodes: in the running processes, and in new ones for those :meth:`end_run` gave up
         on; likewise a process that does not build its node within ``SUITE_START_TIMEOUT_S`` is replaced."""
+        self._nodes_stopped = False
         names = [name for name in self.processes if name not in self._hung]
         for name in names:
             process = self.processes[name]
@@ -562,10 +566,14 @@ class _Suite:
         self._hung.clear()
 
     def close(self) -> dict[str, int]:
-        """Stop every process (SIGINT), then the follower; the processes' exit codes."""
+        """Stop every process (SIGINT), then the follower; the processes' exit codes.
+
+        After :meth:`end_run` the nodes are stopped already (in ``STOP_GROUPS`` order) and the processes end all at
+        once; otherwise (a run that failed) they stop group by group, their nodes with them.
+        """
         codes: dict[str, int] = {}
         try:
-            for names in STOP_GROUPS:
+            for names in (tuple(self.processes),) if self._nodes_stopped else STOP_GROUPS:
                 _stop_together(self.processes, names, codes)
         finally:
             if self.follower is not None:
@@ -1038,8 +1046,14 @@ def _execute(
         # the follower or not, depending on when the stop comes.
         controller_states = list(follower.states) if follower is not None else []
         try:
-            if suite is not None and not (last or failed):
-                suite.end_run(codes)
+            if suite is not None and not failed:
+                # The last run too: its nodes stop in order, after which the processes can all end at once.
+                try:
+                    suite.end_run(codes)
+                except (RunError, OSError):
+                    if not last:
+                        raise
+                    # The run's record is complete: a process that died on its way out shows in its exit code.
         finally:
             if suite is not None and (last or failed):
                 codes.update(suite.close())

@@ -345,6 +345,9 @@ def test_a_process_that_stops_answering_is_replaced(tmp_path: Path, monkeypatch:
     end_run = runner._Suite.end_run
 
     def freezing_end_run(self: runner._Suite, codes: dict[str, int]) -> None:
+        if frozen:  # the second run's stop (end_run stops the last run's nodes too): as it is
+            end_run(self, codes)
+            return
         pid = self.processes["lwr_sim"].proc.pid
         if when == "before_its_stop":
             os.kill(pid, signal.SIGSTOP)
