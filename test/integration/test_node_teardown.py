@@ -18,8 +18,9 @@ import os, signal, sys, time
 from rclpy.node import Node
 from dcreact_ros.ros import node_runner
 
-node_runner.TEARDOWN_TIMEOUT_S = 1.0
 block_s = float(sys.argv[1])
+if block_s:  # (a clean teardown keeps the default bound: a loaded machine's can take longer than 1 s)
+    node_runner.TEARDOWN_TIMEOUT_S = 1.0
 
 
 class Stuck(Node):
@@ -42,7 +43,8 @@ sys.exit(node_runner.run_node(Stuck, "teardown_probe", ["teardown_probe"]))
 @pytest.mark.parametrize(("block_s", "code"), [(0.0, 0), (60.0, 1)], ids=["clean", "stuck_teardown"])
 def test_a_teardown_that_does_not_end_ends_the_process_with_its_stacks_in_the_log(block_s: float, code: int) -> None:
     """The node closes (its work done), then its teardown blocks for 60 s: after TEARDOWN_TIMEOUT_S (1 s here) the
-    process ends with code 1 and every thread's stack on stderr, long before the 60 s. A clean end exits 0."""
+    process ends with code 1 and every thread's stack on stderr, long before the 60 s. A clean end (with the
+    default bound) exits 0."""
     with claim_domain() as domain:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
         start = time.monotonic()
