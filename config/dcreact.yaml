@@ -341,7 +341,7 @@ bag_recorder:
     # KEEP_LAST depth of every subscription: what DDS buffers while the recorder is busy [messages] (read-
     # only)
     queue_depth: 2000
-    # 0 = take each message when it arrives (a wake-up of the process per message); > 0 = take everything
+    # 0 = take each message when it arrives (a wake-up of the process per message); >= 0.001 = take everything
     # queued on every subscription once per period (one wake-up for all topics: half the recorder's CPU in the
     # suite at 1 kHz, measured). The subscriptions' history (queue_depth) must hold a period of the busiest
     # topic; the receive times in the bag are DDS's, unchanged [s] (read-only)

@@ -401,7 +401,7 @@ class BagRecorder(Node):
         """Every take_period_s: what is queued on every subscription (_on_message takes the rest of each burst)."""
         if self._closed:
             return
-        for record in list(self._records.values()):
+        for record in self._records.values():
             if record.subscription is not None:
                 try:
                     take_polled(record.subscription, limit=1)

@@ -30,6 +30,8 @@ SUITE_TOPICS: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
+#: Shortest take_period_s other than 0 [s]: one take per step of a 1 kHz loop.
+MIN_TAKE_PERIOD_S = 0.001
 #: Topics published RELIABLE + TRANSIENT_LOCAL (depth 1) by the suite.
 LATCHED_TOPICS = frozenset({"/collision/detected", "/controller/state", "/reaction/active"})
 
@@ -40,6 +42,10 @@ def _check(values: Mapping[str, Any], model: Any) -> None:
         raise ParameterError(f"parameter 'max_bag_size_bytes' must be 0 or >= {MIN_SPLIT_SIZE}, got {size}")
     if not math.isfinite(values["max_bag_duration_s"]):
         raise ParameterError("parameter 'max_bag_duration_s' must be finite")
+    period = values["take_period_s"]
+    if 0.0 < period < MIN_TAKE_PERIOD_S:
+        # A timer that fires faster than messages come would spin the process for nothing.
+        raise ParameterError(f"parameter 'take_period_s' must be 0 or >= {MIN_TAKE_PERIOD_S} s, got {period}")
 
 
 SCHEMA = Schema(
@@ -90,7 +96,7 @@ SCHEMA = Schema(
         Param(
             "take_period_s",
             0.005,
-            "0 = take each message when it arrives (a wake-up of the process per message); > 0 = take everything "
+            "0 = take each message when it arrives (a wake-up of the process per message); >= 0.001 = take everything "
             "queued on every subscription once per period (one wake-up for all topics: half the recorder's CPU in the "
             "suite at 1 kHz, measured). The subscriptions' history (queue_depth) must hold a period of the busiest "
             "topic; the receive times in the bag are DDS's, unchanged",

@@ -379,16 +379,10 @@ def params_yaml(params: dict[str, dict[str, Any]]) -> str:
 
 # ---------------------------------------------------------------------------------------------- execution
 class _Process:
-    """One node's process; with ``control``, one that builds a new node for every run on request (see _Suite)."""
+    """One node's process, under the runner's control: it builds a new node for a run on request (see _Suite), and
+    it ends when its control pipe (stdin) closes, so that none outlives a runner that was killed."""
 
-    def __init__(
-        self,
-        name: str,
-        args: Sequence[str],
-        log_path: Path,
-        cpus: Sequence[int] = (),
-        control: bool = False,
-    ) -> None:
+    def __init__(self, name: str, args: Sequence[str], log_path: Path, cpus: Sequence[int] = ()) -> None:
         self.name = name
         self.log_path = log_path
         self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
@@ -397,26 +391,20 @@ class _Process:
             # Pinned from its start (taskset execs it), so that every thread it starts, DDS's too, inherits the
             # CPU set (a preexec_fn is unsafe in this process, which runs DDS threads).
             cmd = ["taskset", "-c", ",".join(str(c) for c in cpus), *cmd]
-        env = dict(os.environ)
-        self._replies: IO[bytes] | None = None
-        pass_fds: tuple[int, ...] = ()
-        if control:
-            read_fd, write_fd = os.pipe()
-            env[SUITE_CONTROL_VARIABLE] = str(write_fd)
-            pass_fds = (write_fd,)
-            self._replies = os.fdopen(read_fd, "rb", buffering=0)
+        read_fd, write_fd = os.pipe()
+        env = {**os.environ, SUITE_CONTROL_VARIABLE: str(write_fd)}
+        self._replies: IO[bytes] = os.fdopen(read_fd, "rb", buffering=0)
         try:
             self.proc = subprocess.Popen(
                 cmd,
-                stdin=subprocess.PIPE if control else subprocess.DEVNULL,
+                stdin=subprocess.PIPE,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,
                 env=env,
-                pass_fds=pass_fds,
+                pass_fds=(write_fd,),
             )
         finally:
-            for fd in pass_fds:
-                os.close(fd)
+            os.close(write_fd)
         self._interrupted = False
         self._pending = b""
 
@@ -424,14 +412,13 @@ class _Process:
         return self.proc.poll() is None
 
     def send(self, command: dict[str, Any]) -> None:
-        """A command to a process started with ``control`` (answered by :meth:`reply`)."""
+        """A command to the process (answered by :meth:`reply`)."""
         assert self.proc.stdin is not None
         self.proc.stdin.write((json.dumps(command) + "\n").encode())
         self.proc.stdin.flush()
 
     def reply(self, timeout_s: float) -> dict[str, Any]:
         """The answer to the last command; RunError if none comes within ``timeout_s`` or the process died."""
-        assert self._replies is not None
         end = time.monotonic() + timeout_s
         while b"\n" not in self._pending:
             left = end - time.monotonic()
@@ -464,8 +451,7 @@ class _Process:
         self._log.close()
         if self.proc.stdin is not None:
             self.proc.stdin.close()
-        if self._replies is not None:
-            self._replies.close()
+        self._replies.close()
         return int(self.proc.returncode)
 
     def tail(self, lines: int = 15) -> str:
@@ -491,15 +477,15 @@ SUITE_START_TIMEOUT_S = 20.0
 class _Suite:
     """The node processes of one or more runs.
 
-    Started for a run (every node at once, as ``dcreact run`` always has). With ``reuse``, the same processes
-    then serve the study's next runs: at a run's end each closes and destroys its node (the stop it would do
-    at SIGINT: the recorder closes the bag), and for the next run builds a new one from that run's parameter
-    file, logging into that run's folder. A node built so is made by the same constructor as at start-up,
-    so the runs stay as separate as with new processes, without the imports and the DDS discovery.
+    Started for a run (every node at once, as ``dcreact run`` always has). The same processes can then serve the
+    study's next runs (``execute_runs`` decides which may share them): at a run's end each closes and destroys
+    its node (the stop it would do at SIGINT: the recorder closes the bag), and for the next run builds a new
+    one from that run's parameter file, logging into that run's folder. A node built so is made by the same
+    constructor as at start-up, so the runs stay as separate as with new processes, without the imports and
+    the DDS discovery.
     """
 
-    def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path, reuse: bool) -> None:
-        self.reuse = reuse
+    def __init__(self, run: PlannedRun, params_file: Path, log_dir: Path) -> None:
         #: The runner's node on the study's domain, one participant for every run (see _Follower.forget).
         self.follower: _Follower | None = None
         #: Nodes whose process did not answer (see end_run): replaced by new ones at the next start.
@@ -509,10 +495,8 @@ class _Suite:
         self.processes: dict[str, _Process] = {}
         try:
             for name in (*SUITE_NODES, "lwr_sim"):
-                # Every process gets the control pipe, reused or not: it stops when the pipe closes, so that none
-                # outlives a runner that was killed (and stays on a domain the next run may claim).
                 self.processes[name] = _Process(
-                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), True
+                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ())
                 )
         except BaseException:
             self.close()
@@ -561,7 +545,7 @@ class _Suite:
             self.processes[name].proc.kill()
             self.processes[name].stop()
             self.processes[name] = _Process(
-                name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), True
+                name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ())
             )
         self._hung.clear()
 
@@ -683,21 +667,18 @@ class _Follower:
                 self.sim_time = max(self.sim_time, float(values.get("sim_time_s", "-1")))
 
     def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        """Take what comes for ``seconds``."""
+        self.spin_until(lambda: False, seconds, slice_s=0.05)
 
-    def spin_until(self, ready: Callable[[], bool], seconds: float) -> bool:
-        """Spin until ``ready()`` (asked after every callback, and every 5 ms) or ``seconds`` pass; whether it is.
-
-        The waits at a run's edges end when their condition does, not at the next slice of a fixed spin.
-        """
+    def spin_until(self, ready: Callable[[], bool], seconds: float, slice_s: float = 0.005) -> bool:
+        """Spin until ``ready()`` (asked after every callback, and every ``slice_s``) or ``seconds`` pass; whether it
+        is. The waits at a run's edges end when their condition does, not at the next slice of a fixed spin."""
         end = time.monotonic() + seconds
         while not ready():
             left = end - time.monotonic()
             if left <= 0:
                 return False
-            self.executor.spin_once(timeout_sec=min(0.005, left))
+            self.executor.spin_once(timeout_sec=min(slice_s, left))
         return True
 
     def graph_ready(self) -> bool:
@@ -888,7 +869,7 @@ def execute_runs(
                 params_file.write_text(params_yaml(run.params))
                 last = k == len(runs) - 1 or not (reuse and _shareable(run, runs[k + 1]))
                 progress(f"[{k + 1}/{len(runs)}] running {run.label} ...")
-                facts.append(_execute(run, domain, suite, params_file, log_dir, reuse, last, progress, rss_period_s))
+                facts.append(_execute(run, domain, suite, params_file, log_dir, last, progress, rss_period_s))
                 suite = facts[-1].pop("_suite")
                 progress(f"[{k + 1}/{len(runs)}] {run.label} done in {facts[-1]['wall_time_s']:.1f} s")
         finally:
@@ -903,7 +884,6 @@ def _execute(
     suite: _Suite | None,
     params_file: Path,
     log_dir: Path,
-    reuse: bool,
     last: bool,
     progress: Callable[[str], None],
     rss_period_s: float,
@@ -922,7 +902,7 @@ def _execute(
             # Every node at once; lwr_sim holds at t = 0 (pause_at_s = 0) until every node is up and the run's
             # duration is set: the bag misses nothing, and no start-up waits for another. The follower is made
             # while the processes import.
-            suite = _Suite(run, params_file, log_dir, reuse)
+            suite = _Suite(run, params_file, log_dir)
             follower = suite.follower = _Follower(domain, follow_clock=scenario.trigger == "topic")
         else:
             # The suite's follower, emptied at the last run's end, after that run's nodes were destroyed.

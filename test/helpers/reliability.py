@@ -294,7 +294,8 @@ def read_json_when_done(process: NsProcess, out: Path, timeout_s: float) -> dict
 
 #: A ROS 2 program for test hosts: watches the graph and the suite's topics; with --attack it publishes
 #: /reaction/trigger and a 60 N push on the flange every 0.1 s; with --until-post-reaction it stops
-#: 0.1 s of simulated time after the controller reached POST_REACTION; with --talk it publishes
+#: 0.1 s of simulated time after the controller reached POST_REACTION, and once every node named by --expect-nodes
+#: is in its graph (a participant's announcement can reach it after a short run); with --talk it publishes
 #: /joint_states itself. It writes what it saw to --out as JSON.
 PEER_SCRIPT = r"""
 import argparse, json, time
@@ -315,6 +316,7 @@ parser.add_argument("--attack", action="store_true")
 parser.add_argument("--talk", action="store_true")
 parser.add_argument("--until-post-reaction", action="store_true")
 parser.add_argument("--name", default="peer")
+parser.add_argument("--expect-nodes", nargs="*", default=[])
 args = parser.parse_args()
 
 rclpy.init()
@@ -366,7 +368,7 @@ while time.monotonic() < end:
     if args.until_post_reaction and "POST_REACTION" in seen["controller_states"] and seen["states"]:
         if done_at is None:
             done_at = seen["states"][-1][0]
-        elif seen["states"][-1][0] >= done_at + 100_000_000:
+        elif seen["states"][-1][0] >= done_at + 100_000_000 and set(args.expect_nodes) <= seen["nodes"]:
             break
 note_nodes()
 seen["nodes"] = sorted(seen["nodes"])

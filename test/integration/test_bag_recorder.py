@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -166,20 +166,21 @@ def test_messages_taken_once_per_period_are_all_recorded_in_order(
     recorded = [record.subscription for record in rec._records.values()]
     assert recorded and all((id(sub) in waited) == (take_period_s == 0.0) for sub in recorded)
     n = 2000
+    system_minus_monotonic_s = time.time() - time.monotonic()
     published = publish_joint_states(ros, joints, n)
     ros.spin_until(lambda: rec.counts()["/joint_states"] == n, 10.0, f"{n} joint states at the recorder")
     summary = rec.close()
     assert summary is not None and summary.counts()["/joint_states"] == n
     assert joint_stamps(bag) == [T0_NS + k * PERIOD_NS for k in range(n)]
     assert latched_values(bag) == {t: [m.data] for t, (_c, m) in LATCHED.items()}
-    # The receive times are DDS's, not the takes': a take every 0.1 s would leave gaps of about 0.1 s between
-    # bunches of states. No gap is more than 30 ms longer than the longest between two publishes.
+    # The receive times are DDS's, not the takes': stamped at the take, a state would wait 50 ms for it at the
+    # median (uniformly up to the 0.1 s period). The median from publishing to the stamp in the bag is under
+    # 20 ms, whatever a few stalls of a loaded machine add.
     with Reader(bag) as reader:
         received = [t for c, t, _ in reader.messages() if c.topic == "/joint_states"]
     assert received == sorted(received)
-    gap_received_s = max(b - a for a, b in itertools.pairwise(received)) * 1e-9
-    gap_published_s = max(b - a for a, b in itertools.pairwise(published))
-    assert gap_received_s < gap_published_s + 0.03, (gap_received_s, gap_published_s)
+    delays_s = [t * 1e-9 - (sent + system_minus_monotonic_s) for t, sent in zip(received, published, strict=True)]
+    assert statistics.median(delays_s) < 0.02, statistics.median(delays_s)
     del latched
 
 
@@ -279,6 +280,8 @@ def test_bad_parameters_are_refused_before_anything_is_written(ros: RosHarness, 
         ({"output": str(tmp_path / "c"), "max_bag_size_bytes": 100}, "max_bag_size_bytes"),
         ({"output": str(tmp_path / "d"), "compression": "gzip"}, "compression"),
         ({"output": str(tmp_path / "e"), "topics": ["bad topic!"]}, "invalid topic name"),
+        ({"output": str(tmp_path / "f"), "take_period_s": 1e-6}, "take_period_s"),
+        ({"output": str(tmp_path / "g"), "take_period_s": 0.5}, "take_period_s"),
     ]
     for params, message in cases:
         with pytest.raises(ParameterError, match=message):

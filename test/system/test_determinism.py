@@ -23,7 +23,7 @@ from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.joint_state import header_stamp_ns
 
 #: Keys of a run's metrics that measure wall time or the run's own set-up and end, not the simulation. (The exit
-#: codes: a process whose DDS teardown deadlocks ends with 1 after its work, see run_node; the runner warns.)
+#: codes are checked on their own, by _assert_clean_exits.)
 WALL_KEYS = {
     "wall_time_s",
     "phases_s",
@@ -70,7 +70,19 @@ def _run(out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options
         timeout=300,
     )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    return json.loads((out / "metrics.json").read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    for run in metrics["runs"]:
+        _assert_clean_exits(out / run["extra"]["label"] / "logs", run["extra"]["exit_codes"])
+    return metrics
+
+
+def _assert_clean_exits(logs: Path, codes: dict[str, int]) -> None:
+    """Every node process of a run ended by itself: code 0, or 1 from run_node's bound on a teardown that Fast DDS
+    deadlocked (its stacks in the log, after the node's work). Killed or crashed processes fail the test."""
+    assert set(codes) == {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder"}
+    for name, code in codes.items():
+        log = (logs / f"{name}.log").read_text()
+        assert code == 0 or (code == 1 and "Timeout (0:00:" in log), (name, code, log[-2000:])
 
 
 def _streams(bag: Path) -> dict[str, list[bytes]]:

@@ -362,7 +362,8 @@ def test_a_process_that_stops_answering_is_replaced(tmp_path: Path, monkeypatch:
     lines: list[str] = []
     facts = runner.execute_runs(planned, progress=lines.append)
     assert len(frozen) == 1, frozen
-    assert any("lwr_sim's process did not answer the runner; a new process replaces it" in line for line in lines)
+    replaced = "lwr_sim's process did not answer the runner; a new process replaces it"
+    assert any(replaced in line for line in lines), (lines, [(f["reused"], f["exit_codes"]) for f in facts])
     left = subprocess.run(["ps", "-o", "stat=", "-p", str(frozen[0])], capture_output=True, text=True)
     assert left.stdout.strip() in ("", "Z"), left.stdout  # killed (at most not yet reaped)
     assert facts[0]["exit_codes"]["lwr_sim"] == (1 if when == "before_its_stop" else 0), facts[0]["exit_codes"]

@@ -50,10 +50,10 @@ def test_sim_sec4_reaction_with_controller_and_robot_on_two_hosts(
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
             "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
         }
-        probe = lab.start(
-            "a", peer_command(script, out, 240.0, "--until-post-reaction", "--name", "probe"), env, "probe"
-        )
-        for name in ("momentum_observer", "collision_monitor", "reaction_controller"):
+        suite = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
+        options = ("--until-post-reaction", "--name", "probe", "--expect-nodes", *suite)
+        probe = lab.start("a", peer_command(script, out, 240.0, *options), env, "probe")
+        for name in suite[1:]:
             lab.start("a", node_command(name, ros_args_for(PAPER.get(name, {}), CONFIG)), env, name)
         sent_before = lab.bytes_sent("b")
         lab.start("b", node_command("lwr_sim", ros_args_for(PAPER["lwr_sim"], CONFIG)), env, "lwr_sim")
@@ -65,7 +65,7 @@ def test_sim_sec4_reaction_with_controller_and_robot_on_two_hosts(
         f"two hosts: {len(states)} states in {seen['wall_s']:.1f} s, controller {seen['controller_states']}, "
         f"robot PC sent {sent / 1e6:.2f} MB over the veth; nodes {seen['nodes']}; exit codes {codes}"
     )
-    assert {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller"} <= set(seen["nodes"])
+    assert set(suite) <= set(seen["nodes"])
     # The reaction's evidence is its latched /reaction/active record. The peer can match the controller's
     # depth-1 /controller/state writer only after the reaction has ended (seen once: it got POST_REACTION
     # alone), so the states it saw are the end of HOLD, REACTION, POST_REACTION, not always all of them.
