@@ -703,13 +703,13 @@ class _Follower:
         Both streams: each is delivered on its own, and a reliable stream waiting for the repair of one lost
         sample holds back every later one (a loaded run's bag once lacked its last 15 states, while every
         command had arrived). ``last_state_ns`` comes from a status's decimal seconds, ``slack_ns`` less than
-        a period.
+        a period. A controller in FAULT commands nothing more, so then only the state must be there: lwr_sim
+        goes on publishing, and a bag without the states up to the FAULT is as incomplete as any other.
         """
         status = self.diagnostics.get("bag_recorder", {})
-        return all(
-            int(status.get(key, "-1") or -1) >= last_state_ns - slack_ns
-            for key in ("newest_state_stamp_ns", "newest_command_stamp_ns")
-        )
+        faulted = bool(self.states) and self.states[-1] == "FAULT"
+        keys = ("newest_state_stamp_ns",) if faulted else ("newest_state_stamp_ns", "newest_command_stamp_ns")
+        return all(int(status.get(key, "-1") or -1) >= last_state_ns - slack_ns for key in keys)
 
     def statuses_seen(self) -> bool:
         """Whether a status of every node has arrived: the follower's reader matched each node's writer.
@@ -1002,11 +1002,7 @@ def _execute(
         _wait(
             follower,
             processes,
-            # (A controller in FAULT sends nothing more: nothing to wait for.)
-            lambda: (
-                follower.recorded_up_to(last_state_ns, slack_ns)
-                or (bool(follower.states) and follower.states[-1] == "FAULT")
-            ),
+            lambda: follower.recorded_up_to(last_state_ns, slack_ns),
             RECORDER_DRAIN_S,
             f"the recorder to receive the last state (t = {last_state_ns * 1e-9:.3f} s) and its command; "
             "the bag would miss the run's end",

@@ -406,9 +406,13 @@ def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path, processes: lis
 
 
 def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The recorder frozen (SIGSTOP) mid-run: the bag cannot hold the last state, and the lockstep run ends with a
-    RunError that says so, instead of a result from a shorter record. The recorder is let go once the runner has
-    asked it to stop (SIGINT pending), so that the suite closes without waiting for the kill."""
+    """The recorder frozen (SIGSTOP) 0.5 s before the run's end: the bag cannot hold the last state, and the
+    lockstep run ends with a RunError that says so, instead of a result from a shorter record. The recorder is let
+    go once the runner has asked it to stop (SIGINT pending), so that the suite closes without waiting for the kill.
+
+    Not earlier: a reliable reader that stops acknowledging doubles its writers' publishing cost (measured: 64 →
+    140 µs per JointState), and with the recorder frozen for seconds the whole suite slowed to 0.25× real time
+    until the controller faulted on the monitor's liveliness or lwr_sim lost its commander: other RunErrors."""
     import os
     import signal
     import threading
@@ -430,8 +434,8 @@ def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypat
     frozen_at_s: list[float] = []
 
     def freeze_the_recorder() -> None:
-        # Once the run is 0.2 s in (of 2 s), by the runner's own view of the simulated time.
-        while not done.is_set() and not (suites and suites[0].follower and suites[0].follower.sim_time >= 0.2):
+        # Once the run is 1.5 s in (of 2 s), by the runner's own view of the simulated time.
+        while not done.is_set() and not (suites and suites[0].follower and suites[0].follower.sim_time >= 1.5):
             time.sleep(0.01)
         if done.is_set():
             return
@@ -507,6 +511,12 @@ def test_a_run_starts_on_a_status_of_every_node_and_ends_with_its_last_state_and
             assert not follower.recorded_up_to(last, slack)  # one state's command short at 10 kHz
             recorder["newest_command_stamp_ns"] = str(last)
             assert follower.recorded_up_to(last, slack) and follower.recorded_up_to(last + slack, slack)
+            # A controller in FAULT commands nothing more: its last state must be there, its command cannot.
+            follower.states = ["HOLD", "FAULT"]
+            recorder.update(newest_state_stamp_ns=str(last), newest_command_stamp_ns=str(last - 5_000_000))
+            assert follower.recorded_up_to(last, slack)
+            recorder["newest_state_stamp_ns"] = str(last - 100_000)
+            assert not follower.recorded_up_to(last, slack)
         finally:
             follower.close()
 
