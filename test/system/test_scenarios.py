@@ -405,14 +405,41 @@ def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path, processes: lis
     assert left() == "", left()
 
 
+#: A Fast DDS profile with UDP on the loopback interface only (no shared memory), announcing like the package's.
+UDP_ONLY_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="udp_only" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>udp_loopback</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements><count>10</count><period><sec>0</sec><nanosec>50000000</nanosec></period></initialAnnouncements>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
 def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The recorder frozen (SIGSTOP) 0.5 s before the run's end: the bag cannot hold the last state, and the
     lockstep run ends with a RunError that says so, instead of a result from a shorter record. The recorder is let
     go once the runner has asked it to stop (SIGINT pending), so that the suite closes without waiting for the kill.
 
-    Not earlier: a reliable reader that stops acknowledging doubles its writers' publishing cost (measured: 64 →
-    140 µs per JointState), and with the recorder frozen for seconds the whole suite slowed to 0.25× real time
-    until the controller faulted on the monitor's liveliness or lwr_sim lost its commander: other RunErrors."""
+    Not earlier: with the recorder frozen for seconds, the loop stopped 1.6 to 1.8 s after the freeze, until the
+    controller faulted on the monitor's liveliness or lwr_sim lost its commander (other RunErrors; BENCHMARKS.md,
+    "A reader that stops acknowledging"). And the recorder on UDP only: frozen while its shared-memory listener
+    held its port, it stopped every writer to it at once (seen once, 36 ms after the freeze)."""
     import os
     import signal
     import threading
@@ -429,6 +456,17 @@ def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypat
         suites.append(self)
 
     monkeypatch.setattr(runner._Suite, "__init__", keep_suite)
+    udp_only = tmp_path / "udp_only.xml"
+    udp_only.write_text(UDP_ONLY_PROFILE)
+    make_process = runner._Process.__init__
+
+    def recorder_on_udp(self: runner._Process, name: str, *args: object, **kwargs: object) -> None:
+        with pytest.MonkeyPatch.context() as patch:
+            if name == "bag_recorder":
+                patch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(udp_only))
+            make_process(self, name, *args, **kwargs)
+
+    monkeypatch.setattr(runner._Process, "__init__", recorder_on_udp)
     run = plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], duration_s=2.0))[0]
     done = threading.Event()
     frozen_at_s: list[float] = []
