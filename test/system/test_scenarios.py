@@ -438,8 +438,8 @@ def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypat
 
     Not earlier: with the recorder frozen for seconds, the loop stopped 1.6 to 1.8 s after the freeze, until the
     controller faulted on the monitor's liveliness or lwr_sim lost its commander (other RunErrors; BENCHMARKS.md,
-    "A reader that stops acknowledging"). And the recorder on UDP only: frozen while its shared-memory listener
-    held its port, it stopped every writer to it at once (seen once, 36 ms after the freeze)."""
+    "A reader that stops acknowledging"). And the recorder runs on UDP only: with shared memory the loop once
+    stopped 36 ms after the freeze (writers waiting on the frozen process's port, we think; not proven)."""
     import os
     import signal
     import threading
