@@ -216,10 +216,8 @@ class JointStateCodec:
         body = bytearray()
 
         def put_string(text: str) -> None:
-            raw = text.encode("utf-8") + b"\x00"
             body.extend(b"\x00" * (_align(len(body), 4) - len(body)))
-            body.extend(_U32.pack(len(raw)))
-            body.extend(raw)
+            body.extend(_cdr_string(text))
 
         # Payload offsets start after the encapsulation; the stamp occupies payload bytes 0-7.
         body.extend(b"\x00" * 8)
@@ -241,8 +239,7 @@ class JointStateCodec:
         effort: np.ndarray | None = None,
     ) -> bytes:
         """Serialized JointState with these arrays (``None`` = empty sequence)."""
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        parts = [_ENCAPSULATION, _STAMP.pack(sec, nanosec), self._prefix]
+        parts = [_cdr_stamp(stamp_ns), self._prefix]
         offset = self._prefix_end
         for values in (position, velocity, effort):
             pad = _align(offset, 4) - offset
@@ -266,19 +263,29 @@ class WrenchStampedCodec:
     """Encodes ``geometry_msgs/WrenchStamped`` with a fixed frame_id (the part after the stamp is laid out once)."""
 
     def __init__(self, frame_id: str = "") -> None:
-        raw = frame_id.encode("utf-8") + b"\x00"
-        end = 8 + 4 + len(raw)  # payload offset after the stamp and the string
-        self._frame = _U32.pack(len(raw)) + raw + b"\x00" * (_align(end, 8) - end)
+        frame = _cdr_string(frame_id)
+        end = 8 + len(frame)  # payload offset after the stamp and the string
+        self._frame = frame + b"\x00" * (_align(end, 8) - end)
 
     def encode(self, stamp_ns: int, force: Sequence[float], torque: Sequence[float]) -> bytes:
         """Serialized WrenchStamped: ``force`` (3,) [N] and ``torque`` (3,) [Nm] in the frame given at construction."""
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        return b"".join((_ENCAPSULATION, _STAMP.pack(sec, nanosec), self._frame, _WRENCH.pack(*force, *torque)))
+        return b"".join((_cdr_stamp(stamp_ns), self._frame, _WRENCH.pack(*force, *torque)))
 
 
 def encode_clock(stamp_ns: int) -> bytes:
-    """Serialized ``rosgraph_msgs/Clock`` at ``stamp_ns`` [ns]."""
+    """Serialized ``rosgraph_msgs/Clock`` at ``stamp_ns`` [ns]: the stamp alone."""
+    return _cdr_stamp(stamp_ns)
+
+
+def _cdr_stamp(stamp_ns: int) -> bytes:
+    """The encapsulation and a ``builtin_interfaces/Time`` at ``stamp_ns`` [ns]: how every stamped message starts."""
     return _ENCAPSULATION + _STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
+
+
+def _cdr_string(text: str) -> bytes:
+    """A CDR string at a 4-aligned offset: uint32 length (with the NUL), UTF-8 bytes, NUL."""
+    raw = text.encode("utf-8") + b"\x00"
+    return _U32.pack(len(raw)) + raw
 
 
 _WRENCH = struct.Struct("<6d")

@@ -192,14 +192,17 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
         # Fast DDS's participant destruction can deadlock (seen once at the end of a study: the process waited for
         # the runner's SIGKILL). Bounded: after TEARDOWN_TIMEOUT_S the threads' stacks go to the log and the
         # process ends with code 1.
+        # Disarmed however the teardown ends: one that raised must not kill, seconds later, a caller that goes on.
         faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
-        stop.restore()
-        if node is not None:
-            node.destroy_node()
-        if control is not None:
-            control.close()
-        rclpy.try_shutdown()
-        faulthandler.cancel_dump_traceback_later()
+        try:
+            stop.restore()
+            if node is not None:
+                node.destroy_node()
+            if control is not None:
+                control.close()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
 
 
 def _close(node: Node) -> None:
