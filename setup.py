@@ -14,6 +14,7 @@ EXECUTABLES = {
     "collision_monitor": "dcreact_ros.nodes.collision_monitor:main",
     "reaction_controller": "dcreact_ros.nodes.reaction_controller:main",
     "bag_recorder": "dcreact_ros.nodes.bag_recorder:main",
+    "reaction_stack": "dcreact_ros.nodes.reaction_stack:main",
     "dcreact": "dcreact_ros.cli.main:main",
 }
 

@@ -13,6 +13,10 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
   processes) in lockstep at 1 kHz; ``lockstep_rtf_by_placement`` and ``lockstep_rtf_by_executor``
   the same with lwr_sim and the controller pinned to one core or two, and with each executor;
+* ``layouts``: the same Sec. IV run with the observer, the monitor and the controller in one process
+  (``--layout composed``) against separate processes: ``lockstep`` {``separate``, ``composed``,
+  ``composed_two_cores``} (RTF and CPU per step, default scheduling) and ``realtime_priority``
+  {``composed``} (as ``realtime``, to set beside it);
 * ``lockstep_cpu_us_per_step``: the CPU time (user and system, every thread) each process of the
   default-scheduling lockstep run used per step while it ran, and their ``total``: where the two cores go;
 * ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
@@ -49,7 +53,7 @@ from dcreact_ros.core.model import RobotModel
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
-from dcreact_ros.scenarios.runner import RunOptions, execute_run, execute_runs, plan_runs
+from dcreact_ros.scenarios.runner import PlannedRun, RunOptions, execute_run, execute_runs, plan_runs
 
 __all__ = ["BenchConfig", "machine_description", "run_bench"]
 
@@ -131,19 +135,31 @@ def machine_description() -> str:
 
 
 def _suite_run(
-    label: str, work: Path, duration: float, realtime: bool, priority: int = 0, placement: str = "none"
+    label: str,
+    work: Path,
+    duration: float,
+    realtime: bool,
+    priority: int = 0,
+    placement: str = "none",
+    layout: str = "separate",
 ) -> tuple:
     """The Sec. IV projected run of the full suite, for ``duration`` seconds."""
-    options = RunOptions(
-        strategies=["projected"],
+    run = _sec4_plan(
+        label,
+        work,
         duration_s=duration,
         realtime=realtime,
         realtime_priority=priority,
         placement=placement,
+        layout=layout,
     )
-    run = plan_runs("sim_sec4", work / label, options)[0]
     facts = execute_run(run, progress=lambda line: None)
     return run, facts
+
+
+def _sec4_plan(label: str, work: Path, **options: Any) -> PlannedRun:
+    """The Sec. IV projected run, planned in ``work / label`` with these :class:`RunOptions`."""
+    return plan_runs("sim_sec4", work / label, RunOptions(strategies=["projected"], **options))[0]
 
 
 def trivial_controller_step_rate(duration_s: float, priority: int = 0) -> float:
@@ -231,6 +247,29 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     return figures
 
 
+#: The lockstep runs of :func:`layout_comparison`: (layout, placement) of each.
+LAYOUT_RUNS = {
+    "separate": ("separate", "none"),
+    "composed": ("composed", "none"),
+    "composed_two_cores": ("composed", "two-cores"),
+}
+
+
+def layout_comparison(work: Path, lockstep_s: float, realtime_s: float, priority: int) -> dict[str, Any]:
+    """The Sec. IV run with separate node processes and with the observer, monitor and controller in one.
+
+    ``lockstep``: RTF and the total CPU time per step (default scheduling), separate, composed, and composed
+    pinned apart from lwr_sim (``two-cores``); ``realtime_priority``: the composed suite at 1 kHz with the
+    priority option (figures as ``realtime``).
+    """
+    lockstep: dict[str, Any] = {}
+    for key, (layout, placement) in LAYOUT_RUNS.items():
+        _, facts = _suite_run(f"layout_{key}", work, lockstep_s, realtime=False, placement=placement, layout=layout)
+        lockstep[key] = {"rtf": facts["rtf"], "cpu_us_per_step": cpu_per_step(facts)["total"]}
+    realtime = _realtime_run("layout_composed_realtime", work, realtime_s, priority, layout="composed")
+    return {"lockstep": lockstep, "realtime_priority": {"composed": realtime}}
+
+
 def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[int, dict]:
     """Messages the suite published that the bag lacks.
 
@@ -314,11 +353,12 @@ class _Responsiveness:
             return {"wakeup_delay_ms_median": float("nan"), "wakeup_delay_ms_max": float("nan")}
 
 
-def _realtime_run(label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0) -> dict[str, Any]:
-    options = RunOptions(
-        strategies=["projected"], duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz
+def _realtime_run(
+    label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0, layout: str = "separate"
+) -> dict[str, Any]:
+    run = _sec4_plan(
+        label, work, duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz, layout=layout
     )
-    run = plan_runs("sim_sec4", work / label, options)[0]
     watch = _Responsiveness()  # the run, its start-up and its end included
     try:
         facts = execute_run(run, progress=lambda line: None)
@@ -374,6 +414,8 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
         for placement in ("none", "same-core", "two-cores")
     }
     result["lockstep_rtf_by_executor"] = executor_comparison(work, short)
+    progress(f"full suite in lockstep per process layout, {short:g} s each, and composed in real time ...")
+    result["layouts"] = layout_comparison(work, short, config.realtime_s, priority)
 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
     result["realtime"] = _realtime_run("realtime", work, config.realtime_s, priority)
@@ -387,10 +429,9 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
 
     progress(f"bag and memory over {config.memory_s:g} s of the full suite in real time at {rate} Hz ...")
     period = max(config.memory_s / 60.0, 1.0)
-    options = RunOptions(
-        strategies=["projected"], duration_s=config.memory_s, realtime=True, realtime_priority=priority, rate_hz=rate
+    run = _sec4_plan(
+        "memory", work, duration_s=config.memory_s, realtime=True, realtime_priority=priority, rate_hz=rate
     )
-    run = plan_runs("sim_sec4", work / "memory", options)[0]
     facts = execute_run(run, progress=lambda line: None, rss_period_s=period)
     result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts["diagnostics"])
     result["bag_counts"]["rate_hz"] = rate
@@ -444,9 +485,11 @@ def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
     floor = result["floor"]["pingpong_us"]
     trivial = result["lockstep_trivial_controller_steps_per_s"]
     p99 = result["realtime"]["latency_us"]["p99"]
+    composed = result["layouts"]["lockstep"]["composed_two_cores"]["rtf"]
     return {
         "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
         "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
+        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial else None,
         "realtime_p99_over_pingpong_p99": p99 / floor["p99"] if np.isfinite(p99) else None,
     }
 

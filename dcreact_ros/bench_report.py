@@ -59,6 +59,18 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             None if suite is None else suite >= 0.75,
         )
     )
+    composed = ratios.get("suite_over_trivial_rtf_composed")
+    two_cores = _get(doc, "layouts", "lockstep", "composed_two_cores") or {}
+    rows.append(
+        (
+            "the same, observer, monitor and controller in one process (`--layout composed --placement two-cores`)",
+            "≥ 0.75",
+            f"{_fmt(composed)} ({_fmt(two_cores.get('rtf'))} against "
+            f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)}; "
+            f"{_fmt(two_cores.get('cpu_us_per_step'), 0)} µs of CPU per step)",
+            None if composed is None else composed >= 0.75,
+        )
+    )
     realtime = doc.get("realtime", {})
     rows.append(
         (
@@ -156,6 +168,35 @@ def markdown_report(doc: dict[str, Any]) -> str:
             out += f"\nLatency of every step, {title} ({_fmt(run.get('rate_hz'), 0)} Hz, {run.get('steps')} steps):\n\n"
             out += _histogram(run)
     out += _cpu_table(doc)
+    out += _layout_table(doc)
+    return out
+
+
+def _layout_table(doc: dict[str, Any]) -> str:
+    """Separate processes against the observer, monitor and controller in one (``dcreact run --layout``)."""
+    lockstep = _get(doc, "layouts", "lockstep")
+    if not lockstep:
+        return ""
+    out = "\nProcess layouts, lockstep, default scheduling (`dcreact run --layout`, `--placement`):\n\n"
+    out += "| layout | RTF | CPU per step [µs] |\n|---|---|---|\n"
+    for key, title in (
+        ("separate", "separate processes"),
+        ("composed", "composed (reaction_stack)"),
+        ("composed_two_cores", "composed, pinned apart from lwr_sim (two-cores)"),
+    ):
+        run = lockstep.get(key, {})
+        out += f"| {title} | {_fmt(run.get('rtf'))} | {_fmt(run.get('cpu_us_per_step'), 0)} |\n"
+    separate = doc.get("realtime", {})
+    composed = _get(doc, "layouts", "realtime_priority", "composed") or {}
+    out += "\nReal time at 1 kHz with the priority option, by layout:\n\n"
+    out += "| layout | late | latency median [µs] | p99 [µs] | CPU per step [µs] |\n|---|---|---|---|---|\n"
+    for title, run in (("separate processes", separate), ("composed", composed)):
+        late = run.get("late_fraction")
+        out += (
+            f"| {title} | {_fmt(100 * late if late is not None else None, 1)} % | "
+            f"{_fmt(_get(run, 'latency_us', 'median'), 0)} | {_fmt(_get(run, 'latency_us', 'p99'), 0)} | "
+            f"{_fmt(_get(run, 'cpu_us_per_step', 'total'), 0)} |\n"
+        )
     return out
 
 

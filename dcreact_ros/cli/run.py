@@ -81,6 +81,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(two-cores), or wherever the scheduler puts them (none, the default)",
     )
     parser.add_argument(
+        "--layout",
+        choices=("separate", "composed"),
+        default="separate",
+        help="node processes: one per node (separate, the default), or the observer, the monitor and the "
+        "controller in one process (composed: the reaction_stack executable, which hands the state and the residual "
+        "over inside the process; the same results, less CPU per step)",
+    )
+    parser.add_argument(
         "--new-processes",
         action="store_true",
         help="start new node processes for every run (default: one set of processes serves every run of the "
@@ -116,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         realtime_priority=args.rt_priority,
         seed=args.seed,
         placement=args.placement,
+        layout=args.layout,
         profile=args.profile,
         model=args.model,
         friction_compensation=args.friction_compensation,

@@ -11,6 +11,11 @@
   proposed from the residuals seen since start-up or the last reset while no collision was
   latched: ``proposal_factor`` × max |r_j| (never below ``proposal_minimum``).
 
+In the composed executable (:mod:`dcreact_ros.nodes.reaction_stack`) the residuals come from the observer in
+the same process (``subscribe_residuals=False``) through :meth:`CollisionMonitorNode.on_residual`, and every
+value published on ``/collision/detected`` goes to the :attr:`~CollisionMonitorNode.detection_listeners` in the
+process as well.
+
 A thin node over :class:`dcreact_ros.core.detection.CollisionDetector` (schema in
 :mod:`dcreact_ros.nodes.collision_monitor_params`); the state gate drops invalid residuals, older
 stamps and repeats.
@@ -19,7 +24,7 @@ stamps and repeats.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -48,10 +53,18 @@ LIVELINESS_ASSERT_S = 0.05
 
 
 class CollisionMonitorNode(Node):
-    """Thin node over :class:`dcreact_ros.core.detection.CollisionDetector`."""
+    """Thin node over :class:`dcreact_ros.core.detection.CollisionDetector`.
+
+    Parameters
+    ----------
+    subscribe_residuals : bool
+        Subscribe ``/observer/external_torque`` (default); False: the residuals come through :meth:`on_residual`.
+    **kwargs
+        rclpy Node's keyword arguments.
+    """
 
     @destroyed_if_init_fails
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, subscribe_residuals: bool = True, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, SCHEMA)
         self.detector = CollisionDetector(detector_config(self.params.as_dict()))
@@ -60,6 +73,8 @@ class CollisionMonitorNode(Node):
         self.joint_names = model_from_parameters(self.params, self).joint_names
         self.gate = StateGate(self.joint_names, ("effort",))
         self.events = 0
+        #: Called with every message published on /collision/detected (std_msgs/Bool), after its publication.
+        self.detection_listeners: list[Callable[[Bool], None]] = []
         # MANUAL_BY_TOPIC, asserted by a timer of this node: with AUTOMATIC liveliness Fast DDS lets the lease of
         # a reader in the same process (one participant: composed nodes, in-process tests) expire although the
         # writer lives, and the controller faults for nothing; a manual assertion also tells a hung executor.
@@ -70,11 +85,12 @@ class CollisionMonitorNode(Node):
             LIVELINESS_ASSERT_S, self._pub_detected.assert_liveliness, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._pub_event = self.create_publisher(JointState, "collision/event", CONTROL_QOS)
-        self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS, raw=True)
+        if subscribe_residuals:
+            self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/propose_thresholds", self._on_propose)
         self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
-        self._pub_detected.publish(Bool(data=False))
+        self._publish_detected(False)
         self.get_logger().info(f"thresholds {np.asarray(self.params['thresholds']).tolist()} Nm")
 
     @property
@@ -83,6 +99,10 @@ class CollisionMonitorNode(Node):
 
     def _on_params(self, changes: dict[str, Any], values: dict[str, Any]) -> None:
         self.detector.reconfigure(detector_config(values))
+
+    def on_residual(self, data: bytes) -> None:
+        """One residual (serialized JointState), as from the node's own subscription."""
+        self._on_residual(data)
 
     def _on_residual(self, data: bytes) -> None:
         sample = self.gate.admit(data)
@@ -102,7 +122,7 @@ class CollisionMonitorNode(Node):
         self.events += 1
         names = [self.joint_names[j] for j in event.joints]
         self._pub_event.publish(JointStateWriter(names).serialize(sample.stamp_ns, effort=event.residuals))
-        self._pub_detected.publish(Bool(data=True))
+        self._publish_detected(True)
         self.get_logger().warning(
             f"collision at t = {event.time:.4f} s: "
             + ", ".join(
@@ -115,11 +135,17 @@ class CollisionMonitorNode(Node):
         was_latched = self.detector.latched
         self.detector.reset()
         self.gate.forget_stamp()
-        self._pub_detected.publish(Bool(data=False))
+        self._publish_detected(False)
         response.success = True
         response.message = "collision latch cleared" if was_latched else "no collision was latched"
         self.get_logger().info(response.message)
         return response
+
+    def _publish_detected(self, detected: bool) -> None:
+        msg = Bool(data=detected)
+        self._pub_detected.publish(msg)
+        for listener in self.detection_listeners:
+            listener(msg)
 
     def _on_propose(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         detector = self.detector

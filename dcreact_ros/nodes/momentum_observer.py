@@ -6,6 +6,10 @@
   axes, from r with a damped pseudo-inverse of Jᵀ);
 * ``~/reset`` (std_srvs/Trigger) re-seeds the observer.
 
+In the composed executable (:mod:`dcreact_ros.nodes.reaction_stack`) the states come from that process's
+own subscription (``subscribe_states=False``) through :meth:`MomentumObserverNode.on_state`, and each residual
+goes to the :attr:`~MomentumObserverNode.residual_listeners` in the process as well as onto DDS.
+
 A thin node over :class:`dcreact_ros.core.observer.MomentumObserver` (schema in
 :mod:`dcreact_ros.nodes.momentum_observer_params`): the state gate drops invalid states, older
 stamps and repeats (a repeated state gets the last residual again: the observer is alive); the core
@@ -14,7 +18,7 @@ re-seeds on a gap longer than ``reseed_gap_s`` and drops a state whose values it
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -39,10 +43,18 @@ NODE_NAME = "momentum_observer"
 
 
 class MomentumObserverNode(Node):
-    """Thin node over :class:`dcreact_ros.core.observer.MomentumObserver`."""
+    """Thin node over :class:`dcreact_ros.core.observer.MomentumObserver`.
+
+    Parameters
+    ----------
+    subscribe_states : bool
+        Subscribe ``/joint_states`` (default); False: the states come through :meth:`on_state` only.
+    **kwargs
+        rclpy Node's keyword arguments.
+    """
 
     @destroyed_if_init_fails
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, subscribe_states: bool = True, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.params = ParameterSet(self, SCHEMA)
         P = self.params
@@ -53,11 +65,14 @@ class MomentumObserverNode(Node):
         self.gate = StateGate(self.model.joint_names, ("position", "velocity", "effort"))
         self.published = 0
         self._last_residual: bytes | None = None
+        #: Called with every residual published (serialized JointState), after its publication.
+        self.residual_listeners: list[Callable[[bytes], None]] = []
         self._torque_writer = JointStateWriter(self.model.joint_names)
         self._wrench_codec = WrenchStampedCodec(self.model.base_frame)
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
+        if subscribe_states:
+            self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])
         self.get_logger().info(f"observing {self.model.n} joints with K_o = {np.asarray(P['gains']).tolist()} 1/s")
@@ -86,6 +101,10 @@ class MomentumObserverNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def on_state(self, data: bytes) -> None:
+        """One state (serialized JointState), as from the node's own subscription."""
+        self._on_state(data)
+
     def _on_state(self, data: bytes) -> None:
         sample = self.gate.admit(data)
         if sample is None:
@@ -99,7 +118,7 @@ class MomentumObserverNode(Node):
         if sample.repeat:
             # The simulator re-publishes a state while it waits to start: nothing to integrate, the same answer.
             if self._last_residual is not None:
-                self._pub_torque.publish(self._last_residual)
+                self._publish_residual(self._last_residual)
             return
         fields = sample.fields
         q = fields["position"]
@@ -120,9 +139,14 @@ class MomentumObserverNode(Node):
         if self.observer.reseeds != reseeds:
             log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
         self._last_residual = self._torque_writer.serialize(sample.stamp_ns, effort=r)
-        self._pub_torque.publish(self._last_residual)
+        self._publish_residual(self._last_residual)
         self._pub_wrench.publish(self._wrench_codec.encode(sample.stamp_ns, wrench[:3], wrench[3:]))
         self.published += 1
+
+    def _publish_residual(self, data: bytes) -> None:
+        self._pub_torque.publish(data)
+        for listener in self.residual_listeners:
+            listener(data)
 
     def _status(self) -> tuple[bytes, str, dict[str, object]]:
         level = DiagnosticStatus.OK if self.rejects.total == 0 else DiagnosticStatus.WARN

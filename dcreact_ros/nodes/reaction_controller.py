@@ -1,25 +1,21 @@
 """``reaction_controller``: PD+ hold or Cartesian impedance, then a reaction on a collision or a trigger.
 
-A thin lifecycle node over :class:`dcreact_ros.core.controller.SwitchingController` (its schema and the
-core configuration built from it: :mod:`dcreact_ros.nodes.reaction_controller_params`). Its topics,
-services and parameters are in the README and ``shared/interfaces.md``.
+A thin lifecycle node over :class:`dcreact_ros.core.controller.SwitchingController` (schema and configuration:
+:mod:`dcreact_ros.nodes.reaction_controller_params`; topics, services, parameters: README, ``shared/interfaces.md``).
+Every state takes one straight path: the source follower (one publisher of ``/joint_states``), the state gate
+(decode, validate, plausibility, stamp order), the core (every decision: triggers, the direction, the law, its
+faults), the outputs. Parameter changes are validated as a batch, applied between two states (``reconfigure``).
 
-Every state takes one straight path: the source follower (one publisher of ``/joint_states``), the state
-gate (decode, validate, plausibility, stamp order), the core (which owns every decision: triggers, the
-direction, the law, faults of the law), then the outputs. Parameter changes are validated as a batch and
-applied between two states with ``SwitchingController.reconfigure``.
+Lifecycle: *configure* loads and checks the model and the parameters and creates the topics; *activate* starts
+commanding from HOLD (or IMPEDANCE) at the current configuration; *deactivate* stops commanding (in
+``float64_multiarray`` after one safe command: zero, or g(q) without the hardware's gravity compensation);
+*cleanup* removes the topics; *shutdown* (also SIGINT/SIGTERM) deactivates first. ``autostart`` (default)
+configures and activates at start.
 
-Lifecycle: *configure* loads and checks the model and the parameters and creates the topics; *activate*
-starts commanding from HOLD (or IMPEDANCE) at the current configuration; *deactivate* stops commanding (in
-``float64_multiarray`` after one safe command: zero, or g(q) without the hardware's gravity
-compensation); *cleanup* removes the topics; *shutdown* (also SIGINT/SIGTERM of the executable)
-deactivates first. ``autostart`` (default) configures and activates at start.
-
-FAULT (nothing is published, so the hardware's watchdog holds the arm; in ``float64_multiarray`` one safe
-command first, since a forward command controller applies the last one for ever; leave it with
-``~/reset``): no valid state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps
-first advance); residuals that lag the states without progress for ``observer_timeout_s`` once the
-observer was seen; or the collision monitor's liveliness lost once it was seen.
+FAULT (nothing is published, so the hardware's watchdog holds the arm; in ``float64_multiarray`` one safe command
+first, since a forward command controller applies the last one for ever; leave it with ``~/reset``): no valid
+state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps first advance); residuals
+lagging the states for ``observer_timeout_s`` once the observer was seen; the monitor's liveliness lost.
 """
 
 from __future__ import annotations
@@ -72,11 +68,19 @@ class ReactionControllerNode(ManagedNode):
     ------
     ParameterError
         At construction, if a start-up parameter is invalid, or (with ``autostart``) if configuring fails.
+
+    Parameters
+    ----------
+    state_subscription, subscribe_residuals
+        For :mod:`dcreact_ros.nodes.reaction_stack`: the raw ``/joint_states`` subscription of another node in the
+        process, which calls :meth:`on_state`, instead of one of its own; no residual subscription (False): the
+        residuals come through :meth:`on_residual`.
     """
 
     @destroyed_if_init_fails
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, state_subscription: Any = None, subscribe_residuals: bool = True, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self._state_subscription, self._subscribe_residuals = state_subscription, subscribe_residuals
         self.params = ParameterSet(self, SCHEMA)
         self.params.on_change(self._on_params)
         #: Commands published (re-sends for repeated states and the safe commands included), cycles run.
@@ -111,7 +115,6 @@ class ReactionControllerNode(ManagedNode):
         self._published_reactions = 0
         self._last_command: bytes | None = None
         self._commanded = False  # activated before (a fresh controller starts as configured, its ramp included)
-
         self._newest_position: np.ndarray | None = None  # of the newest state taken while inactive
         if self._pub_command is None:
             # Kept across a cleanup: the hardware follows this publisher's GID, and the state stays announced.
@@ -120,24 +123,21 @@ class ReactionControllerNode(ManagedNode):
             self._pub_state = self.create_publisher(String, "controller/state", LATCHED_QOS)
             self.keep(self._pub_command, self._pub_state)
         self._pub_active = self.create_publisher(String, "reaction/active", LATCHED_QOS)
-        self._residual_sub = self.create_subscription(
-            JointState,
-            "observer/external_torque",
-            self._on_residual,
-            heartbeat_qos(CONTROL_QOS, 2 * HEARTBEAT_LEASE_S),
-            raw=True,
+        self._residual_sub = None
+        if self._subscribe_residuals:  # read once per control cycle, at the state (not a wake-up per message)
+            qos, topic = heartbeat_qos(CONTROL_QOS, 2 * HEARTBEAT_LEASE_S), "observer/external_torque"
+            self._residual_sub = self.create_subscription(JointState, topic, self.on_residual, qos, raw=True)
+            self._residual_sub.dcreact_polled = True
+        state_sub = self._state_subscription or self.create_subscription(
+            JointState, "joint_states", ros_io.with_message_info(self.on_state), CONTROL_QOS, raw=True
         )
-        # The residual is read once per control cycle, at the state (not a wake-up per message).
-        self._residual_sub.dcreact_polled = True
-        on_state = ros_io.with_message_info(self._on_state)
-        state_sub = self.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
         # One source of states, by its publisher's GID: a second one is refused, never used.
         report = self._diagnostics.publish
         self.sources = FollowedStream(self, state_sub, "states", self.input_rejects, "other_source", report)
         self.create_subscription(
             Bool,
             "collision/detected",
-            self._on_collision,
+            self.on_collision,
             heartbeat_qos(LATCHED_QOS, 2 * HEARTBEAT_LEASE_S),
             event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_monitor_liveliness),
         )
@@ -208,7 +208,7 @@ class ReactionControllerNode(ManagedNode):
         self.get_logger().info(f"parameters changed: {sorted(changes)} (reaction settings apply to the next reaction)")
 
     # ------------------------------------------------------------------ the control cycle
-    def _on_state(self, data: bytes, info: dict[str, Any]) -> None:
+    def on_state(self, data: bytes, info: dict[str, Any]) -> None:
         now = time.monotonic()
         if not self.sources.admits(info):
             return  # never used, and never a reason to stop commanding: the followed source goes on
@@ -220,7 +220,8 @@ class ReactionControllerNode(ManagedNode):
         self.sources.adopt()
         # The residuals' news, at every state, a repeated one too: a paused simulator repeats its last state,
         # and the residual of that state must still reach the supervisor (else it counts as lagging).
-        take_polled(self._residual_sub)
+        if self._residual_sub is not None:
+            take_polled(self._residual_sub)
         if not self.active:  # the states keep the gate current (stamp order, age) but get no command
             self._newest_position = sample.fields["position"].copy()
             return
@@ -253,7 +254,7 @@ class ReactionControllerNode(ManagedNode):
         self.cycles += 1
 
     # ------------------------------------------------------------------ other inputs
-    def _on_residual(self, data: bytes) -> None:
+    def on_residual(self, data: bytes) -> None:
         sample = self.residuals.admit(data, time.monotonic())
         if sample is None:
             self.input_rejects["residual_invalid"] += 1
@@ -264,7 +265,7 @@ class ReactionControllerNode(ManagedNode):
             self.controller.observe_residual(sample.fields["effort"])
             self.supervisor.after_residual(time.monotonic())
 
-    def _on_collision(self, msg: Bool) -> None:
+    def on_collision(self, msg: Bool) -> None:
         self._monitor_seen = True
         self.controller.observe_collision(bool(msg.data))
 
@@ -326,9 +327,8 @@ class ReactionControllerNode(ManagedNode):
         self._publish_state()
 
     def _publish_fault_command(self) -> None:
-        # float64_multiarray only, once per FAULT (the core decides): a forward command controller applies the
-        # last command for ever, so the last word is zero torque, which the hardware's gravity compensation
-        # turns into a float, instead of a reaction's torque driving the arm on.
+        # float64_multiarray only, once per FAULT (the core decides): a forward command controller applies the last
+        # command for ever, so the last word is zero torque (the hardware's gravity compensation floats the arm).
         tau = self.controller.take_fault_command()
         if tau is not None:
             self._pub_command.publish(self._encoder.encode(self.states.last_stamp_ns or 0, tau))

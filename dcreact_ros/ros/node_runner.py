@@ -1,4 +1,5 @@
-"""One ``main()`` for every node: init, build, spin, and a clean exit on SIGINT/SIGTERM.
+"""One ``main()`` for every node (or several nodes in one process): init, build, spin, and a clean exit on
+SIGINT/SIGTERM.
 
 A bad start-up parameter ends the process with exit code 2 and a one-line error
 that names the parameter, instead of a traceback.
@@ -124,17 +125,30 @@ def apply_realtime_priority(priority: int) -> str:
     return f"SCHED_FIFO priority {priority} for the spinning thread and the DDS threads"
 
 
-def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None = None) -> int:
-    """Run one node until shutdown.
+#: What a node factory builds: one node, or the nodes of one process (closed and destroyed in this order).
+Built = Node | Sequence[Node]
+
+
+def _as_nodes(built: Built) -> tuple[Node, ...]:
+    return (built,) if isinstance(built, Node) else tuple(built)
+
+
+def run_node(
+    factory: Callable[..., Built], name: str, args: Sequence[str] | None = None, priority_of: str | None = None
+) -> int:
+    """Run one node (or the nodes of one process) until shutdown.
 
     Parameters
     ----------
     factory : callable
-        Builds the node (after ``rclpy.init``), with rclpy Node's keyword arguments; may raise ParameterError.
+        Builds the node, or a sequence of nodes (after ``rclpy.init``), with rclpy Node's keyword arguments;
+        may raise ParameterError.
     name : str
-        Node name, for the error message.
+        Node name (the executable's, for several), for the error message.
     args : sequence of str, optional
         Command line (default ``sys.argv``), including ``--ros-args``.
+    priority_of : str, optional
+        The node whose ``realtime_priority`` the process takes (default ``name``).
 
     Returns
     -------
@@ -149,24 +163,24 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
         # take ROS down, in that order.
         argv = list(sys.argv if args is None else args)
         # Before rclpy.init, so that the DDS threads it creates inherit the policy (see apply_realtime_priority).
-        scheduling = apply_realtime_priority(requested_priority(argv, name))
+        scheduling = apply_realtime_priority(requested_priority(argv, priority_of or name))
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args
         print(f"[{name}] invalid command line arguments: {exc}", file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
     stop = _StopRequest()
-    node: Node | None = None
+    nodes: tuple[Node, ...] = ()
     control: _SuiteControl | None = None
     try:
         try:
-            node = factory()
+            nodes = _as_nodes(factory())
         except ParameterError as exc:
             print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
-        if node.has_parameter("realtime_priority"):
-            node.get_logger().info(f"scheduling: {scheduling}")
+        _log_scheduling(nodes, scheduling)
         executor = make_executor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         control = _SuiteControl.from_environment(executor, name)
         profiler = _profiler()
         try:
@@ -174,7 +188,7 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
             while not stop.requested and rclpy.ok():
                 executor.spin_once(timeout_sec=STOP_POLL_S)
                 if control is not None and control.pending():
-                    node = control.serve(node, factory, name, scheduling)
+                    nodes = control.serve(nodes, factory, name, scheduling)
                 if control is not None and control.runner_gone:
                     break
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -183,7 +197,7 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
             if profiler is not None:
                 profiler.disable()
                 profiler.dump_stats(os.path.join(os.environ[PROFILE_DIR_VARIABLE], f"{name}.prof"))
-            if node is not None:
+            for node in nodes:
                 _close(node)
             executor.shutdown(timeout_sec=1.0)
         return 0
@@ -196,13 +210,19 @@ def run_node(factory: Callable[..., Node], name: str, args: Sequence[str] | None
         faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
         try:
             stop.restore()
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             if control is not None:
                 control.close()
             rclpy.try_shutdown()
         finally:
             faulthandler.cancel_dump_traceback_later()
+
+
+def _log_scheduling(nodes: tuple[Node, ...], scheduling: str) -> None:
+    for node in nodes:
+        if node.has_parameter("realtime_priority"):
+            node.get_logger().info(f"scheduling: {scheduling}")
 
 
 def _close(node: Node) -> None:
@@ -221,7 +241,8 @@ class _SuiteControl:
     * ``{"op": "start", "args": [...], "log": path}``: log into ``path`` from now on, and build a new node with
       ``args`` (``--ros-args ...``) as its only arguments, exactly as at start-up.
 
-    A node built like this is a fresh one: everything the run depends on is made by its constructor.
+    A node built like this is a fresh one: everything the run depends on is made by its constructor. A process
+    of several nodes stops and builds all of them together.
     """
 
     def __init__(self, executor: Executor, reply_fd: int, name: str) -> None:
@@ -267,28 +288,31 @@ class _SuiteControl:
         # An Event's flag, read without a lock: this is asked after every wake-up of the 1 kHz loop.
         return self._pending.is_set()
 
-    def serve(self, node: Node | None, factory: Callable[..., Node], name: str, scheduling: str) -> Node | None:
-        """Carry out the queued commands; the node the process runs afterwards (None after a stop)."""
+    def serve(
+        self, nodes: tuple[Node, ...], factory: Callable[..., Built], name: str, scheduling: str
+    ) -> tuple[Node, ...]:
+        """Carry out the queued commands; the nodes the process runs afterwards (none after a stop)."""
         self._pending.clear()
         while not self._commands.empty():
             command = self._commands.get()
             error = ""
             try:
                 if command.get("op") == "stop":
-                    if node is not None:
+                    for node in nodes:
                         _close(node)
+                    for node in nodes:
                         self._executor.remove_node(node)
                         # Answered once it is gone: the next run's nodes must not meet any of its endpoints.
                         node.destroy_node()
-                        node = None
-                elif command.get("op") == "start" and node is None:
+                    nodes = ()
+                elif command.get("op") == "start" and not nodes:
                     _log_into(str(command["log"]))
-                    node = factory(cli_args=list(command["args"]), use_global_arguments=False)
-                    if node.has_parameter("realtime_priority"):
-                        node.get_logger().info(f"scheduling: {scheduling}")
-                    self._executor.add_node(node)
+                    nodes = _as_nodes(factory(cli_args=list(command["args"]), use_global_arguments=False))
+                    _log_scheduling(nodes, scheduling)
+                    for node in nodes:
+                        self._executor.add_node(node)
                 else:
-                    error = f"cannot {command.get('op')!r} now (node {'running' if node else 'stopped'})"
+                    error = f"cannot {command.get('op')!r} now (node {'running' if nodes else 'stopped'})"
             except ParameterError as exc:
                 error = f"invalid parameter: {exc}"
                 print(f"[{name}] {error}", file=sys.stderr, flush=True)
@@ -296,7 +320,7 @@ class _SuiteControl:
                 error = f"{type(exc).__name__}: {exc}"
                 print(f"[{name}] {error}", file=sys.stderr, flush=True)
             self._answer(error)
-        return node
+        return nodes
 
     def _answer(self, error: str) -> None:
         os.write(self._reply_fd, (json.dumps({"ok": not error, "error": error}) + "\n").encode())

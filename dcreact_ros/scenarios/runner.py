@@ -55,8 +55,23 @@ __all__ = [
 SUITE_NODES = ("bag_recorder", "momentum_observer", "collision_monitor", "reaction_controller")
 #: The nodes that load the robot model (``urdf_path``, ``ee_frame``, ``base_frame``).
 MODEL_NODES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller")
-#: Readers of /joint_states the simulator waits for: the observer, the controller, the recorder.
-JOINT_STATE_READERS = 3
+#: The node processes of each layout (``RunOptions.layout``), each with the nodes it hosts: every node in a process
+#: of its own, or the observer, the monitor and the controller in one (``reaction_stack``, the state and the
+#: residual handed over in the process).
+LAYOUTS: dict[str, dict[str, tuple[str, ...]]] = {
+    "separate": {name: (name,) for name in (*SUITE_NODES, "lwr_sim")},
+    "composed": {
+        "bag_recorder": ("bag_recorder",),
+        "reaction_stack": ("momentum_observer", "collision_monitor", "reaction_controller"),
+        "lwr_sim": ("lwr_sim",),
+    },
+}
+#: DDS readers of /joint_states the simulator waits for, per layout: the observer, the controller, the recorder
+#: (composed: the process's one subscription and the recorder).
+JOINT_STATE_READERS = {"separate": 3, "composed": 2}
+#: DDS readers of /observer/external_torque, per layout: the monitor, the controller, the recorder (composed: the
+#: recorder).
+RESIDUAL_READERS = {"separate": 3, "composed": 1}
 #: Abort a run when simulated time does not advance for this long [s of wall time].
 STALL_TIMEOUT_S = 60.0
 
@@ -102,6 +117,9 @@ class RunOptions:
     #: One set of node processes for every run of the study (each run's nodes built afresh in them), instead of
     #: new processes for every run (``dcreact run --new-processes``).
     reuse_processes: bool = True
+    #: The node processes (:data:`LAYOUTS`): ``separate`` (one per node) or ``composed`` (the observer, the
+    #: monitor and the controller in one, ``reaction_stack``).
+    layout: str = "separate"
 
 
 #: CPUs of lwr_sim and the controller for each ``RunOptions.placement``.
@@ -121,9 +139,11 @@ class PlannedRun:
     a_des0: float
     out_dir: Path
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
-    #: CPUs each node process is pinned to (none: the scheduler decides).
+    #: CPUs each node process is pinned to, by process (none: the scheduler decides).
     cpus: dict[str, tuple[int, ...]] = field(default_factory=dict)
     prefix: str = ""
+    #: The node processes (:data:`LAYOUTS`).
+    layout: str = "separate"
 
     @property
     def label(self) -> str:
@@ -234,6 +254,8 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
     if name not in SCENARIOS:
         raise RunError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
     options = options or RunOptions()
+    if options.layout not in LAYOUTS:
+        raise RunError(f"--layout must be one of {', '.join(LAYOUTS)}, got {options.layout!r}")
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
     if options.urdf is not None and options.model != DEFAULT_MODEL:
@@ -266,9 +288,13 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
             float(a_des0),
             Path(out_dir) / (options.label_prefix + spec.label),
             prefix=options.label_prefix,
+            layout=options.layout,
         )
         run.params = _node_parameters(scenario, spec, run.a_des0, options, run)
-        run.cpus = dict(PLACEMENTS[options.placement])
+        # A process takes the CPUs of the loop's node it hosts (composed: the controller's).
+        placement = PLACEMENTS[options.placement]
+        hosted = LAYOUTS[options.layout].items()
+        run.cpus = {process: placement[n] for process, nodes in hosted for n in nodes if n in placement}
         planned.append(run)
     return planned
 
@@ -303,7 +329,7 @@ def _node_parameters(
     # The runner follows the simulated time on lwr_sim's status: 10 Hz of it.
     # With a manual trigger the runner reads the states too (its clock), and lwr_sim waits for it as well:
     # a late-matching /clock reader once saw the simulated time only from 0.94 s on, too late to trigger.
-    readers = JOINT_STATE_READERS + (1 if scenario.trigger == "topic" else 0)
+    readers = JOINT_STATE_READERS[options.layout] + (1 if scenario.trigger == "topic" else 0)
     sim.update({"q0": list(scenario.q0), "min_subscribers": readers})
     # The simulator stops at the run's end by itself: stopping the nodes afterwards cannot leave late
     # cycles or a watchdog hold in the record.
@@ -494,7 +520,7 @@ class _Suite:
         self._nodes_stopped = False
         self.processes: dict[str, _Process] = {}
         try:
-            for name in (*SUITE_NODES, "lwr_sim"):
+            for name in LAYOUTS[run.layout]:
                 self.processes[name] = _Process(
                     name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ())
                 )
@@ -508,7 +534,8 @@ class _Suite:
         A process that does not answer within ``SUITE_COMMAND_TIMEOUT_S`` is given up on (code 1): the next run
         starts a new one in its place.
         """
-        for names in STOP_GROUPS:
+        for group in STOP_GROUPS:
+            names = [name for name in group if name in self.processes]
             for name in names:
                 self.processes[name].send({"op": "stop"})
             for name in names:
@@ -568,7 +595,11 @@ class _Suite:
 
 #: The order in which a run's nodes stop: the loop first (its last messages still reach the recorder), the
 #: recorder last.
-STOP_GROUPS = (("reaction_controller", "lwr_sim"), ("momentum_observer", "collision_monitor", "bag_recorder"))
+#: Processes, by name: a layout has some of them (:data:`LAYOUTS`).
+STOP_GROUPS = (
+    ("reaction_controller", "reaction_stack", "lwr_sim"),
+    ("momentum_observer", "collision_monitor", "bag_recorder"),
+)
 
 
 def _priorities(run: PlannedRun) -> dict[str, Any]:
@@ -579,7 +610,8 @@ def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
     """Whether ``following`` can run in ``run``'s processes: the CPUs and the scheduling are set per process, and
     the follower follows the clock for a manual trigger only."""
     return (
-        following.cpus == run.cpus
+        following.layout == run.layout
+        and following.cpus == run.cpus
         and _priorities(following) == _priorities(run)
         and (following.scenario.trigger == "topic") == (run.scenario.trigger == "topic")
     )
@@ -681,10 +713,11 @@ class _Follower:
             self.executor.spin_once(timeout_sec=min(slice_s, left))
         return True
 
-    def graph_ready(self) -> bool:
+    def graph_ready(self, layout: str = "separate") -> bool:
+        """Whether every node's endpoints of the run are on the graph, for the run's process ``layout``."""
         n = self.node
         return (
-            n.count_subscribers("/joint_states") >= JOINT_STATE_READERS
+            n.count_subscribers("/joint_states") >= JOINT_STATE_READERS[layout]
             and n.count_publishers("/torque_command") >= 1
             and n.count_publishers("/observer/external_torque") >= 1
             and n.count_publishers("/collision/detected") >= 1
@@ -693,7 +726,7 @@ class _Follower:
             and n.count_subscribers("/collision/event") >= 1  # the recorder
             and n.count_subscribers("/reaction/trigger") >= 2  # the controller and the recorder
             and n.count_publishers("/joint_states") >= 1
-            and n.count_subscribers("/observer/external_torque") >= 3  # the monitor, the controller, the recorder
+            and n.count_subscribers("/observer/external_torque") >= RESIDUAL_READERS[layout]
             and self.recorder_matched()
         )
 
@@ -707,9 +740,14 @@ class _Follower:
         goes on publishing, and a bag without the states up to the FAULT is as incomplete as any other.
         """
         status = self.diagnostics.get("bag_recorder", {})
-        faulted = bool(self.states) and self.states[-1] == "FAULT"
-        keys = ("newest_state_stamp_ns",) if faulted else ("newest_state_stamp_ns", "newest_command_stamp_ns")
+        keys = [f"newest_{stream}_stamp_ns" for stream in self.bag_end_streams()]
         return all(int(status.get(key, "-1") or -1) >= last_state_ns - slack_ns for key in keys)
+
+    def bag_end_streams(self) -> tuple[str, ...]:
+        """The streams whose last message the bag must hold at a run's end: the state, and its command unless the
+        controller is in FAULT (see :meth:`recorded_up_to`)."""
+        faulted = bool(self.states) and self.states[-1] == "FAULT"
+        return ("state",) if faulted else ("state", "command")
 
     def statuses_seen(self) -> bool:
         """Whether a status of every node has arrived: the follower's reader matched each node's writer.
@@ -914,7 +952,7 @@ def _execute(
         _wait(
             follower,
             processes,
-            lambda: follower.graph_ready() and follower.held_at_start() and follower.statuses_seen(),
+            lambda: follower.graph_ready(run.layout) and follower.held_at_start() and follower.statuses_seen(),
             60.0,
             "the nodes to discover each other, a status of each, and lwr_sim to hold at t = 0",
         )
@@ -1004,8 +1042,8 @@ def _execute(
             processes,
             lambda: follower.recorded_up_to(last_state_ns, slack_ns),
             RECORDER_DRAIN_S,
-            f"the recorder to receive the last state (t = {last_state_ns * 1e-9:.3f} s) and its command; "
-            "the bag would miss the run's end",
+            f"the recorder to receive the last {' and '.join(follower.bag_end_streams())} "
+            f"(t = {last_state_ns * 1e-9:.3f} s); the bag would miss the run's end",
             fail=bag_end_required(run.params["lwr_sim"]),
         )
         # lwr_sim's own figure (its steps against its wall clock, stopped at the pause) is exact; the

@@ -38,7 +38,7 @@ def _node(ros: RosHarness) -> tuple[ReactionControllerNode, Sent]:
 
 
 def _state(node: ReactionControllerNode, stamp_ns: int) -> None:
-    node._on_state(CODEC.encode(stamp_ns, Q0_SIM, np.zeros(7), np.zeros(7)), {})  # no GID: not followed
+    node.on_state(CODEC.encode(stamp_ns, Q0_SIM, np.zeros(7), np.zeros(7)), {})  # no GID: not followed
 
 
 def test_no_command_in_fault_not_even_a_resend(ros: RosHarness) -> None:

@@ -30,7 +30,15 @@ def _executables() -> list[str]:
 
 def test_executables_are_the_interface_ones() -> None:
     assert sorted(_executables()) == sorted(
-        ["lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder", "dcreact"]
+        [
+            "lwr_sim",
+            "momentum_observer",
+            "collision_monitor",
+            "reaction_controller",
+            "reaction_stack",
+            "bag_recorder",
+            "dcreact",
+        ]
     )
 
 

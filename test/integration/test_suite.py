@@ -12,7 +12,9 @@ import pytest
 from helpers.model import Q0_SIM
 from helpers.ros import BIN, CONFIG, RosHarness, call_service
 from helpers.suite import Probe, ros_args_for, sec4_projected_exact, start_inprocess, start_processes
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
@@ -71,21 +73,51 @@ def test_paper_scenario_in_process(ros: RosHarness, model: RobotModel) -> None:
     assert np.abs(probe.states[-1].position - before).max() < 2e-3
 
 
-def test_paper_scenario_with_installed_executables(ros: RosHarness, model: RobotModel, tmp_path: Path) -> None:
+#: The executables of each layout but lwr_sim, and the readers of /joint_states lwr_sim then waits for (the probe
+#: is one).
+LAYOUTS = {"separate": (SUITE[1:], 3), "composed": (("reaction_stack",), 2)}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_paper_scenario_with_installed_executables(
+    ros: RosHarness, model: RobotModel, tmp_path: Path, layout: str
+) -> None:
+    """The same scenario from the node executables, or from ``reaction_stack`` (the three nodes in one process,
+    under their own names: its services and parameters are the nodes' own)."""
+    executables, readers = LAYOUTS[layout]
+    params = sec4_projected_exact(readers)
+    # One command line for the three nodes: each override names its node, as ``-p node:name:=value`` does.
+    params["reaction_stack"] = {f"reaction_controller:{k}": v for k, v in params["reaction_controller"].items()}
     probe = Probe(ros.node("probe"))
-    processes = start_processes(PAPER, SUITE[1:], tmp_path, params_file=CONFIG)
+    processes = start_processes(params, executables, tmp_path, params_file=CONFIG)
     try:
         # The simulator comes last, once the probe has the controller's first state: nothing moves before.
         ros.spin_until(lambda: probe.controller_states == ["HOLD"], 60.0, "the controller's HOLD")
-        processes.update(start_processes(PAPER, SUITE[:1], tmp_path, params_file=CONFIG))
+        processes.update(start_processes(params, SUITE[:1], tmp_path, params_file=CONFIG))
         _run_until_post_reaction(ros, probe, timeout_s=180.0)
         _check_paper_scenario(model, probe)
+        for node in ("momentum_observer", "collision_monitor"):
+            assert call_service(ros, node, "reset").success, node
         response = call_service(ros, "reaction_controller", "reset")
         assert response.success
         ros.spin_until(lambda: probe.controller_states[-1] == "HOLD", 10.0, "HOLD after reset")
+        # A parameter set at run time reaches its own node only (the monitor's limits, in its status).
+        request = SetParameters.Request(parameters=[Parameter("thresholds", value=[20.0] * 7).to_parameter_msg()])
+        assert call_service(ros, "collision_monitor", "set_parameters", SetParameters, request).results[0].successful
+        assert list(_get_parameter(ros, "collision_monitor", "thresholds")) == [20.0] * 7
+        assert _get_parameter(ros, "momentum_observer", "thresholds") is None  # not one of the observer's
     finally:
         codes = {name: p.stop(signal.SIGINT) for name, p in processes.items()}
     assert all(code == 0 for code in codes.values()), {n: (c, processes[n].log()[-2000:]) for n, c in codes.items()}
+
+
+def _get_parameter(ros: RosHarness, node: str, name: str) -> object:
+    """A node's parameter through ``/node/get_parameters`` (as ``ros2 param get``); None if it has none so named."""
+    request = GetParameters.Request(names=[name])
+    values = call_service(ros, node, "get_parameters", GetParameters, request).values
+    if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
+        return None
+    return Parameter.from_parameter_msg(ParameterMsg(name=name, value=values[0])).value
 
 
 def test_push_is_detected_and_the_reaction_moves_away(ros: RosHarness, model: RobotModel) -> None:

@@ -57,6 +57,16 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert rate == doc["realtime_floor_rate"]["priority"]["rate_hz"] == doc["bag_counts"]["rate_hz"]
     assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores"}
     assert all(_number(v) and v > 0 for v in doc["lockstep_rtf_by_placement"].values())
+    layouts = doc["layouts"]
+    assert set(layouts["lockstep"]) == {"separate", "composed", "composed_two_cores"}
+    assert all(_number(r["rtf"]) and r["rtf"] > 0 and r["cpu_us_per_step"] > 0 for r in layouts["lockstep"].values())
+    composed_realtime = layouts["realtime_priority"]["composed"]
+    assert composed_realtime["steps"] > 50 and set(composed_realtime["cpu_us_per_step"]) == {
+        "lwr_sim",
+        "reaction_stack",
+        "bag_recorder",
+        "total",
+    }
     overhead = doc["run_overhead"]
     assert overhead["runs"] == len(plan_runs("sim_sec4", tmp_path / "plan", RunOptions()))
     assert 0.0 < overhead["overhead_fraction"] < 1.0
@@ -64,6 +74,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert set(doc["ratios"]) == {
         "trivial_step_over_pingpong",
         "suite_over_trivial_rtf",
+        "suite_over_trivial_rtf_composed",
         "realtime_p99_over_pingpong_p99",
     }
     assert all(v is None or _number(v) for v in doc["ratios"].values())
@@ -98,7 +109,8 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == 7
+    assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == 8
+    assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout
     # The runs it measured left their bags and logs where asked.

@@ -49,18 +49,27 @@ WALL_DIAGNOSTICS = (
     "state_source",
 )
 STREAMS = ("/joint_states", "/torque_command")
+#: exp2's runs are cut to this [s]: the arm reaches the box and the monitor starts the reaction at about 0.525 s.
+EXP2_DURATION = "0.8"
+#: The node processes of each layout (``dcreact run --layout``).
+PROCESSES = {
+    "separate": {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder"},
+    "composed": {"lwr_sim", "reaction_stack", "bag_recorder"},
+}
 
 
-def _run(out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options: str) -> dict:
+def _run(
+    out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options: str, scenario: str = "sim_sec4"
+) -> dict:
     result = subprocess.run(
         [
             str(BIN / "dcreact"),
             "run",
-            "sim_sec4",
+            scenario,
             "--strategy",
             *strategies,
             "--duration",
-            "0.4",
+            "0.4" if scenario == "sim_sec4" else EXP2_DURATION,
             "--out",
             str(out),
             *options,
@@ -79,7 +88,7 @@ def _run(out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options
 def _assert_clean_exits(logs: Path, codes: dict[str, int]) -> None:
     """Every node process of a run ended by itself: code 0, or 1 from run_node's bound on a teardown that Fast DDS
     deadlocked (its stacks in the log, after the node's work). Killed or crashed processes fail the test."""
-    assert set(codes) == {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder"}
+    assert set(codes) in PROCESSES.values()
     for name, code in codes.items():
         log = (logs / f"{name}.log").read_text()
         assert code == 0 or (code == 1 and "Timeout (0:00:" in log), (name, code, log[-2000:])
@@ -169,3 +178,52 @@ def test_runs_in_one_reused_suite_equal_runs_in_processes_of_their_own(tmp_path:
     assert (
         "strategy unprojected" in (tmp_path / "reused" / "unprojected" / "logs" / "reaction_controller.log").read_text()
     )
+
+
+def _same_record(a: Path, b: Path) -> None:
+    """Two runs' bags hold the same states, commands and residuals (CDR bytes, stamps included)."""
+    streams = _streams(a), _streams(b)
+    for topic in STREAMS:
+        assert streams[0][topic] == streams[1][topic], topic
+    assert _residuals(a) == _residuals(b)
+
+
+def test_the_composed_layout_gives_the_results_of_separate_processes(tmp_path: Path) -> None:
+    """``--layout composed``: the observer, the monitor and the controller in one process (``reaction_stack``),
+    the state and the residual handed over inside it. With a scheduled trigger nothing of the run changes."""
+    separate = _run(tmp_path / "separate")
+    composed = _run(tmp_path / "composed", ("projected_exact",), "--layout", "composed")
+    assert set(composed["runs"][0]["extra"]["exit_codes"]) == PROCESSES["composed"]
+    assert set(separate["runs"][0]["extra"]["exit_codes"]) == PROCESSES["separate"]
+    assert _without_wall(composed) == _without_wall(separate)
+    _same_record(tmp_path / "separate" / "projected_exact" / "bag", tmp_path / "composed" / "projected_exact" / "bag")
+    assert len(_streams(tmp_path / "composed" / "projected_exact" / "bag")["/torque_command"]) == 401
+
+
+def test_a_detection_and_the_reflex_in_the_composed_layout_beside_a_cpu_hog_equal_the_run_alone(
+    tmp_path: Path,
+) -> None:
+    """Separate processes leave two things of lockstep to DDS's timing (README): when the monitor's verdict
+    reaches the controller, and which residual ``reflex`` (eq. 10) uses. The composed layout hands both over in
+    the process, so exp2's reflex, started by the monitor as the arm meets the box, is the same run beside a CPU
+    hog as alone. (With separate processes the commands of two such runs differed by up to 49 Nm, measured.)"""
+    quiet = _run(tmp_path / "quiet", ("reflex",), "--layout", "composed", scenario="exp2")
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        loaded = _run(tmp_path / "loaded", ("reflex",), "--layout", "composed", scenario="exp2")
+    finally:
+        hog.kill()
+        hog.wait()
+    for metrics in (quiet, loaded):
+        # The runner sees /controller/state from its reader's match on (latched: the last value then). HOLD, which
+        # the controller leaves for IMPEDANCE at its first state, milliseconds after activating, may be gone by
+        # then: a race of the runner's own, before t = 0 (seen in one of three runs).
+        extra = metrics["runs"][0]["extra"]
+        extra["controller_states"] = extra["controller_states"][extra["controller_states"].index("IMPEDANCE") :]
+    (run,) = quiet["runs"]
+    assert run["extra"]["controller_states"][:2] == ["IMPEDANCE", "REACTION"], run["extra"]["controller_states"]
+    # The reaction starts at the state after the detection's (in separate processes: that one or a later one).
+    assert 0.4 < run["detection_time_s"] < float(EXP2_DURATION)
+    assert run["trigger_time_s"] == pytest.approx(run["detection_time_s"] + 0.001, abs=1e-6)
+    assert _without_wall(loaded) == _without_wall(quiet)
+    _same_record(tmp_path / "quiet" / "reflex" / "bag", tmp_path / "loaded" / "reflex" / "bag")

@@ -549,8 +549,10 @@ def test_a_run_starts_on_a_status_of_every_node_and_ends_with_its_last_state_and
             assert not follower.recorded_up_to(last, slack)  # one state's command short at 10 kHz
             recorder["newest_command_stamp_ns"] = str(last)
             assert follower.recorded_up_to(last, slack) and follower.recorded_up_to(last + slack, slack)
+            assert follower.bag_end_streams() == ("state", "command")  # what the wait's error names
             # A controller in FAULT commands nothing more: its last state must be there, its command cannot.
             follower.states = ["HOLD", "FAULT"]
+            assert follower.bag_end_streams() == ("state",)
             recorder.update(newest_state_stamp_ns=str(last), newest_command_stamp_ns=str(last - 5_000_000))
             assert follower.recorded_up_to(last, slack)
             recorder["newest_state_stamp_ns"] = str(last - 100_000)

@@ -27,7 +27,19 @@ def _doc() -> dict[str, Any]:
         "floor": {"pingpong_us": {"median": 200.0, "p99": 400.0}},
         "lockstep_trivial_controller_steps_per_s": 1e6 / 280.0,
         "lockstep_rtf_default_scheduling": 0.8 * (1e6 / 280.0) / 1000.0,
-        "ratios": {"trivial_step_over_pingpong": 1.4, "suite_over_trivial_rtf": 0.8},
+        "ratios": {
+            "trivial_step_over_pingpong": 1.4,
+            "suite_over_trivial_rtf": 0.8,
+            "suite_over_trivial_rtf_composed": 0.8,
+        },
+        "layouts": {
+            "lockstep": {
+                "separate": {"rtf": 2.9, "cpu_us_per_step": 1200.0},
+                "composed": {"rtf": 2.8, "cpu_us_per_step": 1000.0},
+                "composed_two_cores": {"rtf": 2.86, "cpu_us_per_step": 990.0},
+            },
+            "realtime_priority": {"composed": {**_run(0.02, 900.0, 30000, 10.0), "cpu_us_per_step": {"total": 1500.0}}},
+        },
         "realtime": _run(0.005, 800.0, 30000, 10.0),
         "realtime_default_scheduling": _run(0.3, 5000.0, 30000, 10.0),
         "realtime_floor_rate": {
@@ -54,7 +66,7 @@ def _verdicts(doc: dict[str, Any]) -> dict[str, bool | None]:
 def test_every_target_met_on_a_document_within_them() -> None:
     verdicts = _verdicts(_doc())
     judged = {figure: met for figure, met in verdicts.items() if met is not None}
-    assert len(judged) == 7 and all(judged.values()), verdicts
+    assert len(judged) == 8 and all(judged.values()), verdicts
     assert "**not met**" not in markdown_report(_doc())
 
 
@@ -63,6 +75,7 @@ def test_every_target_met_on_a_document_within_them() -> None:
     [
         (("ratios", "trivial_step_over_pingpong"), 1.6, "lwr_sim + trivial"),
         (("ratios", "suite_over_trivial_rtf"), 0.7, "full suite lockstep"),
+        (("ratios", "suite_over_trivial_rtf_composed"), 0.7, "the same, observer, monitor and controller"),
         (("realtime_floor_rate", "default", "late_fraction"), 0.011, "real time at the floor rate (1000 Hz), default"),
         (
             ("realtime_floor_rate", "priority", "latency_us", "p99"),
@@ -100,3 +113,12 @@ def test_histograms_give_every_step_a_share() -> None:
     text = markdown_report(_doc())
     assert text.count("Latency of every step") == 4
     assert "| 50.0 % | 50.0 % |" in text
+
+
+def test_the_layouts_table_sets_each_layout_beside_the_other() -> None:
+    text = markdown_report(_doc())
+    assert "| composed, pinned apart from lwr_sim (two-cores) | 2.86 | 990 |" in text
+    assert "| composed | 2.0 % | 500 | 900 | 1500 |" in text
+    doc = copy.deepcopy(_doc())
+    del doc["layouts"]
+    assert "Process layouts" not in markdown_report(doc)

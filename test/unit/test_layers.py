@@ -92,6 +92,7 @@ NODE_MODULES = [
     ROOT / "dcreact_ros" / "nodes" / "reaction_controller.py",
     ROOT / "dcreact_ros" / "nodes" / "momentum_observer.py",
     ROOT / "dcreact_ros" / "nodes" / "collision_monitor.py",
+    ROOT / "dcreact_ros" / "nodes" / "reaction_stack.py",
     ROOT / "sim_bridge" / "node.py",
 ]
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from dcreact_ros.scenarios.runner import RunError, RunOptions, plan_runs
+from dcreact_ros.scenarios.runner import LAYOUTS, RunError, RunOptions, plan_runs
 
 
 def test_profile_rate_and_placement_reach_the_nodes(tmp_path: Path) -> None:
@@ -31,6 +32,22 @@ def test_placement_pins_the_loop(tmp_path: Path) -> None:
     else:
         with pytest.raises(RunError, match="needs CPUs"):
             plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], placement="two-cores"))
+
+
+def test_the_composed_layout_puts_three_nodes_in_one_process_with_the_controllers_cpus(tmp_path: Path) -> None:
+    """``--layout composed``: reaction_stack hosts the observer, the monitor and the controller; lwr_sim waits for
+    its one subscription and the recorder's; it takes the controller's CPUs; each node keeps its own block."""
+    options = RunOptions(strategies=["projected"], layout="composed")
+    (run,) = plan_runs("sim_sec4", tmp_path, options)
+    (separate,) = plan_runs("sim_sec4", tmp_path / "s", RunOptions(strategies=["projected"]))
+    assert run.layout == "composed" and separate.layout == "separate"
+    assert set(LAYOUTS[run.layout]) == {"lwr_sim", "reaction_stack", "bag_recorder"}
+    assert run.params["lwr_sim"]["min_subscribers"] == 2 and separate.params["lwr_sim"]["min_subscribers"] == 3
+    for node in ("momentum_observer", "collision_monitor", "reaction_controller"):
+        assert run.params[node] == separate.params[node], node
+    if len(os.sched_getaffinity(0)) >= 2:
+        (pinned,) = plan_runs("sim_sec4", tmp_path / "p", replace(options, placement="two-cores"))
+        assert pinned.cpus == {"lwr_sim": (0,), "reaction_stack": (1,)}
 
 
 def test_model_selects_the_urdf_of_every_node_and_the_calibration(tmp_path: Path) -> None:
@@ -97,6 +114,7 @@ def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_p
         (RunOptions(profile="ramp"), "--profile must be one of"),
         (RunOptions(rate_hz=50.0), "within 100 to 10000 Hz"),
         (RunOptions(placement="everywhere"), "placement must be one of"),
+        (RunOptions(layout="one"), "--layout must be one of"),
         (RunOptions(model="kuka"), "--model must be one of"),
         (RunOptions(friction_compensation=1.5), "--friction-compensation must be within"),
         (RunOptions(friction_error=-0.1), "--friction-error must be within"),

@@ -1,0 +1,103 @@
+"""``reaction_stack``: the momentum_observer, collision_monitor and reaction_controller nodes in one process.
+
+The same three nodes as their own executables, with the same names, topics, services and parameters (one
+``--params-file`` serves all three: each reads its own block), on one executor. What differs is how the 1 kHz
+data reaches them:
+
+* one ``/joint_states`` subscription (the observer node's) runs the controller's cycle first, so that its command
+  goes out at once, then the observer's update;
+* every residual goes from the observer straight to the monitor and the controller, and onto DDS for the other
+  readers (the recorder, a plot);
+* the monitor's verdict goes to the controller at once, as well as on ``/collision/detected``.
+
+That saves, per step, two deliveries of the state and two of the residual between processes, and the wake-ups
+of two processes. And it makes two things of lockstep reproducible that separate processes leave to DDS's
+timing: a reaction started by the monitor starts at the state after the detection, and ``reflex`` (eq. 10)
+uses the residual of the state before. Runs with a scheduled trigger give the same results as with separate
+processes (tested, bag for bag). Separate processes stay the default (``dcreact run --layout separate``);
+BENCHMARKS.md has what this one buys.
+
+Differences a user can see: the three nodes live and die together (a crash of one ends the others, as in any
+composed process), and they share one core's time where separate processes can use two. As with separate
+processes, the observer and the monitor go on while the controller is unconfigured (lifecycle), and the
+controller follows one publisher of the states by its GID while the observer takes every valid state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from sensor_msgs.msg import JointState
+
+from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
+from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
+from dcreact_ros.nodes.reaction_controller import NODE_NAME as CONTROLLER_NAME
+from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
+from dcreact_ros.ros.io import CONTROL_QOS, with_message_info
+from dcreact_ros.ros.node_runner import run_node
+
+__all__ = ["EXECUTABLE", "main", "make_nodes"]
+
+EXECUTABLE = "reaction_stack"
+
+
+class _StateHandOver:
+    """The process's ``/joint_states`` callback: the controller's cycle, then the observer's update."""
+
+    def __init__(self, observer: MomentumObserverNode) -> None:
+        self.observer = observer
+        self.controller: ReactionControllerNode | None = None
+
+    def __call__(self, data: bytes, info: dict[str, Any]) -> None:
+        controller = self.controller
+        if controller is not None and controller.controller is not None:
+            controller.on_state(data, info)
+        self.observer.on_state(data)
+
+
+def _while_configured(node: ReactionControllerNode, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+    """``handler`` for messages the controller takes only while configured (it has no subscriptions otherwise)."""
+
+    def call(message: Any) -> None:
+        if node.controller is not None:
+            handler(message)
+
+    return call
+
+
+def make_nodes(**kwargs: Any) -> tuple[ReactionControllerNode, CollisionMonitorNode, MomentumObserverNode]:
+    """The three nodes, wired for the in-process hand-over, in the order they stop (the loop's node first).
+
+    Parameters
+    ----------
+    **kwargs
+        rclpy Node's keyword arguments, the same for the three (``cli_args`` and the like).
+
+    Raises
+    ------
+    ParameterError
+        If a start-up parameter of any of them is invalid (those already built are destroyed).
+    """
+    built: list[Any] = []
+    try:
+        observer = MomentumObserverNode(subscribe_states=False, **kwargs)
+        built.append(observer)
+        monitor = CollisionMonitorNode(subscribe_residuals=False, **kwargs)
+        built.append(monitor)
+        hand_over = _StateHandOver(observer)
+        on_state = with_message_info(hand_over)
+        states = observer.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
+        controller = ReactionControllerNode(state_subscription=states, subscribe_residuals=False, **kwargs)
+    except BaseException:
+        for node in reversed(built):
+            node.destroy_node()
+        raise
+    hand_over.controller = controller
+    observer.residual_listeners += [monitor.on_residual, _while_configured(controller, controller.on_residual)]
+    monitor.detection_listeners.append(_while_configured(controller, controller.on_collision))
+    return controller, monitor, observer
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(make_nodes, EXECUTABLE, args, priority_of=CONTROLLER_NAME)
