@@ -15,8 +15,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   the same with lwr_sim and the controller pinned to one core or two, and with each executor;
 * ``layouts``: the same Sec. IV run with the observer, the monitor and the controller in one process
   (``--layout composed``) against separate processes: ``lockstep`` {``separate``, ``composed``,
-  ``composed_two_cores``} (RTF and CPU per step, default scheduling) and ``realtime_priority``
-  {``composed``} (as ``realtime``, to set beside it);
+  ``composed_two_cores``} (RTF and CPU per step, default scheduling) and ``realtime_default_scheduling``
+  {``composed``} (as ``realtime_default_scheduling``, to set beside it; the priority option is for separate
+  processes only);
 * ``lockstep_cpu_us_per_step``: the CPU time (user and system, every thread) each process of the
   default-scheduling lockstep run used per step while it ran, and their ``total``: where the two cores go;
 * ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
@@ -255,19 +256,27 @@ LAYOUT_RUNS = {
 }
 
 
-def layout_comparison(work: Path, lockstep_s: float, realtime_s: float, priority: int) -> dict[str, Any]:
+def layout_comparison(work: Path, lockstep_s: float, realtime_s: float) -> dict[str, Any]:
     """The Sec. IV run with separate node processes and with the observer, monitor and controller in one.
 
     ``lockstep``: RTF and the total CPU time per step (default scheduling), separate, composed, and composed
-    pinned apart from lwr_sim (``two-cores``); ``realtime_priority``: the composed suite at 1 kHz with the
-    priority option (figures as ``realtime``).
+    pinned apart from lwr_sim (``two-cores``); ``realtime_default_scheduling``: the composed suite at 1 kHz
+    (figures as ``realtime_default_scheduling``). A run that fails is reported with its reason.
     """
+    from dcreact_ros.scenarios.runner import RunError
+
     lockstep: dict[str, Any] = {}
     for key, (layout, placement) in LAYOUT_RUNS.items():
-        _, facts = _suite_run(f"layout_{key}", work, lockstep_s, realtime=False, placement=placement, layout=layout)
-        lockstep[key] = {"rtf": facts["rtf"], "cpu_us_per_step": cpu_per_step(facts)["total"]}
-    realtime = _realtime_run("layout_composed_realtime", work, realtime_s, priority, layout="composed")
-    return {"lockstep": lockstep, "realtime_priority": {"composed": realtime}}
+        try:
+            _, facts = _suite_run(f"layout_{key}", work, lockstep_s, False, placement=placement, layout=layout)
+            lockstep[key] = {"rtf": facts["rtf"], "cpu_us_per_step": cpu_per_step(facts)["total"]}
+        except RunError as exc:
+            lockstep[key] = {"rtf": None, "cpu_us_per_step": None, "error": str(exc).splitlines()[0]}
+    try:
+        realtime = _realtime_run("layout_composed_realtime", work, realtime_s, 0, layout="composed")
+    except RunError as exc:
+        realtime = {"error": str(exc).splitlines()[0]}
+    return {"lockstep": lockstep, "realtime_default_scheduling": {"composed": realtime}}
 
 
 def _bag_losses(bag_dir: Path, diagnostics: dict[str, dict[str, str]]) -> tuple[int, dict]:
@@ -415,7 +424,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     }
     result["lockstep_rtf_by_executor"] = executor_comparison(work, short)
     progress(f"full suite in lockstep per process layout, {short:g} s each, and composed in real time ...")
-    result["layouts"] = layout_comparison(work, short, config.realtime_s, priority)
+    result["layouts"] = layout_comparison(work, short, config.realtime_s)
 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
     result["realtime"] = _realtime_run("realtime", work, config.realtime_s, priority)
@@ -489,7 +498,7 @@ def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
     return {
         "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
         "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
-        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial else None,
+        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial and composed else None,
         "realtime_p99_over_pingpong_p99": p99 / floor["p99"] if np.isfinite(p99) else None,
     }
 

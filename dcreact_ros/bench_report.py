@@ -186,9 +186,9 @@ def _layout_table(doc: dict[str, Any]) -> str:
     ):
         run = lockstep.get(key, {})
         out += f"| {title} | {_fmt(run.get('rtf'))} | {_fmt(run.get('cpu_us_per_step'), 0)} |\n"
-    separate = doc.get("realtime", {})
-    composed = _get(doc, "layouts", "realtime_priority", "composed") or {}
-    out += "\nReal time at 1 kHz with the priority option, by layout:\n\n"
+    separate = doc.get("realtime_default_scheduling", {})
+    composed = _get(doc, "layouts", "realtime_default_scheduling", "composed") or {}
+    out += "\nReal time at 1 kHz, default scheduling, by layout:\n\n"
     out += "| layout | late | latency median [µs] | p99 [µs] | CPU per step [µs] |\n|---|---|---|---|---|\n"
     for title, run in (("separate processes", separate), ("composed", composed)):
         late = run.get("late_fraction")

@@ -18,13 +18,15 @@ processes (tested, bag for bag). Separate processes stay the default (``dcreact 
 BENCHMARKS.md has what this one buys.
 
 Differences a user can see: the three nodes live and die together (a crash of one ends the others, as in any
-composed process), and they share one core's time where separate processes can use two. As with separate
+composed process), and they share one core's time where separate processes can use two (in real time at 1 kHz
+on a 2-core machine that makes more steps late, measured). As with separate
 processes, the observer and the monitor go on while the controller is unconfigured (lifecycle), and the
 controller follows one publisher of the states by its GID while the observer takes every valid state.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -35,7 +37,7 @@ from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
 from dcreact_ros.nodes.reaction_controller import NODE_NAME as CONTROLLER_NAME
 from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
 from dcreact_ros.ros.io import CONTROL_QOS, with_message_info
-from dcreact_ros.ros.node_runner import run_node
+from dcreact_ros.ros.node_runner import EXIT_BAD_PARAMETER, requested_priority, run_node
 
 __all__ = ["EXECUTABLE", "main", "make_nodes"]
 
@@ -100,4 +102,15 @@ def make_nodes(**kwargs: Any) -> tuple[ReactionControllerNode, CollisionMonitorN
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    return run_node(make_nodes, EXECUTABLE, args, priority_of=CONTROLLER_NAME)
+    argv = list(sys.argv if args is None else args)
+    if requested_priority(argv, CONTROLLER_NAME):
+        # One thread runs the three nodes: the priority would reach the observer and the monitor too (measured,
+        # BENCHMARKS.md: beside lwr_sim at it, the two SCHED_FIFO processes took both cores until the loop stalled).
+        print(
+            f"[{EXECUTABLE}] invalid parameter: {CONTROLLER_NAME}.realtime_priority is for the controller's own "
+            "process (reaction_controller); in reaction_stack it would run the observer and the monitor at it too",
+            file=sys.stderr,
+            flush=True,
+        )
+        return EXIT_BAD_PARAMETER
+    return run_node(make_nodes, EXECUTABLE, argv)

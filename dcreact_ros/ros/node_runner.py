@@ -133,9 +133,7 @@ def _as_nodes(built: Built) -> tuple[Node, ...]:
     return (built,) if isinstance(built, Node) else tuple(built)
 
 
-def run_node(
-    factory: Callable[..., Built], name: str, args: Sequence[str] | None = None, priority_of: str | None = None
-) -> int:
+def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | None = None) -> int:
     """Run one node (or the nodes of one process) until shutdown.
 
     Parameters
@@ -147,8 +145,6 @@ def run_node(
         Node name (the executable's, for several), for the error message.
     args : sequence of str, optional
         Command line (default ``sys.argv``), including ``--ros-args``.
-    priority_of : str, optional
-        The node whose ``realtime_priority`` the process takes (default ``name``).
 
     Returns
     -------
@@ -163,7 +159,7 @@ def run_node(
         # take ROS down, in that order.
         argv = list(sys.argv if args is None else args)
         # Before rclpy.init, so that the DDS threads it creates inherit the policy (see apply_realtime_priority).
-        scheduling = apply_realtime_priority(requested_priority(argv, priority_of or name))
+        scheduling = apply_realtime_priority(requested_priority(argv, name))
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args
         print(f"[{name}] invalid command line arguments: {exc}", file=sys.stderr, flush=True)

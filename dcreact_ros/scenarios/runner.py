@@ -256,6 +256,14 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
     options = options or RunOptions()
     if options.layout not in LAYOUTS:
         raise RunError(f"--layout must be one of {', '.join(LAYOUTS)}, got {options.layout!r}")
+    if options.layout == "composed" and options.realtime_priority:
+        # Measured in real time at 1 kHz (BENCHMARKS.md, "Process layouts"): more late steps than separate
+        # processes with it, and once lwr_sim stopped stepping for good, the two SCHED_FIFO processes on both cores.
+        raise RunError(
+            "--rt-priority is for separate processes: with --layout composed the observer, the monitor and the "
+            "controller would all run at that priority, and beside lwr_sim at it they took both cores of a 2-core "
+            "machine until the loop stalled (BENCHMARKS.md)"
+        )
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
     if options.urdf is not None and options.model != DEFAULT_MODEL:

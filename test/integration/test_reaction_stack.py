@@ -70,12 +70,17 @@ def test_an_invalid_parameter_of_one_node_builds_none_of_them(ros: RosHarness) -
     assert not {"momentum_observer", "collision_monitor", "reaction_controller"} & set(names())
 
 
-def test_the_executable_names_the_invalid_parameter_and_exits_with_2() -> None:
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("reaction_controller:strategy:=sideways", "strategy"),
+        # One thread runs the three nodes: the controller's priority would reach the observer and the monitor.
+        ("reaction_controller:realtime_priority:=40", "realtime_priority"),
+    ],
+)
+def test_the_executable_names_the_invalid_parameter_and_exits_with_2(override: str, named: str) -> None:
     result = subprocess.run(
-        [str(BIN / "reaction_stack"), "--ros-args", "-p", "reaction_controller:strategy:=sideways"],
-        capture_output=True,
-        text=True,
-        timeout=120,
+        [str(BIN / "reaction_stack"), "--ros-args", "-p", override], capture_output=True, text=True, timeout=120
     )
     assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
-    assert "[reaction_stack] invalid parameter" in result.stderr and "strategy" in result.stderr
+    assert "[reaction_stack] invalid parameter" in result.stderr and named in result.stderr

@@ -60,7 +60,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     layouts = doc["layouts"]
     assert set(layouts["lockstep"]) == {"separate", "composed", "composed_two_cores"}
     assert all(_number(r["rtf"]) and r["rtf"] > 0 and r["cpu_us_per_step"] > 0 for r in layouts["lockstep"].values())
-    composed_realtime = layouts["realtime_priority"]["composed"]
+    composed_realtime = layouts["realtime_default_scheduling"]["composed"]
     assert composed_realtime["steps"] > 50 and set(composed_realtime["cpu_us_per_step"]) == {
         "lwr_sim",
         "reaction_stack",

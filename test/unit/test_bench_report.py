@@ -38,7 +38,9 @@ def _doc() -> dict[str, Any]:
                 "composed": {"rtf": 2.8, "cpu_us_per_step": 1000.0},
                 "composed_two_cores": {"rtf": 2.86, "cpu_us_per_step": 990.0},
             },
-            "realtime_priority": {"composed": {**_run(0.02, 900.0, 30000, 10.0), "cpu_us_per_step": {"total": 1500.0}}},
+            "realtime_default_scheduling": {
+                "composed": {**_run(0.02, 900.0, 30000, 10.0), "cpu_us_per_step": {"total": 1500.0}}
+            },
         },
         "realtime": _run(0.005, 800.0, 30000, 10.0),
         "realtime_default_scheduling": _run(0.3, 5000.0, 30000, 10.0),

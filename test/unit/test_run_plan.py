@@ -115,6 +115,8 @@ def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_p
         (RunOptions(rate_hz=50.0), "within 100 to 10000 Hz"),
         (RunOptions(placement="everywhere"), "placement must be one of"),
         (RunOptions(layout="one"), "--layout must be one of"),
+        (RunOptions(layout="composed", realtime=True, realtime_priority=40), "--rt-priority is for separate"),
+        (RunOptions(layout="composed", realtime_priority=40), "--rt-priority is for separate"),
         (RunOptions(model="kuka"), "--model must be one of"),
         (RunOptions(friction_compensation=1.5), "--friction-compensation must be within"),
         (RunOptions(friction_error=-0.1), "--friction-error must be within"),
