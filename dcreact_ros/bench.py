@@ -14,8 +14,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   processes) in lockstep at 1 kHz; ``lockstep_rtf_by_placement`` and ``lockstep_rtf_by_executor``
   the same with lwr_sim and the controller pinned to one core or two, and with each executor;
 * ``layouts``: the same Sec. IV run with the observer, the monitor and the controller in one process
-  (``--layout composed``) against separate processes: ``lockstep`` {``separate``, ``composed``,
-  ``composed_two_cores``} (RTF and CPU per step, default scheduling) and ``realtime_default_scheduling``
+  (``--layout composed``) against separate processes: ``lockstep`` {``separate`` (the run of
+  ``lockstep_rtf_default_scheduling``), ``composed``, ``composed_two_cores``} (RTF and CPU per step, default
+  scheduling, each as long as that run) and ``realtime_default_scheduling``
   {``composed``} (as ``realtime_default_scheduling``, to set beside it; the priority option is for separate
   processes only);
 * ``lockstep_cpu_us_per_step``: the CPU time (user and system, every thread) each process of the
@@ -248,24 +249,23 @@ def executor_comparison(work: Path, duration_s: float) -> dict[str, Any]:
     return figures
 
 
-#: The lockstep runs of :func:`layout_comparison`: (layout, placement) of each.
-LAYOUT_RUNS = {
-    "separate": ("separate", "none"),
-    "composed": ("composed", "none"),
-    "composed_two_cores": ("composed", "two-cores"),
-}
+#: The composed lockstep runs of :func:`layout_comparison`: (layout, placement) of each.
+LAYOUT_RUNS = {"composed": ("composed", "none"), "composed_two_cores": ("composed", "two-cores")}
 
 
-def layout_comparison(work: Path, lockstep_s: float, realtime_s: float) -> dict[str, Any]:
+def layout_comparison(work: Path, lockstep_s: float, realtime_s: float, separate: dict[str, Any]) -> dict[str, Any]:
     """The Sec. IV run with separate node processes and with the observer, monitor and controller in one.
 
-    ``lockstep``: RTF and the total CPU time per step (default scheduling), separate, composed, and composed
-    pinned apart from lwr_sim (``two-cores``); ``realtime_default_scheduling``: the composed suite at 1 kHz
-    (figures as ``realtime_default_scheduling``). A run that fails is reported with its reason.
+    ``lockstep``: RTF and the total CPU time per step (default scheduling) of ``separate`` (the facts of the
+    headline lockstep run), composed, and composed pinned apart from lwr_sim (``two-cores``), each for
+    ``lockstep_s``; ``realtime_default_scheduling``: the composed suite at 1 kHz (figures as
+    ``realtime_default_scheduling``). A run that fails is reported with its reason.
     """
     from dcreact_ros.scenarios.runner import RunError
 
-    lockstep: dict[str, Any] = {}
+    lockstep: dict[str, Any] = {
+        "separate": {"rtf": separate["rtf"], "cpu_us_per_step": cpu_per_step(separate)["total"]}
+    }
     for key, (layout, placement) in LAYOUT_RUNS.items():
         try:
             _, facts = _suite_run(f"layout_{key}", work, lockstep_s, False, placement=placement, layout=layout)
@@ -410,9 +410,9 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     trivial = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
     result["lockstep_trivial_controller_steps_per_s"] = trivial
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
-    _, facts = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
-    result["lockstep_rtf_default_scheduling"] = facts["rtf"]
-    result["lockstep_cpu_us_per_step"] = cpu_per_step(facts)
+    _, separate_lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
+    result["lockstep_rtf_default_scheduling"] = separate_lockstep["rtf"]
+    result["lockstep_cpu_us_per_step"] = cpu_per_step(separate_lockstep)
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
     result["lockstep_rtf"] = facts["rtf"]
 
@@ -423,8 +423,8 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
         for placement in ("none", "same-core", "two-cores")
     }
     result["lockstep_rtf_by_executor"] = executor_comparison(work, short)
-    progress(f"full suite in lockstep per process layout, {short:g} s each, and composed in real time ...")
-    result["layouts"] = layout_comparison(work, short, config.realtime_s)
+    progress(f"full suite in lockstep composed, {config.lockstep_s:g} s each, and composed in real time ...")
+    result["layouts"] = layout_comparison(work, config.lockstep_s, config.realtime_s, separate_lockstep)
 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
     result["realtime"] = _realtime_run("realtime", work, config.realtime_s, priority)
