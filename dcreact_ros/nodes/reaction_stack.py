@@ -105,7 +105,7 @@ def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     if requested_priority(argv, CONTROLLER_NAME):
         # One thread runs the three nodes: the priority would reach the observer and the monitor too (measured,
-        # BENCHMARKS.md: beside lwr_sim at it, the two SCHED_FIFO processes took both cores until the loop stalled).
+        # BENCHMARKS.md: more steps late than separate processes with it, and one run whose loop stalled).
         print(
             f"[{EXECUTABLE}] invalid parameter: {CONTROLLER_NAME}.realtime_priority is for the controller's own "
             "process (reaction_controller); in reaction_stack it would run the observer and the monitor at it too",

@@ -258,11 +258,11 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
         raise RunError(f"--layout must be one of {', '.join(LAYOUTS)}, got {options.layout!r}")
     if options.layout == "composed" and options.realtime_priority:
         # Measured in real time at 1 kHz (BENCHMARKS.md, "Process layouts"): more late steps than separate
-        # processes with it, and once lwr_sim stopped stepping for good, the two SCHED_FIFO processes on both cores.
+        # processes with it, and in one of two 30-s runs lwr_sim stopped stepping for good (cause not found).
         raise RunError(
             "--rt-priority is for separate processes: with --layout composed the observer, the monitor and the "
-            "controller would all run at that priority, and beside lwr_sim at it they took both cores of a 2-core "
-            "machine until the loop stalled (BENCHMARKS.md)"
+            "controller would all run at that priority in one thread; measured on a 2-core machine, more steps "
+            "were late than with separate processes, and one run's loop stalled (BENCHMARKS.md)"
         )
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
