@@ -86,7 +86,7 @@ class CollisionMonitorNode(Node):
         )
         self._pub_event = self.create_publisher(JointState, "collision/event", CONTROL_QOS)
         if subscribe_residuals:
-            self.create_subscription(JointState, "observer/external_torque", self._on_residual, CONTROL_QOS, raw=True)
+            self.create_subscription(JointState, "observer/external_torque", self.on_residual, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/propose_thresholds", self._on_propose)
         self._diagnostics = DiagnosticsPublisher(self, self._status, self.params["diagnostics_rate_hz"])
@@ -101,10 +101,8 @@ class CollisionMonitorNode(Node):
         self.detector.reconfigure(detector_config(values))
 
     def on_residual(self, data: bytes) -> None:
-        """One residual (serialized JointState), as from the node's own subscription."""
-        self._on_residual(data)
-
-    def _on_residual(self, data: bytes) -> None:
+        """One residual (serialized JointState): the node's subscription's callback, or the observer's in
+        reaction_stack."""
         sample = self.gate.admit(data)
         if sample is None:
             log_throttled(

@@ -72,7 +72,7 @@ class MomentumObserverNode(Node):
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
         if subscribe_states:
-            self.create_subscription(JointState, "joint_states", self._on_state, CONTROL_QOS, raw=True)
+            self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])
         self.get_logger().info(f"observing {self.model.n} joints with K_o = {np.asarray(P['gains']).tolist()} 1/s")
@@ -102,10 +102,7 @@ class MomentumObserverNode(Node):
         return response
 
     def on_state(self, data: bytes) -> None:
-        """One state (serialized JointState), as from the node's own subscription."""
-        self._on_state(data)
-
-    def _on_state(self, data: bytes) -> None:
+        """One state (serialized JointState): the node's subscription's callback, or reaction_stack's."""
         sample = self.gate.admit(data)
         if sample is None:
             log_throttled(
