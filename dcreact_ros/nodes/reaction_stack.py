@@ -45,25 +45,24 @@ EXECUTABLE = "reaction_stack"
 
 
 class _StateHandOver:
-    """The process's ``/joint_states`` callback: the controller's cycle, then the observer's update."""
+    """The process's ``/joint_states`` callback: the controller's cycle (once it is built), then the observer's."""
 
     def __init__(self, observer: MomentumObserverNode) -> None:
         self.observer = observer
-        self.controller: ReactionControllerNode | None = None
+        self.controller_state: Callable[..., None] | None = None
 
     def __call__(self, data: bytes, info: dict[str, Any]) -> None:
-        controller = self.controller
-        if controller is not None and controller.controller is not None:
-            controller.on_state(data, info)
+        if self.controller_state is not None:
+            self.controller_state(data, info)
         self.observer.on_state(data)
 
 
-def _while_configured(node: ReactionControllerNode, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-    """``handler`` for messages the controller takes only while configured (it has no subscriptions otherwise)."""
+def _while_configured(node: ReactionControllerNode, handler: Callable[..., None]) -> Callable[..., None]:
+    """``handler`` for what the controller takes only while configured (it has no subscriptions otherwise)."""
 
-    def call(message: Any) -> None:
+    def call(*message: Any) -> None:
         if node.controller is not None:
-            handler(message)
+            handler(*message)
 
     return call
 
@@ -95,7 +94,7 @@ def make_nodes(**kwargs: Any) -> tuple[ReactionControllerNode, CollisionMonitorN
         for node in reversed(built):
             node.destroy_node()
         raise
-    hand_over.controller = controller
+    hand_over.controller_state = _while_configured(controller, controller.on_state)
     observer.residual_listeners += [monitor.on_residual, _while_configured(controller, controller.on_residual)]
     monitor.detection_listeners.append(_while_configured(controller, controller.on_collision))
     return controller, monitor, observer

@@ -601,9 +601,8 @@ class _Suite:
         return codes
 
 
-#: The order in which a run's nodes stop: the loop first (its last messages still reach the recorder), the
-#: recorder last.
-#: Processes, by name: a layout has some of them (:data:`LAYOUTS`).
+#: The order in which a run's processes stop, by name (a layout has some of them, :data:`LAYOUTS`): the loop first
+#: (its last messages still reach the recorder), the recorder last.
 STOP_GROUPS = (
     ("reaction_controller", "reaction_stack", "lwr_sim"),
     ("momentum_observer", "collision_monitor", "bag_recorder"),

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import subprocess
 
+import numpy as np
 import pytest
 from helpers.ros import BIN, RosHarness, add_node, call_service
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
 from rclpy.parameter import Parameter
 
+from dcreact_ros.core.model import RobotModel
 from dcreact_ros.nodes.reaction_controller import NODE_NAME
 from dcreact_ros.nodes.reaction_stack import make_nodes
 from dcreact_ros.ros.params import ParameterError
@@ -32,10 +34,13 @@ def _transition(ros: RosHarness, transition_id: int) -> None:
     assert call_service(ros, NODE_NAME, "change_state", ChangeState, request).success, transition_id
 
 
-def test_the_observer_and_the_monitor_go_on_while_the_controller_is_unconfigured(ros: RosHarness) -> None:
+def test_the_observer_and_the_monitor_go_on_while_the_controller_is_unconfigured(
+    ros: RosHarness, model: RobotModel
+) -> None:
     """The process's one state subscription belongs to the observer: a controller taken down to unconfigured
     (cleanup) leaves the observer's residuals and the monitor running, as separate processes would; configured and
-    activated again, the controller takes the states and commands once more."""
+    activated again, the controller takes the states and commands once more, holding the arm where it is (the
+    flange within 2 mm over 0.3 s, no speed stop)."""
     sim = add_node(ros, LwrSimNode, mode="realtime")
     # 1 s: a loaded machine can hold a real-time state back for a few 0.1 s; this test is not about the timeout.
     controller, monitor, observer = _stack(ros, state_timeout_s=1.0)
@@ -57,9 +62,12 @@ def test_the_observer_and_the_monitor_go_on_while_the_controller_is_unconfigured
     _transition(ros, Transition.TRANSITION_CONFIGURE)
     _transition(ros, Transition.TRANSITION_ACTIVATE)
     cycles = controller.cycles
+    at_activation = model.frame_pose(sim.world.state.q_true, "lwr_flange")[1]
     run_for(0.3, "0.3 s after activate")
     assert controller.cycles > cycles + 100
     assert sim.stepper.safety_stops == 0
+    moved = float(np.linalg.norm(model.frame_pose(sim.world.state.q_true, "lwr_flange")[1] - at_activation))
+    assert moved < 2e-3, moved
 
 
 def test_an_invalid_parameter_of_one_node_builds_none_of_them(ros: RosHarness) -> None:

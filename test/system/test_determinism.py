@@ -59,7 +59,11 @@ PROCESSES = {
 
 
 def _run(
-    out: Path, strategies: tuple[str, ...] = ("projected_exact",), *options: str, scenario: str = "sim_sec4"
+    out: Path,
+    strategies: tuple[str, ...] = ("projected_exact",),
+    *options: str,
+    scenario: str = "sim_sec4",
+    duration: str = "0.4",
 ) -> dict:
     result = subprocess.run(
         [
@@ -69,7 +73,7 @@ def _run(
             "--strategy",
             *strategies,
             "--duration",
-            "0.4" if scenario == "sim_sec4" else EXP2_DURATION,
+            duration,
             "--out",
             str(out),
             *options,
@@ -207,10 +211,10 @@ def test_a_detection_and_the_reflex_in_the_composed_layout_beside_a_cpu_hog_equa
     reaches the controller, and which residual ``reflex`` (eq. 10) uses. The composed layout hands both over in
     the process, so exp2's reflex, started by the monitor as the arm meets the box, is the same run beside a CPU
     hog as alone. (With separate processes the commands of two such runs differed by up to 49 Nm, measured.)"""
-    quiet = _run(tmp_path / "quiet", ("reflex",), "--layout", "composed", scenario="exp2")
+    quiet = _run(tmp_path / "quiet", ("reflex",), "--layout", "composed", scenario="exp2", duration=EXP2_DURATION)
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        loaded = _run(tmp_path / "loaded", ("reflex",), "--layout", "composed", scenario="exp2")
+        loaded = _run(tmp_path / "loaded", ("reflex",), "--layout", "composed", scenario="exp2", duration=EXP2_DURATION)
     finally:
         hog.kill()
         hog.wait()

@@ -405,30 +405,31 @@ def test_the_suite_ends_when_its_runner_is_killed(tmp_path: Path, processes: lis
     assert left() == "", left()
 
 
-#: A Fast DDS profile with UDP on the loopback interface only (no shared memory), announcing like the package's.
-UDP_ONLY_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>udp_loopback</transport_id>
-      <type>UDPv4</type>
-      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="udp_only" is_default_profile="true">
-    <rtps>
-      <userTransports><transport_id>udp_loopback</transport_id></userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-      <builtin>
-        <discovery_config>
-          <initialAnnouncements><count>10</count><period><sec>0</sec><nanosec>50000000</nanosec></period></initialAnnouncements>
-          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-        </discovery_config>
-      </builtin>
-    </rtps>
-  </participant>
-</profiles>
-"""
+#: The namespace of Fast DDS's XML profiles.
+_PROFILES_NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
+
+
+def write_udp_only_profile(path: Path) -> None:
+    """The package's loopback-only Fast DDS profile without its shared-memory transport: UDP on 127.0.0.1 only,
+    with the package's announcements."""
+    import xml.etree.ElementTree as ET
+
+    from dcreact_ros.resources import share_dir
+
+    ET.register_namespace("", _PROFILES_NS)
+    tree = ET.parse(share_dir() / "config" / "fastdds_loopback_only.xml")
+    ns = {"p": _PROFILES_NS}
+    descriptors = tree.getroot().find("p:transport_descriptors", ns)
+    shm = [d for d in descriptors.findall("p:transport_descriptor", ns) if d.findtext("p:type", "", ns) == "SHM"]
+    used = tree.getroot().find("p:participant/p:rtps/p:userTransports", ns)
+    for descriptor in shm:
+        descriptors.remove(descriptor)
+        for entry in used.findall("p:transport_id", ns):
+            if entry.text == descriptor.findtext("p:transport_id", "", ns):
+                used.remove(entry)
+    kinds = [d.findtext("p:type", "", ns) for d in descriptors.findall("p:transport_descriptor", ns)]
+    assert shm and kinds == ["UDPv4"] and len(used.findall("p:transport_id", ns)) == 1, kinds
+    tree.write(path, xml_declaration=True, encoding="UTF-8")
 
 
 def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -457,7 +458,7 @@ def test_a_lockstep_run_whose_bag_misses_its_end_fails(tmp_path: Path, monkeypat
 
     monkeypatch.setattr(runner._Suite, "__init__", keep_suite)
     udp_only = tmp_path / "udp_only.xml"
-    udp_only.write_text(UDP_ONLY_PROFILE)
+    write_udp_only_profile(udp_only)
     make_process = runner._Process.__init__
 
     def recorder_on_udp(self: runner._Process, name: str, *args: object, **kwargs: object) -> None:
