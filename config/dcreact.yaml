@@ -102,6 +102,11 @@ lwr_sim:
     # so that the 1 kHz loop pre-empts everything else on the machine; the node is built and ended under the
     # default scheduling; 0 = default scheduling (read-only)
     realtime_priority: 0
+    # while the node spins, hold Linux's CPU latency limit (PM QoS, /dev/cpu_dma_latency) at this value: 0
+    # keeps idle CPUs polling instead of halting, so that every wake-up of the loop runs on a warm CPU;
+    # machine-wide while held, released when the loop ends; costs power; needs write access to the device
+    # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
+    cpu_latency_us: -1
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 1.0
 
@@ -319,6 +324,11 @@ reaction_controller:
     # so that the 1 kHz loop pre-empts everything else on the machine; the node is built and ended under the
     # default scheduling; 0 = default scheduling (read-only)
     realtime_priority: 0
+    # while the node spins, hold Linux's CPU latency limit (PM QoS, /dev/cpu_dma_latency) at this value: 0
+    # keeps idle CPUs polling instead of halting, so that every wake-up of the loop runs on a warm CPU;
+    # machine-wide while held, released when the loop ends; costs power; needs write access to the device
+    # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
+    cpu_latency_us: -1
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 

@@ -54,6 +54,7 @@ import numpy as np
 
 from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.core.model import RobotModel
+from dcreact_ros.cpu_latency import CpuLatencyHold
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
@@ -73,6 +74,8 @@ class BenchConfig:
     memory_s: float = 300.0
     memory_warmup_s: float = 20.0
     realtime_priority: int = 40
+    #: The CPU latency limit of the section measured under it (``cpu_latency_limit``) [µs]; -1 = no such section.
+    cpu_latency_us: int = 0
     #: Simulated time of each sim_sec4 run of ``run_overhead``; None = the scenario's own (1.5 s).
     sim_sec4_duration_s: float | None = None
     work_dir: Path | None = None
@@ -463,10 +466,46 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     progress("dcreact run sim_sec4: its time outside the simulation ...")
     result["run_overhead"] = run_overhead(work / "sim_sec4", config.sim_sec4_duration_s)
     result["ratios"] = _ratios(result)
+    if config.cpu_latency_us >= 0:
+        result["cpu_latency_limit"] = cpu_latency_section(config, work / "cpu_latency", progress)
     result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     if config.work_dir is None:
         shutil.rmtree(work, ignore_errors=True)
     return _finite(result)
+
+
+def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str], None]) -> dict[str, Any]:
+    """The floors, the trivial pair, the lockstep suite and real time at the floor rate, all again under the CPU
+    latency limit ``config.cpu_latency_us`` (held by this process for the section: machine-wide, as
+    ``--cpu-latency-us`` holds it from the loop's nodes), with the ratios to this section's own floor."""
+    from dcreact_ros.ros.pingpong import round_trips
+
+    section: dict[str, Any] = {"limit_us": config.cpu_latency_us}
+    with CpuLatencyHold() as hold:
+        section["held"] = hold.hold(config.cpu_latency_us)
+        if hold.limit_us is None:
+            progress(f"no section under a CPU latency limit: {section['held']}")
+            return section
+        progress(f"under the CPU latency limit of {config.cpu_latency_us} µs: the floors, the trivial pair ...")
+        section["floor"] = {
+            "pingpong_us": _stats(round_trips(config.pingpong_count)),
+            "simulated_pingpong_us": _stats(round_trips(config.pingpong_count, simulate=True)),
+        }
+        section["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(
+            min(config.lockstep_s, 5.0) + 1.0
+        )
+        progress(f"under the CPU latency limit: the full suite in lockstep, {config.lockstep_s:g} s ...")
+        _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
+        section["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
+        section["lockstep_cpu_us_per_step"] = cpu_per_step(lockstep)
+        rate = floor_rate(section["floor"]["pingpong_us"]["median"])
+        progress(f"under the CPU latency limit: real time at the floor rate, {rate} Hz, both schedulings ...")
+        section["realtime_floor_rate"] = {
+            "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate),
+            "priority": _realtime_run("floor_priority", work, config.realtime_s, config.realtime_priority, rate),
+        }
+    section["ratios"] = _step_ratios(section, section["realtime_floor_rate"]["priority"])
+    return section
 
 
 def _stats(samples: np.ndarray) -> dict[str, float]:
@@ -499,15 +538,23 @@ def run_overhead(out: Path, duration_s: float | None) -> dict[str, float]:
 
 
 def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
+    trivial = result["lockstep_trivial_controller_steps_per_s"]
+    composed = result["layouts"]["lockstep"]["composed_two_cores"]["rtf"]
+    return {
+        **_step_ratios(result, result["realtime"]),
+        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial and composed else None,
+    }
+
+
+def _step_ratios(result: dict[str, Any], realtime: dict[str, Any]) -> dict[str, float | None]:
+    """The ratios of ``result``'s trivial pair, physics' floor, lockstep suite and ``realtime``'s p99 to its floor."""
     floor = result["floor"]["pingpong_us"]
     trivial = result["lockstep_trivial_controller_steps_per_s"]
-    p99 = result["realtime"]["latency_us"]["p99"]
-    composed = result["layouts"]["lockstep"]["composed_two_cores"]["rtf"]
+    p99 = realtime["latency_us"]["p99"]
     return {
         "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
         "simulated_pingpong_over_pingpong": result["floor"]["simulated_pingpong_us"]["median"] / floor["median"],
         "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
-        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial and composed else None,
         "realtime_p99_over_pingpong_p99": p99 / floor["p99"] if np.isfinite(p99) else None,
     }
 

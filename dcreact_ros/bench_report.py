@@ -36,38 +36,8 @@ def _fmt(value: Any, digits: int = 2) -> str:
 
 def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     """(figure, target, measured, met) for every target; met is None where the figure is only reported."""
-    rows: list[tuple[str, str, str, bool | None]] = []
-    floor = _get(doc, "floor", "pingpong_us") or {}
+    rows = _step_rows(doc, "")
     ratios = doc.get("ratios", {})
-    trivial = ratios.get("trivial_step_over_pingpong")
-    rows.append(
-        (
-            "lwr_sim + trivial controller, per step / pingpong median",
-            "≤ 1.5",
-            f"{_fmt(trivial)} ({_fmt(1e6 / doc['lockstep_trivial_controller_steps_per_s'], 0)} µs per step, "
-            f"pingpong {_fmt(floor.get('median'), 0)} µs)",
-            None if trivial is None else trivial <= 1.5,
-        )
-    )
-    simulated = ratios.get("simulated_pingpong_over_pingpong")
-    rows.append(
-        (
-            "the physics' floor: a round trip whose echo steps lwr_sim's physics once / pingpong median",
-            "reported: the physics' share of the 1.5 above",
-            f"{_fmt(simulated)} ({_fmt(_get(doc, 'floor', 'simulated_pingpong_us', 'median'), 0)} µs)",
-            None,
-        )
-    )
-    suite = ratios.get("suite_over_trivial_rtf")
-    rows.append(
-        (
-            "full suite lockstep RTF (default scheduling) / trivial pair's RTF",
-            "≥ 0.75",
-            f"{_fmt(suite)} ({_fmt(doc.get('lockstep_rtf_default_scheduling'))} against "
-            f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)})",
-            None if suite is None else suite >= 0.75,
-        )
-    )
     composed = ratios.get("suite_over_trivial_rtf_composed")
     two_cores = _get(doc, "layouts", "lockstep", "composed_two_cores") or {}
     rows.append(
@@ -91,38 +61,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             None,
         )
     )
-    for kind in ("default", "priority"):
-        run = _get(doc, "realtime_floor_rate", kind) or {}
-        late = run.get("late_fraction")
-        p99 = _get(run, "latency_us", "p99")
-        bound = 2.5 * floor.get("p99", math.nan)
-        met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound
-        rows.append(
-            (
-                f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {kind} scheduling",
-                f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
-                f"late {_fmt(100 * late if late is not None else None, 2)} %, p99 {_fmt(p99, 0)} µs "
-                f"({run.get('steps')} steps)",
-                met,
-            )
-        )
-    default_steps = _get(doc, "realtime_floor_rate", "default", "steps")
-    priority_steps = _get(doc, "realtime_floor_rate", "priority", "steps")
-    wakeup = _get(doc, "realtime_floor_rate", "priority", "responsiveness", "wakeup_delay_ms_max")
-    wakeup_default = _get(doc, "realtime_floor_rate", "default", "responsiveness", "wakeup_delay_ms_max")
-    known = None not in (priority_steps, default_steps, wakeup, wakeup_default)
-    rows.append(
-        (
-            "the priority option: steps against default scheduling, responsiveness",
-            f"≥ default's steps; a normal 10 ms sleep wakes at worst ≤ {RESPONSIVE_WAKEUP_RATIO:g} × as late as "
-            "under default scheduling",
-            f"{priority_steps} against {default_steps} steps; wake-up up to {_fmt(wakeup, 1)} ms late "
-            f"(default scheduling: {_fmt(wakeup_default, 1)} ms)",
-            None
-            if not known
-            else priority_steps >= default_steps and wakeup <= RESPONSIVE_WAKEUP_RATIO * wakeup_default,
-        )
-    )
+    rows += _floor_rate_rows(doc, "")
     counts = doc.get("bag_counts", {})
     growth = doc.get("rss_growth_mb", {})
     largest = max(growth.values()) if growth else None
@@ -148,6 +87,86 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             None if fraction is None else fraction <= 0.25,
         )
     )
+    section = doc.get("cpu_latency_limit") or {}
+    if "floor" in section:
+        suffix = f", CPU latency limit {section['limit_us']} µs (`--cpu-latency-us`)"
+        rows += _step_rows(section, suffix) + _floor_rate_rows(section, suffix)
+    return rows
+
+
+def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bool | None]]:
+    """The trivial pair, the physics' floor and the lockstep suite against ``doc``'s own floor."""
+    rows: list[tuple[str, str, str, bool | None]] = []
+    floor = _get(doc, "floor", "pingpong_us") or {}
+    ratios = doc.get("ratios", {})
+    trivial = ratios.get("trivial_step_over_pingpong")
+    rows.append(
+        (
+            f"lwr_sim + trivial controller, per step / pingpong median{suffix}",
+            "≤ 1.5",
+            f"{_fmt(trivial)} ({_fmt(1e6 / doc['lockstep_trivial_controller_steps_per_s'], 0)} µs per step, "
+            f"pingpong {_fmt(floor.get('median'), 0)} µs)",
+            None if trivial is None else trivial <= 1.5,
+        )
+    )
+    simulated = ratios.get("simulated_pingpong_over_pingpong")
+    rows.append(
+        (
+            f"the physics' floor: a round trip whose echo steps lwr_sim's physics once / pingpong median{suffix}",
+            "reported: the physics' share of the 1.5 above",
+            f"{_fmt(simulated)} ({_fmt(_get(doc, 'floor', 'simulated_pingpong_us', 'median'), 0)} µs)",
+            None,
+        )
+    )
+    suite = ratios.get("suite_over_trivial_rtf")
+    rows.append(
+        (
+            f"full suite lockstep RTF (default scheduling) / trivial pair's RTF{suffix}",
+            "≥ 0.75",
+            f"{_fmt(suite)} ({_fmt(doc.get('lockstep_rtf_default_scheduling'))} against "
+            f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)})",
+            None if suite is None else suite >= 0.75,
+        )
+    )
+    return rows
+
+
+def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bool | None]]:
+    """Real time at the floor rate, both schedulings, against ``doc``'s own floor; the priority option's row."""
+    rows: list[tuple[str, str, str, bool | None]] = []
+    floor = _get(doc, "floor", "pingpong_us") or {}
+    for kind in ("default", "priority"):
+        run = _get(doc, "realtime_floor_rate", kind) or {}
+        late = run.get("late_fraction")
+        p99 = _get(run, "latency_us", "p99")
+        bound = 2.5 * floor.get("p99", math.nan)
+        met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound
+        rows.append(
+            (
+                f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {kind} scheduling{suffix}",
+                f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
+                f"late {_fmt(100 * late if late is not None else None, 2)} %, p99 {_fmt(p99, 0)} µs "
+                f"({run.get('steps')} steps)",
+                met,
+            )
+        )
+    default_steps = _get(doc, "realtime_floor_rate", "default", "steps")
+    priority_steps = _get(doc, "realtime_floor_rate", "priority", "steps")
+    wakeup = _get(doc, "realtime_floor_rate", "priority", "responsiveness", "wakeup_delay_ms_max")
+    wakeup_default = _get(doc, "realtime_floor_rate", "default", "responsiveness", "wakeup_delay_ms_max")
+    known = None not in (priority_steps, default_steps, wakeup, wakeup_default)
+    rows.append(
+        (
+            f"the priority option: steps against default scheduling, responsiveness{suffix}",
+            f"≥ default's steps; a normal 10 ms sleep wakes at worst ≤ {RESPONSIVE_WAKEUP_RATIO:g} × as late as "
+            "under default scheduling",
+            f"{priority_steps} against {default_steps} steps; wake-up up to {_fmt(wakeup, 1)} ms late "
+            f"(default scheduling: {_fmt(wakeup_default, 1)} ms)",
+            None
+            if not known
+            else priority_steps >= default_steps and wakeup <= RESPONSIVE_WAKEUP_RATIO * wakeup_default,
+        )
+    )
     return rows
 
 
@@ -171,6 +190,8 @@ def markdown_report(doc: dict[str, Any]) -> str:
         ("1 kHz, default scheduling", ("realtime_default_scheduling",)),
         ("floor rate, default scheduling", ("realtime_floor_rate", "default")),
         ("floor rate, priority option", ("realtime_floor_rate", "priority")),
+        ("floor rate, default scheduling, CPU latency limit", ("cpu_latency_limit", "realtime_floor_rate", "default")),
+        ("floor rate, priority option, CPU latency limit", ("cpu_latency_limit", "realtime_floor_rate", "priority")),
     ):
         run = _get(doc, *keys)
         if run:
@@ -217,6 +238,11 @@ def _cpu_table(doc: dict[str, Any]) -> str:
             ("lockstep, default scheduling", ("lockstep_cpu_us_per_step",)),
             ("real time 1 kHz, priority option", ("realtime", "cpu_us_per_step")),
             ("real time 1 kHz, default scheduling", ("realtime_default_scheduling", "cpu_us_per_step")),
+            ("lockstep, CPU latency limit", ("cpu_latency_limit", "lockstep_cpu_us_per_step")),
+            (
+                "real time, priority option, CPU latency limit",
+                ("cpu_latency_limit", "realtime_floor_rate", "priority", "cpu_us_per_step"),
+            ),
         )
     ]
     columns = [(title, values) for title, values in columns if values]

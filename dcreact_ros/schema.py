@@ -32,6 +32,7 @@ __all__ = [
     "ParameterError",
     "Schema",
     "base_frame_param",
+    "cpu_latency_param",
     "defaults_yaml",
     "ee_frame_param",
     "realtime_priority_param",
@@ -376,6 +377,22 @@ def realtime_priority_param() -> Param:
         "the default scheduling; 0 = default scheduling",
         min=0,
         max=99,
+        read_only=True,
+    )
+
+
+def cpu_latency_param() -> Param:
+    """The ``cpu_latency_us`` parameter of the nodes of the 1 kHz loop (lwr_sim, reaction_controller)."""
+    return Param(
+        "cpu_latency_us",
+        -1,
+        "while the node spins, hold Linux's CPU latency limit (PM QoS, /dev/cpu_dma_latency) at this value: 0 "
+        "keeps idle CPUs polling instead of halting, so that every wake-up of the loop runs on a warm CPU; "
+        "machine-wide while held, released when the loop ends; costs power; needs write access to the device "
+        "(root), else refused with a log line; -1 = leave the limit alone",
+        unit="µs",
+        min=-1,
+        max=2_000_000_000,
         read_only=True,
     )
 

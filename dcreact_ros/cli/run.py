@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dcreact_ros.cli.main import CliError
 from dcreact_ros.core.reaction import STRATEGIES
+from dcreact_ros.cpu_latency import NO_LIMIT_US
 from dcreact_ros.scenarios.catalog import SCENARIOS
 
 
@@ -42,6 +43,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=0,
         help="SCHED_FIFO priority of lwr_sim and the controller (1-99, needs root); 0 = default scheduling",
+    )
+    parser.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=-1,
+        help="hold Linux's CPU latency limit (/dev/cpu_dma_latency) at this many µs while the loop runs: 0 keeps "
+        "idle CPUs polling, so that the loop wakes on warm CPUs (machine-wide while held; needs root); "
+        "-1 = leave it (the default)",
     )
     parser.add_argument(
         "--profile",
@@ -122,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         realtime=args.realtime,
         realtime_priority=args.rt_priority,
+        cpu_latency_us=args.cpu_latency_us,
         seed=args.seed,
         placement=args.placement,
         layout=args.layout,
@@ -133,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")
+    if not -1 <= args.cpu_latency_us <= NO_LIMIT_US:
+        raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
     out = args.out or Path("out") / args.scenario
     if args.sweep:
         if args.scenario != "sim_sec4":

@@ -18,6 +18,7 @@ from dcreact_ros.schema import (
     Param,
     Schema,
     built_config_check,
+    cpu_latency_param,
     diagnostics_rate_param,
     realtime_priority_param,
     robot_description_params,
@@ -356,6 +357,7 @@ _SUPERVISION = [
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
     Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
     realtime_priority_param(),
+    cpu_latency_param(),
     diagnostics_rate_param(2.0),
 ]
 

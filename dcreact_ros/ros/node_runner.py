@@ -25,6 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from dcreact_ros.cpu_latency import CpuLatencyHold
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
@@ -257,11 +258,13 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
-            with _loop_scheduling(loop_priority):
+            with _loop_scheduling(loop_priority), CpuLatencyHold() as latency:
+                _hold_latency(nodes, latency)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
                     if control is not None and control.pending():
                         nodes = control.serve(nodes, factory, name, scheduling)
+                        _hold_latency(nodes, latency)
                     if control is not None and control.runner_gone:
                         break
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -296,6 +299,17 @@ def _log_scheduling(nodes: tuple[Node, ...], scheduling: str) -> None:
     for node in nodes:
         if node.has_parameter("realtime_priority"):
             node.get_logger().info(f"scheduling: {scheduling}")
+
+
+def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
+    """Hold the lowest ``cpu_latency_us`` (≥ 0) the process's nodes ask for while the loop spins; none: release."""
+    asking = [node for node in nodes if node.has_parameter("cpu_latency_us")]
+    wanted = [value for value in (node.get_parameter("cpu_latency_us").value for node in asking) if value >= 0]
+    text = latency.hold(min(wanted) if wanted else -1)
+    if wanted:
+        held = latency.limit_us is not None
+        for node in asking:
+            (node.get_logger().info if held else node.get_logger().warning)(f"cpu latency: {text}")
 
 
 def _close(node: Node) -> None:

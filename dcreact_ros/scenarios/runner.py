@@ -103,6 +103,9 @@ class RunOptions:
     duration_s: float | None = None
     realtime: bool = False
     realtime_priority: int = 0
+    #: lwr_sim's and the controller's ``cpu_latency_us``: the CPU latency limit held while the loop runs [µs];
+    #: -1 = leave it.
+    cpu_latency_us: int = -1
     seed: int | None = None
     #: Simulation (and control) rate [Hz]; None = lwr_sim's default, 1 kHz.
     rate_hz: float | None = None
@@ -362,6 +365,10 @@ def _node_parameters(
         # The 1 kHz loop itself: the simulator and the controller pre-empt the observer, monitor, recorder.
         sim["realtime_priority"] = options.realtime_priority
         params["reaction_controller"]["realtime_priority"] = options.realtime_priority
+    if options.cpu_latency_us >= 0:
+        # Held by the loop's processes (machine-wide: any one would do; the lowest asked for holds).
+        sim["cpu_latency_us"] = options.cpu_latency_us
+        params["reaction_controller"]["cpu_latency_us"] = options.cpu_latency_us
     for key, value in {**scenario.sim, **spec.sim}.items():
         sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
     if options.seed is not None and "seed" in {**scenario.sim, **spec.sim}:
@@ -620,8 +627,11 @@ STOP_GROUPS = (
 )
 
 
-def _priorities(run: PlannedRun) -> dict[str, Any]:
-    return {name: block.get("realtime_priority", 0) for name, block in run.params.items()}
+def _process_options(run: PlannedRun) -> dict[str, Any]:
+    """What each process keeps for its life: its scheduling (set before rclpy.init) and its CPU latency limit."""
+    return {
+        name: (block.get("realtime_priority", 0), block.get("cpu_latency_us", -1)) for name, block in run.params.items()
+    }
 
 
 def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
@@ -630,7 +640,7 @@ def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
     return (
         following.layout == run.layout
         and following.cpus == run.cpus
-        and _priorities(following) == _priorities(run)
+        and _process_options(following) == _process_options(run)
         and (following.scenario.trigger == "topic") == (run.scenario.trigger == "topic")
     )
 

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 from pathlib import Path
 
 import pytest
 from helpers.ros import BIN
 
+from dcreact_ros.bench import floor_rate
+from dcreact_ros.cpu_latency import DEVICE, current_limit_us
 from dcreact_ros.scenarios.runner import RunOptions, plan_runs
+
+#: The CPU latency limit in effect before the bench (another test process may hold one for its own bench).
+LIMIT_BEFORE = current_limit_us()
 
 
 def _number(value: object) -> bool:
@@ -109,11 +115,32 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert set(cpu) == {*doc["rss_growth_mb"], "total"}, cpu
         assert all(_number(v) and v > 0 for v in cpu.values()), cpu
         assert cpu["total"] == pytest.approx(sum(v for name, v in cpu.items() if name != "total"))
+    # The section under the CPU latency limit (0 µs): held as root (CI), refused otherwise, with its own floor.
+    section = doc["cpu_latency_limit"]
+    writable = os.access(DEVICE, os.W_OK)
+    assert writable or os.geteuid() != 0, "root may write the PM QoS device"
+    assert section["limit_us"] == 0
+    if writable:
+        assert section["held"] == "CPU latency limit 0 µs held (idle CPUs poll)", section["held"]
+        assert all(section["floor"][key]["count"] == 200 for key in ("pingpong_us", "simulated_pingpong_us"))
+        assert _number(section["lockstep_rtf_default_scheduling"]) and section["lockstep_rtf_default_scheduling"] > 0
+        assert set(section["lockstep_cpu_us_per_step"]) == {*doc["rss_growth_mb"], "total"}
+        for realtime in section["realtime_floor_rate"].values():
+            assert realtime["steps"] > 50 and 0.0 <= realtime["late_fraction"] <= 1.0
+            assert realtime["rate_hz"] == floor_rate(section["floor"]["pingpong_us"]["median"])
+        assert set(section["ratios"]) == set(doc["ratios"]) - {"suite_over_trivial_rtf_composed"}
+        p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
+        expected = None if p99 is None else p99 / section["floor"]["pingpong_us"]["p99"]
+        assert section["ratios"]["realtime_p99_over_pingpong_p99"] == expected
+    else:
+        assert "refused" in section["held"] and "floor" not in section, section
+    assert current_limit_us() == LIMIT_BEFORE, "the bench's process has ended: its limit with it"
     report = subprocess.run(
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == 8
+    judged = 8 + (5 if writable else 0)  # the physics floor is reported, not judged
+    assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == judged
     assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout

@@ -238,6 +238,7 @@ def test_projected_exact_from_a_configuration_of_our_own(
         (["run", "sim_sec4", "--duration", "0"], "--duration must be positive"),
         (["run", "sim_sec4", "--strategy", "fly"], "invalid choice"),
         (["run", "exp1", "--seed", "-1"], "--seed must be in 0.."),
+        (["run", "sim_sec4", "--cpu-latency-us", "-2"], "--cpu-latency-us must be in -1.."),
     ],
 )
 def test_bad_options_fail_before_anything_starts(tmp_path: Path, args: list[str], message: str) -> None:

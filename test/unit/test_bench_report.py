@@ -131,3 +131,39 @@ def test_the_physics_floor_is_reported_beside_the_trivial_step_and_judged_by_nob
     rows = {figure: (measured, met) for figure, _, measured, met in targets(_doc())}
     measured, met = rows["the physics' floor: a round trip whose echo steps lwr_sim's physics once / pingpong median"]
     assert met is None and measured == "1.30 (260 µs)"
+
+
+def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
+    """The section measured under the CPU latency limit gets its own rows, each against the section's floor: a
+    p99 that passes against the main run's floor (2.5 × 400 µs) fails against the section's (2.5 × 100 µs)."""
+    doc = _doc()
+    section = {
+        "limit_us": 0,
+        "held": "CPU latency limit 0 µs held (idle CPUs poll)",
+        "floor": {"pingpong_us": {"median": 100.0, "p99": 100.0}, "simulated_pingpong_us": {"median": 150.0}},
+        "lockstep_trivial_controller_steps_per_s": 1e6 / 300.0,
+        "lockstep_rtf_default_scheduling": 0.5 * (1e6 / 300.0) / 1000.0,
+        "ratios": {
+            "trivial_step_over_pingpong": 3.0,
+            "simulated_pingpong_over_pingpong": 1.5,
+            "suite_over_trivial_rtf": 0.5,
+        },
+        "realtime_floor_rate": {
+            "default": _run(0.005, 800.0, 30000, 10.0),
+            "priority": _run(0.005, 200.0, 30000, 10.0),
+        },
+    }
+    plain = targets(doc)
+    rows = {figure: met for figure, _, _, met in targets({**doc, "cpu_latency_limit": section})}
+    suffix = ", CPU latency limit 0 µs (`--cpu-latency-us`)"
+    assert len(rows) == len(plain) + 6
+    assert rows[f"lwr_sim + trivial controller, per step / pingpong median{suffix}"] is False
+    assert rows[f"full suite lockstep RTF (default scheduling) / trivial pair's RTF{suffix}"] is False
+    assert rows[f"real time at the floor rate (1000 Hz), default scheduling{suffix}"] is False  # 800 > 250 µs
+    assert rows[f"real time at the floor rate (1000 Hz), priority scheduling{suffix}"] is True  # 200 ≤ 250 µs
+    assert rows["real time at the floor rate (1000 Hz), default scheduling"] is True  # 800 ≤ 1000 µs
+    report = markdown_report({**doc, "cpu_latency_limit": section})
+    assert "Latency of every step, floor rate, priority option, CPU latency limit" in report
+    # Refused (not root): no rows of its own.
+    refused = {"limit_us": 0, "held": "CPU latency limit 0 µs refused (Permission denied: /dev/cpu_dma_latency)"}
+    assert len(targets({**doc, "cpu_latency_limit": refused})) == len(plain)

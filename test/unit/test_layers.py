@@ -20,6 +20,7 @@ ROS_FREE_MODULES = [
     "dcreact_ros.joint_state",
     "dcreact_ros.commands",
     "dcreact_ros.gate",
+    "dcreact_ros.cpu_latency",
     "dcreact_ros.schema",
     "dcreact_ros.resources",
     "dcreact_ros.robot_models",

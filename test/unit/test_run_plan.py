@@ -14,6 +14,7 @@ from dcreact_ros.scenarios.runner import (
     STATE_READER_NODES,
     RunError,
     RunOptions,
+    _shareable,
     dds_readers,
     plan_runs,
 )
@@ -30,6 +31,21 @@ def test_profile_rate_and_placement_reach_the_nodes(tmp_path: Path) -> None:
     assert run.cpus == {}
     default = plan_runs("sim_sec4", tmp_path / "d", RunOptions(strategies=["projected"]))[0]
     assert default.params["reaction_controller"]["profile"] == "retreat"
+
+
+def test_the_cpu_latency_limit_reaches_the_loops_nodes_and_keeps_their_processes_apart(tmp_path: Path) -> None:
+    """``--cpu-latency-us``: lwr_sim's and the controller's ``cpu_latency_us``; the nodes' default (-1, the shipped
+    value) otherwise. A process holds its limit for its life, so runs with another limit need processes of their
+    own."""
+    (held,) = plan_runs("sim_sec4", tmp_path / "h", RunOptions(strategies=["projected"], cpu_latency_us=0))
+    (plain,) = plan_runs("sim_sec4", tmp_path / "p", RunOptions(strategies=["projected"]))
+    assert held.params["lwr_sim"]["cpu_latency_us"] == 0 and held.params["reaction_controller"]["cpu_latency_us"] == 0
+    assert (
+        plain.params["lwr_sim"]["cpu_latency_us"] == -1 and plain.params["reaction_controller"]["cpu_latency_us"] == -1
+    )
+    for node in ("momentum_observer", "collision_monitor", "bag_recorder"):
+        assert "cpu_latency_us" not in held.params[node], node
+    assert _shareable(plain, plain) and not _shareable(plain, held) and not _shareable(held, plain)
 
 
 def test_placement_pins_the_loop(tmp_path: Path) -> None:

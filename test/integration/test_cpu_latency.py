@@ -1,0 +1,77 @@
+"""The ``cpu_latency_us`` option (run_node): Linux's CPU latency limit held while the loop spins, and only then."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from dcreact_ros.cpu_latency import DEVICE, current_limit_us
+from dcreact_ros.ros.domains import claim_domain
+
+# A node that declares ``cpu_latency_us`` as the loop's nodes do, reads the limit in effect while it is built and
+# at its first tick, then stops itself (SIGINT); the process reads it once more after run_node has returned.
+SCRIPT = """
+import json, os, signal, sys
+from rclpy.node import Node
+from dcreact_ros.cpu_latency import current_limit_us
+from dcreact_ros.ros import node_runner
+
+seen = {}
+
+
+class Probe(Node):
+    def __init__(self, **kwargs):
+        super().__init__("latency_probe", **kwargs)
+        self.declare_parameter("cpu_latency_us", -1)
+        seen["build"] = current_limit_us()
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        if "spin" not in seen:
+            seen["spin"] = current_limit_us()
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+argv = ["latency_probe", "--ros-args", "-p", f"cpu_latency_us:={sys.argv[1]}"]
+code = node_runner.run_node(Probe, "latency_probe", argv)
+seen["after"] = current_limit_us()
+print(json.dumps(seen), flush=True)
+sys.exit(code)
+"""
+
+
+def _run(limit_us: int) -> tuple[dict, str]:
+    with claim_domain() as domain:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        result = subprocess.run(
+            [sys.executable, "-c", SCRIPT, str(limit_us)], env=env, capture_output=True, text=True, timeout=60
+        )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1]), result.stderr
+
+
+def test_the_limit_is_held_while_the_loop_spins_and_released_after() -> None:
+    """With ``cpu_latency_us`` 0 the limit in effect is 0 µs while the node spins, and what it was before while the
+    node is built and once the loop has ended. Without write access to the device (not root) the option is
+    refused with a warning and the limit stays as it was; as root (CI) it is held."""
+    before = current_limit_us()
+    assert before is not None, f"{DEVICE} must be readable"
+    writable = os.access(DEVICE, os.W_OK)
+    assert writable or os.geteuid() != 0, "root may write the PM QoS device"
+    seen, log = _run(0)
+    assert seen["build"] == before and seen["after"] == before, seen
+    if writable:
+        assert seen["spin"] == 0, seen
+        assert "CPU latency limit 0 µs held (idle CPUs poll)" in log, log
+    else:
+        assert seen["spin"] == before and "refused" in log, (seen, log)
+
+
+def test_minus_one_leaves_the_limit_alone() -> None:
+    """The default, -1: nothing held, nothing logged about it."""
+    before = current_limit_us()
+    seen, log = _run(-1)
+    assert seen == {"build": before, "spin": before, "after": before}, seen
+    assert "cpu latency" not in log, log
