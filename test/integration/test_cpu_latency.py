@@ -6,6 +6,11 @@ import json
 import os
 import subprocess
 import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers.ros import NodeProcess
 
 from dcreact_ros.cpu_latency import DEVICE, current_limit_us
 from dcreact_ros.ros.domains import claim_domain
@@ -75,3 +80,24 @@ def test_minus_one_leaves_the_limit_alone() -> None:
     seen, log = _run(-1)
     assert seen == {"build": before, "spin": before, "after": before}, seen
     assert "cpu latency" not in log, log
+
+
+@pytest.mark.parametrize("executable", ["lwr_sim", "reaction_controller"])
+def test_the_loops_executables_hold_the_limit_they_are_given(tmp_path: Path, executable: str) -> None:
+    """``-p cpu_latency_us:=0`` on the installed executable, as ``ros2 run`` starts it: the limit is 0 µs while it
+    runs (its log says so), and back to what it was once SIGINT has ended it."""
+    before = current_limit_us()
+    writable = os.access(DEVICE, os.W_OK)
+    expected = "cpu latency: CPU latency limit 0 µs held (idle CPUs poll)" if writable else "cpu latency: CPU latency"
+    with claim_domain():
+        node = NodeProcess(executable, ros_args=["-p", "cpu_latency_us:=0"], log_dir=tmp_path)
+        try:
+            deadline = time.monotonic() + 60.0
+            while expected not in node.log() and node.alive() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert expected in node.log(), node.log()[-3000:]
+            assert current_limit_us() == (0 if writable else before)
+        finally:
+            code = node.stop()
+    assert code == 0, node.log()[-3000:]
+    assert current_limit_us() == before
