@@ -61,14 +61,13 @@ def test_the_limit_is_held_while_the_loop_spins_and_released_after() -> None:
     """With ``cpu_latency_us`` 0 the limit in effect is 0 µs while the node spins, and what it was before while the
     node is built and once the loop has ended. Without write access to the device (not root) the option is
     refused with a warning and the limit stays as it was; as root (CI) it is held."""
-    before = current_limit_us()
-    assert before is not None, f"{DEVICE} must be readable"
+    before = current_limit_us()  # None where the device cannot be read (not root: it is root's only)
     writable = os.access(DEVICE, os.W_OK)
     assert writable or os.geteuid() != 0, "root may write the PM QoS device"
     seen, log = _run(0)
     assert seen["build"] == before and seen["after"] == before, seen
     if writable:
-        assert seen["spin"] == 0, seen
+        assert before is not None and seen["spin"] == 0, seen
         assert "CPU latency limit 0 µs held (idle CPUs poll)" in log, log
     else:
         assert seen["spin"] == before and "refused" in log, (seen, log)
@@ -82,15 +81,22 @@ def test_minus_one_leaves_the_limit_alone() -> None:
     assert "cpu latency" not in log, log
 
 
-@pytest.mark.parametrize("executable", ["lwr_sim", "reaction_controller"])
-def test_the_loops_executables_hold_the_limit_they_are_given(tmp_path: Path, executable: str) -> None:
+@pytest.mark.parametrize(
+    ("executable", "parameter"),
+    [
+        ("lwr_sim", "cpu_latency_us:=0"),
+        ("reaction_controller", "cpu_latency_us:=0"),
+        ("reaction_stack", "reaction_controller:cpu_latency_us:=0"),  # the controller's, in the composed process
+    ],
+)
+def test_the_loops_executables_hold_the_limit_they_are_given(tmp_path: Path, executable: str, parameter: str) -> None:
     """``-p cpu_latency_us:=0`` on the installed executable, as ``ros2 run`` starts it: the limit is 0 µs while it
     runs (its log says so), and back to what it was once SIGINT has ended it."""
     before = current_limit_us()
     writable = os.access(DEVICE, os.W_OK)
     expected = "cpu latency: CPU latency limit 0 µs held (idle CPUs poll)" if writable else "cpu latency: CPU latency"
     with claim_domain():
-        node = NodeProcess(executable, ros_args=["-p", "cpu_latency_us:=0"], log_dir=tmp_path)
+        node = NodeProcess(executable, ros_args=["-p", parameter], log_dir=tmp_path)
         try:
             deadline = time.monotonic() + 60.0
             while expected not in node.log() and node.alive() and time.monotonic() < deadline:
