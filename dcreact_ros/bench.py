@@ -31,7 +31,11 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
   real-time run at the floor rate;
 * ``run_overhead``: ``dcreact run sim_sec4``'s wall time outside the simulation (start-up, closing);
-* ``ratios``: the targets' ratios to the floor.
+* ``ratios``: the targets' ratios to the floor;
+* ``cpu_latency_limit``: the floors, the trivial pair, the lockstep suite and ``realtime_floor_rate`` again under
+  Linux's CPU latency limit (``BenchConfig.cpu_latency_us``, 0 µs: idle CPUs poll; :mod:`dcreact_ros.cpu_latency`),
+  with their ``ratios`` to the section's own floor; without write access to the device only ``limit_us`` and
+  ``held`` (why not).
 """
 
 from __future__ import annotations
@@ -475,9 +479,24 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
 
 
 def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str], None]) -> dict[str, Any]:
-    """The floors, the trivial pair, the lockstep suite and real time at the floor rate, all again under the CPU
-    latency limit ``config.cpu_latency_us`` (held by this process for the section: machine-wide, as
-    ``--cpu-latency-us`` holds it from the loop's nodes), with the ratios to this section's own floor."""
+    """The floors, the trivial pair, the lockstep suite and real time at the floor rate, again under a CPU latency
+    limit, with their ratios to this section's own floor.
+
+    Parameters
+    ----------
+    config : BenchConfig
+        The lengths of the runs, and ``cpu_latency_us`` [µs]: the limit, held by this process for the section
+        (machine-wide, as ``--cpu-latency-us`` holds it from the loop's nodes).
+    work : Path
+        Where the section's runs leave their bags and logs.
+    progress : callable
+        ``progress(line)`` for the user.
+
+    Returns
+    -------
+    dict
+        The ``cpu_latency_limit`` section of the bench document (see the module docstring).
+    """
     from dcreact_ros.ros.pingpong import round_trips
 
     section: dict[str, Any] = {"limit_us": config.cpu_latency_us}
@@ -504,7 +523,11 @@ def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str
             "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate),
             "priority": _realtime_run("floor_priority", work, config.realtime_s, config.realtime_priority, rate),
         }
-    section["ratios"] = _step_ratios(section, section["realtime_floor_rate"]["priority"])
+    p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
+    section["ratios"] = {
+        **_step_ratios(section),
+        "floor_rate_p99_over_pingpong_p99": p99 / section["floor"]["pingpong_us"]["p99"] if np.isfinite(p99) else None,
+    }
     return section
 
 
@@ -540,22 +563,22 @@ def run_overhead(out: Path, duration_s: float | None) -> dict[str, float]:
 def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
     trivial = result["lockstep_trivial_controller_steps_per_s"]
     composed = result["layouts"]["lockstep"]["composed_two_cores"]["rtf"]
+    p99 = result["realtime"]["latency_us"]["p99"]
     return {
-        **_step_ratios(result, result["realtime"]),
+        **_step_ratios(result),
         "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial and composed else None,
+        "realtime_p99_over_pingpong_p99": p99 / result["floor"]["pingpong_us"]["p99"] if np.isfinite(p99) else None,
     }
 
 
-def _step_ratios(result: dict[str, Any], realtime: dict[str, Any]) -> dict[str, float | None]:
-    """The ratios of ``result``'s trivial pair, physics' floor, lockstep suite and ``realtime``'s p99 to its floor."""
+def _step_ratios(result: dict[str, Any]) -> dict[str, float | None]:
+    """The ratios of ``result``'s trivial pair, physics' floor and lockstep suite to its own floor."""
     floor = result["floor"]["pingpong_us"]
     trivial = result["lockstep_trivial_controller_steps_per_s"]
-    p99 = realtime["latency_us"]["p99"]
     return {
         "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
         "simulated_pingpong_over_pingpong": result["floor"]["simulated_pingpong_us"]["median"] / floor["median"],
         "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
-        "realtime_p99_over_pingpong_p99": p99 / floor["p99"] if np.isfinite(p99) else None,
     }
 
 

@@ -54,27 +54,42 @@ class CpuLatencyHold:
         self.limit_us: int | None = None
 
     def hold(self, limit_us: int) -> str:
-        """Ask for ``limit_us`` [µs] (0 ≤ limit_us ≤ NO_LIMIT_US) instead of what was held; a negative value
+        """Ask for ``limit_us`` [µs] (an int, 0 ≤ limit_us ≤ NO_LIMIT_US) instead of what was held; a negative value
         releases. Never raises for the device: a refusal (no such device, no permission) holds nothing.
 
         Returns
         -------
         str
             What is held now, or why not, for the log.
+
+        Raises
+        ------
+        ValueError
+            For a value that is not an int, or above NO_LIMIT_US.
         """
+        if isinstance(limit_us, bool) or not isinstance(limit_us, int) or limit_us > NO_LIMIT_US:
+            raise ValueError(f"a CPU latency limit is an int of at most {NO_LIMIT_US} µs, got {limit_us!r}")
         if limit_us == self.limit_us:
             return self.describe()
-        self.release()
         if limit_us < 0:
+            self.release()
             return self.describe()
-        if limit_us > NO_LIMIT_US:
-            raise ValueError(f"a CPU latency limit is at most {NO_LIMIT_US} µs, got {limit_us}")
+        value = _VALUE.pack(limit_us)
+        if self._fd is not None:
+            # A new value on the same file replaces the request: the limit never falls back in between.
+            try:
+                os.write(self._fd, value)
+            except OSError as exc:
+                self.release()
+                return f"CPU latency limit {limit_us} µs refused ({exc.strerror}); idle CPUs as they were"
+            self.limit_us = limit_us
+            return self.describe()
         try:
             fd = os.open(self._device, os.O_WRONLY | os.O_CLOEXEC)
         except OSError as exc:
             return f"CPU latency limit {limit_us} µs refused ({exc.strerror}: {self._device}); idle CPUs as they were"
         try:
-            os.write(fd, _VALUE.pack(limit_us))
+            os.write(fd, value)
         except OSError as exc:
             os.close(fd)
             return f"CPU latency limit {limit_us} µs refused ({exc.strerror}); idle CPUs as they were"
@@ -82,6 +97,7 @@ class CpuLatencyHold:
         return self.describe()
 
     def describe(self) -> str:
+        """What is held now, for the log."""
         if self.limit_us is None:
             return "no CPU latency limit held"
         polling = " (idle CPUs poll)" if self.limit_us == 0 else ""

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from dcreact_ros.core.model import DEFAULT_EE_FRAME
+from dcreact_ros.cpu_latency import NO_LIMIT_US
 
 __all__ = [
     "Param",
@@ -392,7 +393,7 @@ def cpu_latency_param() -> Param:
         "(root), else refused with a log line; -1 = leave the limit alone",
         unit="µs",
         min=-1,
-        max=2_000_000_000,
+        max=NO_LIMIT_US,
         read_only=True,
     )
 

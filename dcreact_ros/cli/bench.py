@@ -19,6 +19,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--memory-s", type=float, default=None, help="seconds of the memory-growth run")
     parser.add_argument("--work-dir", type=Path, default=None, help="where the runs' bags and logs go")
     parser.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=None,
+        help="the CPU latency limit of the section measured under one (cpu_latency_limit; default 0 µs: idle CPUs "
+        "poll; held machine-wide for the section, needs root); -1 = no such section",
+    )
+    parser.add_argument(
         "--markdown",
         type=Path,
         default=None,
@@ -52,6 +59,13 @@ def run(args: argparse.Namespace) -> int:
             setattr(config, name, value)
     if args.work_dir is not None:
         config.work_dir = args.work_dir
+    if args.cpu_latency_us is not None:
+        from dcreact_ros.cli.main import CliError
+        from dcreact_ros.cpu_latency import NO_LIMIT_US
+
+        if not -1 <= args.cpu_latency_us <= NO_LIMIT_US:
+            raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
+        config.cpu_latency_us = args.cpu_latency_us
     result = run_bench(config, progress=print)
     text = json.dumps(result, indent=2)
     if args.out is None:

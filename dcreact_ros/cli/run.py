@@ -7,7 +7,6 @@ from pathlib import Path
 
 from dcreact_ros.cli.main import CliError
 from dcreact_ros.core.reaction import STRATEGIES
-from dcreact_ros.cpu_latency import NO_LIMIT_US
 from dcreact_ros.scenarios.catalog import SCENARIOS
 
 
@@ -143,8 +142,6 @@ def run(args: argparse.Namespace) -> int:
     )
     if not 0 <= args.rt_priority <= 99:
         raise CliError(f"--rt-priority must be in 0..99, got {args.rt_priority}")
-    if not -1 <= args.cpu_latency_us <= NO_LIMIT_US:
-        raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
     out = args.out or Path("out") / args.scenario
     if args.sweep:
         if args.scenario != "sim_sec4":

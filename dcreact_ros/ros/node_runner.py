@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from dcreact_ros.cpu_latency import CpuLatencyHold
+from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
@@ -302,14 +302,26 @@ def _log_scheduling(nodes: tuple[Node, ...], scheduling: str) -> None:
 
 
 def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
-    """Hold the lowest ``cpu_latency_us`` (≥ 0) the process's nodes ask for while the loop spins; none: release."""
-    asking = [node for node in nodes if node.has_parameter("cpu_latency_us")]
-    wanted = [value for value in (node.get_parameter("cpu_latency_us").value for node in asking) if value >= 0]
+    """Hold the lowest ``cpu_latency_us`` (≥ 0) the process's nodes ask for while the loop spins; none: release.
+
+    A value outside the schema's (an int in -1..NO_LIMIT_US; a node of one's own may declare the name without
+    it) is ignored with a warning: it must not end the loop.
+    """
+    wanted: list[int] = []
+    asking: list[Node] = []
+    for node in nodes:
+        if not node.has_parameter("cpu_latency_us"):
+            continue
+        value = node.get_parameter("cpu_latency_us").value
+        if isinstance(value, bool) or not isinstance(value, int) or not -1 <= value <= NO_LIMIT_US:
+            node.get_logger().warning(f"cpu latency: cpu_latency_us must be an int in -1..{NO_LIMIT_US}, got {value!r}")
+        elif value >= 0:
+            wanted.append(value)
+            asking.append(node)
     text = latency.hold(min(wanted) if wanted else -1)
-    if wanted:
-        held = latency.limit_us is not None
-        for node in asking:
-            (node.get_logger().info if held else node.get_logger().warning)(f"cpu latency: {text}")
+    held = latency.limit_us is not None
+    for node in asking:
+        (node.get_logger().info if held else node.get_logger().warning)(f"cpu latency: {text}")
 
 
 def _close(node: Node) -> None:

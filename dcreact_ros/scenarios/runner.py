@@ -34,6 +34,7 @@ from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import DEFAULT_EE_FRAME, ModelError, RobotModel
 from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES, split_task
+from dcreact_ros.cpu_latency import NO_LIMIT_US
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.resources import config_path, urdf_path
 from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
@@ -280,6 +281,8 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
         )
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
+    if not -1 <= options.cpu_latency_us <= NO_LIMIT_US:
+        raise RunError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {options.cpu_latency_us}")
     if options.urdf is not None and options.model != DEFAULT_MODEL:
         raise RunError(f"--model {options.model} is an inertia set of the package's LWR, not of {options.urdf}")
     try:
@@ -628,7 +631,8 @@ STOP_GROUPS = (
 
 
 def _process_options(run: PlannedRun) -> dict[str, Any]:
-    """What each process keeps for its life: its scheduling (set before rclpy.init) and its CPU latency limit."""
+    """What must be equal for a run to reuse a process: its scheduling (set before rclpy.init, for the process's
+    life) and, so that no limit changes under a study's reused processes, its CPU latency limit."""
     return {
         name: (block.get("realtime_priority", 0), block.get("cpu_latency_us", -1)) for name, block in run.params.items()
     }

@@ -15,15 +15,13 @@ from dcreact_ros.bench import floor_rate
 from dcreact_ros.cpu_latency import DEVICE, current_limit_us
 from dcreact_ros.scenarios.runner import RunOptions, plan_runs
 
-#: The CPU latency limit in effect before the bench (another test process may hold one for its own bench).
-LIMIT_BEFORE = current_limit_us()
-
 
 def _number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
+    limit_before = current_limit_us()
     out = tmp_path / "bench.json"
     result = subprocess.run(
         [str(BIN / "dcreact"), "bench", "--quick", "--out", str(out), "--work-dir", str(tmp_path / "work")],
@@ -118,7 +116,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     # The section under the CPU latency limit (0 µs): held as root (CI), refused otherwise, with its own floor.
     section = doc["cpu_latency_limit"]
     writable = os.access(DEVICE, os.W_OK)
-    assert writable or os.geteuid() != 0, "root may write the PM QoS device"
+    assert writable or os.geteuid() != 0 or not DEVICE.exists(), "root may write the PM QoS device"
     assert section["limit_us"] == 0
     if writable:
         assert section["held"] == "CPU latency limit 0 µs held (idle CPUs poll)", section["held"]
@@ -128,13 +126,18 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         for realtime in section["realtime_floor_rate"].values():
             assert realtime["steps"] > 50 and 0.0 <= realtime["late_fraction"] <= 1.0
             assert realtime["rate_hz"] == floor_rate(section["floor"]["pingpong_us"]["median"])
-        assert set(section["ratios"]) == set(doc["ratios"]) - {"suite_over_trivial_rtf_composed"}
+        assert set(section["ratios"]) == {
+            "trivial_step_over_pingpong",
+            "simulated_pingpong_over_pingpong",
+            "suite_over_trivial_rtf",
+            "floor_rate_p99_over_pingpong_p99",
+        }
         p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
         expected = None if p99 is None else p99 / section["floor"]["pingpong_us"]["p99"]
-        assert section["ratios"]["realtime_p99_over_pingpong_p99"] == expected
+        assert section["ratios"]["floor_rate_p99_over_pingpong_p99"] == expected
     else:
         assert "refused" in section["held"] and "floor" not in section, section
-    assert current_limit_us() == LIMIT_BEFORE, "the bench's process has ended: its limit with it"
+    assert current_limit_us() == limit_before, "the bench's process has ended: its limit with it"
     report = subprocess.run(
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )

@@ -1,11 +1,14 @@
-"""What a node's process does before ROS starts: the scheduling it is asked for, read from its command line."""
+"""What a node's process does around its loop: the scheduling it is asked for, read from its command line before
+ROS starts, and the CPU latency limit its nodes ask for."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 from dcreact_ros.bench import floor_rate
-from dcreact_ros.ros.node_runner import requested_priority
+from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold
+from dcreact_ros.ros.node_runner import _hold_latency, requested_priority
 
 
 def test_priority_from_a_parameter_on_the_command_line() -> None:
@@ -34,3 +37,47 @@ def test_floor_rate_is_the_largest_multiple_of_100_hz_three_round_trips_allow() 
     assert floor_rate(400.0) == 800  # 833 Hz
     assert floor_rate(1000.0) == 300  # 333 Hz
     assert floor_rate(1e5) == 100  # never below 100 Hz
+
+
+class _Logger:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, text: str) -> None:
+        self.lines.append(("info", text))
+
+    def warning(self, text: str) -> None:
+        self.lines.append(("warning", text))
+
+
+class _Node:
+    """What _hold_latency asks of a node: its ``cpu_latency_us`` (if declared) and its logger."""
+
+    def __init__(self, value: object = None) -> None:
+        self.value, self.logger = value, _Logger()
+
+    def has_parameter(self, name: str) -> bool:
+        return name == "cpu_latency_us" and self.value is not None
+
+    def get_parameter(self, name: str) -> SimpleNamespace:
+        return SimpleNamespace(value=self.value)
+
+    def get_logger(self) -> _Logger:
+        return self.logger
+
+
+def test_the_process_holds_the_lowest_limit_its_nodes_ask_for_and_ignores_a_malformed_one(tmp_path: Path) -> None:
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    latency = CpuLatencyHold(device)
+    low, high, none, text, huge = _Node(3), _Node(50), _Node(-1), _Node("0"), _Node(NO_LIMIT_US + 1)
+    _hold_latency((high, low, none, text, huge, _Node()), latency)  # type: ignore[arg-type]
+    assert latency.limit_us == 3
+    assert low.logger.lines == high.logger.lines == [("info", "cpu latency: CPU latency limit 3 µs held")]
+    assert none.logger.lines == []
+    for node in (text, huge):  # not the schema's: a warning, and the loop goes on
+        assert (
+            node.logger.lines and node.logger.lines[0][0] == "warning" and "must be an int" in node.logger.lines[0][1]
+        )
+    _hold_latency((), latency)  # the runner's stop: no nodes, nothing held
+    assert latency.limit_us is None

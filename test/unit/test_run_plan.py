@@ -141,6 +141,8 @@ def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_p
         (RunOptions(layout="one"), "--layout must be one of"),
         (RunOptions(layout="composed", realtime=True, realtime_priority=40), "--rt-priority is for separate"),
         (RunOptions(layout="composed", realtime_priority=40), "--rt-priority is for separate"),
+        (RunOptions(cpu_latency_us=-2), "--cpu-latency-us must be in -1.."),
+        (RunOptions(cpu_latency_us=2_000_000_001), "--cpu-latency-us must be in -1.."),
         (RunOptions(model="kuka"), "--model must be one of"),
         (RunOptions(friction_compensation=1.5), "--friction-compensation must be within"),
         (RunOptions(friction_error=-0.1), "--friction-error must be within"),
