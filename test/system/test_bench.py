@@ -157,3 +157,7 @@ def test_bench_refuses_bad_lengths(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert "--realtime-s must be positive" in result.stderr
+    result = subprocess.run(
+        [str(BIN / "dcreact"), "bench", "--cpu-latency-us", "-2"], capture_output=True, text=True, timeout=60
+    )
+    assert result.returncode == 2 and "--cpu-latency-us must be in -1.." in result.stderr
