@@ -414,20 +414,9 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     result["observer_us"] = observer_cost(model, config.law_calls)
 
     priority = config.realtime_priority
-    progress("the floor: JointState round trips between two processes ...")
-    pings = round_trips(config.pingpong_count)
-    result["floor"] = {
-        "pingpong_us": _stats(pings),
-        "pingpong_priority_us": _stats(round_trips(config.pingpong_count, priority=priority)),
-        "simulated_pingpong_us": _stats(round_trips(config.pingpong_count, simulate=True)),
-    }
-    progress("lwr_sim in lockstep with a trivial controller ...")
-    trivial = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
-    result["lockstep_trivial_controller_steps_per_s"] = trivial
-    progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
-    _, separate_lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
-    result["lockstep_rtf_default_scheduling"] = separate_lockstep["rtf"]
-    result["lockstep_cpu_us_per_step"] = cpu_per_step(separate_lockstep)
+    figures, separate_lockstep = _floors_and_lockstep(config, work, progress)
+    result.update(figures)
+    result["floor"]["pingpong_priority_us"] = _stats(round_trips(config.pingpong_count, priority=priority))
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
     result["lockstep_rtf"] = facts["rtf"]
 
@@ -446,10 +435,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     result["realtime_default_scheduling"] = _realtime_run("realtime_default", work, config.realtime_s, 0)
     rate = floor_rate(result["floor"]["pingpong_us"]["median"])
     progress(f"full suite in real time at the floor rate, {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
-    result["realtime_floor_rate"] = {
-        "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate),
-        "priority": _realtime_run("floor_priority", work, config.realtime_s, priority, rate),
-    }
+    result["realtime_floor_rate"] = _floor_rate_runs(config, work, rate)
 
     progress(f"bag and memory over {config.memory_s:g} s of the full suite in real time at {rate} Hz ...")
     period = max(config.memory_s / 60.0, 1.0)
@@ -497,38 +483,57 @@ def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str
     dict
         The ``cpu_latency_limit`` section of the bench document (see the module docstring).
     """
-    from dcreact_ros.ros.pingpong import round_trips
-
     section: dict[str, Any] = {"limit_us": config.cpu_latency_us}
     with CpuLatencyHold() as hold:
         section["held"] = hold.hold(config.cpu_latency_us)
         if hold.limit_us is None:
             progress(f"no section under a CPU latency limit: {section['held']}")
             return section
-        progress(f"under the CPU latency limit of {config.cpu_latency_us} µs: the floors, the trivial pair ...")
-        section["floor"] = {
-            "pingpong_us": _stats(round_trips(config.pingpong_count)),
-            "simulated_pingpong_us": _stats(round_trips(config.pingpong_count, simulate=True)),
-        }
-        section["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(
-            min(config.lockstep_s, 5.0) + 1.0
-        )
-        progress(f"under the CPU latency limit: the full suite in lockstep, {config.lockstep_s:g} s ...")
-        _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
-        section["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
-        section["lockstep_cpu_us_per_step"] = cpu_per_step(lockstep)
+
+        def limited(line: str) -> None:
+            progress(f"under the CPU latency limit of {config.cpu_latency_us} µs: {line}")
+
+        section.update(_floors_and_lockstep(config, work, limited)[0])
         rate = floor_rate(section["floor"]["pingpong_us"]["median"])
-        progress(f"under the CPU latency limit: real time at the floor rate, {rate} Hz, both schedulings ...")
-        section["realtime_floor_rate"] = {
-            "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate),
-            "priority": _realtime_run("floor_priority", work, config.realtime_s, config.realtime_priority, rate),
-        }
+        limited(f"real time at the floor rate, {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
+        section["realtime_floor_rate"] = _floor_rate_runs(config, work, rate)
     p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
     section["ratios"] = {
         **_step_ratios(section),
         "floor_rate_p99_over_pingpong_p99": p99 / section["floor"]["pingpong_us"]["p99"] if np.isfinite(p99) else None,
     }
     return section
+
+
+def _floors_and_lockstep(
+    config: BenchConfig, work: Path, progress: Callable[[str], None]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``}), the trivial pair and the full suite in
+    lockstep under default scheduling (its RTF and CPU per step): the figures, and that run's facts."""
+    from dcreact_ros.ros.pingpong import round_trips
+
+    progress("the floor: JointState round trips between two processes ...")
+    figures: dict[str, Any] = {
+        "floor": {
+            "pingpong_us": _stats(round_trips(config.pingpong_count)),
+            "simulated_pingpong_us": _stats(round_trips(config.pingpong_count, simulate=True)),
+        }
+    }
+    progress("lwr_sim in lockstep with a trivial controller ...")
+    figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
+    progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
+    _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
+    figures["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
+    figures["lockstep_cpu_us_per_step"] = cpu_per_step(lockstep)
+    return figures, lockstep
+
+
+def _floor_rate_runs(config: BenchConfig, work: Path, rate_hz: int) -> dict[str, Any]:
+    """The full suite in real time at ``rate_hz``, with default scheduling and with the priority option."""
+    return {
+        "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate_hz),
+        "priority": _realtime_run("floor_priority", work, config.realtime_s, config.realtime_priority, rate_hz),
+    }
 
 
 def _stats(samples: np.ndarray) -> dict[str, float]:

@@ -75,24 +75,17 @@ class CpuLatencyHold:
             self.release()
             return self.describe()
         value = _VALUE.pack(limit_us)
-        if self._fd is not None:
-            # A new value on the same file replaces the request: the limit never falls back in between.
-            try:
-                os.write(self._fd, value)
-            except OSError as exc:
-                self.release()
-                return f"CPU latency limit {limit_us} µs refused ({exc.strerror}); idle CPUs as they were"
-            self.limit_us = limit_us
-            return self.describe()
+        # A new value on the file already open replaces the request: the limit never falls back in between.
+        fd = self._fd
         try:
-            fd = os.open(self._device, os.O_WRONLY | os.O_CLOEXEC)
-        except OSError as exc:
-            return f"CPU latency limit {limit_us} µs refused ({exc.strerror}: {self._device}); idle CPUs as they were"
-        try:
+            if fd is None:
+                fd = os.open(self._device, os.O_WRONLY | os.O_CLOEXEC)
             os.write(fd, value)
         except OSError as exc:
-            os.close(fd)
-            return f"CPU latency limit {limit_us} µs refused ({exc.strerror}); idle CPUs as they were"
+            if fd is not None:
+                os.close(fd)
+            self._fd, self.limit_us = None, None
+            return f"CPU latency limit {limit_us} µs refused ({exc.strerror}: {self._device}); idle CPUs as they were"
         self._fd, self.limit_us = fd, limit_us
         return self.describe()
 

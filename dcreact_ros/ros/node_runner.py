@@ -136,10 +136,7 @@ def _loop_scheduling(loop_priority: int) -> Iterator[None]:
     meanwhile (measured: a normal process's 10 ms sleep woke up to 74 ms late), so only the loop spins under
     the priority. ``loop_priority`` 0 (the option not asked for, or refused) leaves the scheduling as it is.
     """
-    if loop_priority <= 0:
-        yield
-        return
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_priority))
+    _enter_fifo(loop_priority)
     try:
         yield
     finally:
@@ -149,14 +146,11 @@ def _loop_scheduling(loop_priority: int) -> Iterator[None]:
 @contextlib.contextmanager
 def _default_scheduling(loop_priority: int) -> Iterator[None]:
     """Inside the loop, the default scheduling for the block (the runner's stop and start), then the loop's."""
-    if loop_priority <= 0:
-        yield
-        return
     _leave_fifo(loop_priority)
     try:
         yield
     finally:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_priority))
+        _enter_fifo(loop_priority)
 
 
 def _fifo_priority() -> int:
@@ -164,6 +158,12 @@ def _fifo_priority() -> int:
     if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
         return 0
     return os.sched_getparam(0).sched_priority
+
+
+def _enter_fifo(loop_priority: int) -> None:
+    """This thread under SCHED_FIFO at ``loop_priority`` again (the option was granted at start-up); 0: nothing."""
+    if loop_priority > 0:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_priority))
 
 
 def _leave_fifo(loop_priority: int) -> None:

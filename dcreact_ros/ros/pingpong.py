@@ -29,10 +29,6 @@ PING = "dcreact_ping"
 PONG = "dcreact_pong"
 
 
-def _plain_answer(publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
-    return publish
-
-
 def _simulating_answer(publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
     """Each ping answered after one step of lwr_sim's physics with zero torque.
 
@@ -62,12 +58,13 @@ def _echo() -> int:
     from dcreact_ros.ros.node_runner import apply_realtime_priority
 
     priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
-    answer = _simulating_answer if len(sys.argv) > 2 and sys.argv[2] == SIMULATE else _plain_answer
+    simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
     apply_realtime_priority(priority)  # before rclpy.init, as the suite's nodes do
     rclpy.init()
     node = Node("dcreact_pingpong_echo")
     publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
-    node.create_subscription(JointState, PING, answer(publisher.publish), CONTROL_QOS, raw=True)
+    answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
+    node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
     executor = WaitSetExecutor()
     executor.add_node(node)
     try:

@@ -137,22 +137,15 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     """The section measured under the CPU latency limit gets its own rows, each against the section's floor: a
     p99 that passes against the main run's floor (2.5 × 400 µs) fails against the section's (2.5 × 100 µs)."""
     doc = _doc()
-    section = {
-        "limit_us": 0,
-        "held": "CPU latency limit 0 µs held (idle CPUs poll)",
-        "floor": {"pingpong_us": {"median": 100.0, "p99": 100.0}, "simulated_pingpong_us": {"median": 150.0}},
-        "lockstep_trivial_controller_steps_per_s": 1e6 / 300.0,
-        "lockstep_rtf_default_scheduling": 0.5 * (1e6 / 300.0) / 1000.0,
-        "ratios": {
-            "trivial_step_over_pingpong": 3.0,
-            "simulated_pingpong_over_pingpong": 1.5,
-            "suite_over_trivial_rtf": 0.5,
-        },
-        "realtime_floor_rate": {
-            "default": _run(0.005, 800.0, 30000, 10.0),
-            "priority": _run(0.005, 200.0, 30000, 10.0),
-        },
-    }
+    # The main run's lockstep and floor-rate figures, set against a floor four times lower.
+    section = copy.deepcopy(
+        {key: doc[key] for key in ("lockstep_trivial_controller_steps_per_s", "lockstep_rtf_default_scheduling")}
+        | {"realtime_floor_rate": doc["realtime_floor_rate"], "ratios": doc["ratios"]}
+    )
+    section["limit_us"], section["held"] = 0, "CPU latency limit 0 µs held (idle CPUs poll)"
+    section["floor"] = {"pingpong_us": {"median": 50.0, "p99": 100.0}, "simulated_pingpong_us": {"median": 65.0}}
+    section["ratios"].update(trivial_step_over_pingpong=5.6, suite_over_trivial_rtf=0.5)
+    section["realtime_floor_rate"]["priority"]["latency_us"]["p99"] = 200.0
     plain = targets(doc)
     rows = {figure: met for figure, _, _, met in targets({**doc, "cpu_latency_limit": section})}
     suffix = ", CPU latency limit 0 µs (`--cpu-latency-us`)"
