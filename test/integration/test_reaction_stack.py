@@ -63,11 +63,13 @@ def test_the_observer_and_the_monitor_go_on_while_the_controller_is_unconfigured
     _transition(ros, Transition.TRANSITION_ACTIVATE)
     cycles = controller.cycles
     at_activation = model.frame_pose(sim.world.state.q_true, "lwr_flange")[1]
+    activated_ns = sim.world.t_ns
     run_for(0.3, "0.3 s after activate")
     assert controller.cycles > cycles + 100
     assert sim.stepper.safety_stops == 0
-    # The commands reach the arm again: the watchdog's hold (no commands while unconfigured) is released.
-    assert not sim.world.braked and sim.stepper.hold_since_ns is None
+    # The commands reach the arm again (each accepted one releases the watchdog's hold of the unconfigured time):
+    # lwr_sim accepted commands for states after the activation, not only before the cleanup.
+    assert sim.stepper.last_valid_ns is not None and sim.stepper.last_valid_ns > activated_ns
     moved = float(np.linalg.norm(model.frame_pose(sim.world.state.q_true, "lwr_flange")[1] - at_activation))
     assert moved < 2e-3, moved
 
