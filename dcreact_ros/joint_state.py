@@ -94,6 +94,9 @@ class DecodedJointState:
         The three sequences (possibly empty).
     name_block : bytes
         The serialized ``name`` field, to recognise a repeated name list without decoding it.
+    array_spans : tuple of three (offset, count)
+        Where the doubles of position, velocity and effort lie in the bytes (offset from the start of the
+        message [bytes], number of doubles; offset 0 for an empty sequence).
     """
 
     stamp_ns: int
@@ -102,6 +105,7 @@ class DecodedJointState:
     velocity: np.ndarray
     effort: np.ndarray
     name_block: bytes
+    array_spans: tuple[tuple[int, int], ...] = ()
 
 
 def _align(offset: int, size: int) -> int:
@@ -137,6 +141,10 @@ def _read_string(buf: memoryview, pos: int, base: int) -> tuple[str, int]:
     return text, pos + length
 
 
+_EMPTY = np.empty(0)
+_EMPTY.flags.writeable = False
+
+
 def _read_doubles(buf: memoryview, pos: int, base: int) -> tuple[np.ndarray, int]:
     pos = base + _align(pos - base, 4)
     count = _read_u32(buf, pos)
@@ -144,7 +152,7 @@ def _read_doubles(buf: memoryview, pos: int, base: int) -> tuple[np.ndarray, int
     if count > _MAX_COUNT:
         raise CdrError("bad sequence length")
     if count == 0:
-        return np.empty(0), pos
+        return _EMPTY, pos
     pos = base + _align(pos - base, 8)
     end = pos + 8 * count
     if end > len(buf):
@@ -194,10 +202,52 @@ def decode_joint_state(
             out.append(text)
         names = tuple(out)
     name_block = bytes(buf[start:pos])
-    position, pos = _read_doubles(buf, pos, base)
-    velocity, pos = _read_doubles(buf, pos, base)
-    effort, pos = _read_doubles(buf, pos, base)
-    return DecodedJointState(sec * 1_000_000_000 + nanosec, names, position, velocity, effort, name_block)
+    arrays = []
+    spans = []
+    for _ in range(3):  # position, velocity, effort
+        values, pos = _read_doubles(buf, pos, base)
+        arrays.append(values)
+        spans.append((pos - 8 * len(values) if len(values) else 0, len(values)))
+    return DecodedJointState(sec * 1_000_000_000 + nanosec, names, *arrays, name_block, tuple(spans))
+
+
+class _Layout:
+    """The byte layout of one well-formed serialized JointState, to read the next ones of the same layout fast.
+
+    A message of the same length whose bytes other than the stamp and the doubles are the same (the
+    encapsulation, frame_id, names, counts and padding: everything the decoder reads to find its way) has its
+    doubles at the same offsets, so they are read there without parsing. Anything else is parsed in full.
+    """
+
+    def __init__(self, data: bytes | memoryview, decoded: DecodedJointState) -> None:
+        self.size = len(data)
+        self.spans = decoded.array_spans
+        cuts = [(4, 12), *((offset, offset + 8 * count) for offset, count in self.spans if count)]
+        fixed = []
+        pos = 0
+        for start, end in cuts:
+            if start > pos:
+                fixed.append((pos, start, bytes(data[pos:start])))
+            pos = end
+        if pos < self.size:
+            fixed.append((pos, self.size, bytes(data[pos:])))
+        self.fixed = tuple(fixed)
+
+    def read(self, data: bytes | memoryview) -> tuple[int, tuple[np.ndarray, ...]] | None:
+        """(stamp_ns, (position, velocity, effort)) of a message of this layout, or None for any other."""
+        if len(data) != self.size:
+            return None
+        for start, end, chunk in self.fixed:
+            if data[start:end] != chunk:
+                return None
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        if nanosec >= 1_000_000_000:
+            return None
+        arrays = tuple(
+            np.frombuffer(data, dtype="<f8", count=count, offset=offset) if count else _EMPTY
+            for offset, count in self.spans
+        )
+        return sec * 1_000_000_000 + nanosec, arrays
 
 
 class JointStateCodec:
@@ -346,6 +396,7 @@ class JointStateReader:
         self._cached_names: tuple[str, ...] | None = None
         self._known_names: tuple[bytes, tuple[str, ...]] | None = None
         self._cached_order: np.ndarray | object | None = _INVALID
+        self._layout: _Layout | None = None  # of the last well-formed message
 
     def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
         """Message index of each model joint; ``None`` when already in model order; ``_INVALID``."""
@@ -374,14 +425,21 @@ class JointStateReader:
             The header stamp [ns] and the fields in model order; ``None`` (counted) when the
             bytes are malformed or the message invalid.
         """
-        try:
-            msg = decode_joint_state(data, self._known_names)
-        except CdrError:
-            return self._reject("malformed")
-        if self._known_names is None or msg.name_block != self._known_names[0]:
-            self._known_names = (msg.name_block, msg.names)
-        fields = self._validate(msg.names, lambda name: getattr(msg, name))
-        return None if fields is None else (msg.stamp_ns, fields)
+        fast = self._layout.read(data) if self._layout is not None else None
+        if fast is not None:  # the layout of the last message: same names, arrays at the same offsets
+            stamp_ns, arrays = fast
+            names = self._known_names[1]
+        else:
+            try:
+                msg = decode_joint_state(data, self._known_names)
+            except CdrError:
+                return self._reject("malformed")
+            if self._known_names is None or msg.name_block != self._known_names[0]:
+                self._known_names = (msg.name_block, msg.names)
+            self._layout = _Layout(data, msg)
+            stamp_ns, arrays, names = msg.stamp_ns, (msg.position, msg.velocity, msg.effort), msg.names
+        fields = self._validate(names, dict(zip(self.FIELDS, arrays, strict=True)).__getitem__)
+        return None if fields is None else (stamp_ns, fields)
 
     def _validate(self, names: Sequence[str], field: Callable[[str], np.ndarray]) -> dict[str, np.ndarray] | None:
         """The checks both readers share: names, lengths, finiteness; the fields in model order."""

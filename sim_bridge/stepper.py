@@ -23,8 +23,12 @@ with two exceptions that do not depend on timing:
 
 Real time
 ---------
-A wall-clock tick at ``rate_hz`` steps with the newest valid command; a command whose stamp is not
-the newest published state's is late, a tick without a new command missed and late.
+A wall-clock tick at ``rate_hz`` publishes the next state, stepped with the newest valid command; a
+command whose stamp is not the newest published state's is late, a tick without a new command missed
+and late. A stamped command for the newest published state is stepped with as soon as it arrives, and
+the state that step gives waits for the tick: the result is the same as stepping at the tick, and the
+tick's publication, which the controller waits for, no longer waits behind the physics. Meanwhile the
+world is one step ahead of the published state.
 
 Commands without a stamp (``stamped_commands`` False: ros2_control's Float64MultiArray) need real
 time: nothing tells which state such a command answers, so a tick with a new command counts as on
@@ -271,6 +275,8 @@ class Stepper:
         self._last_cmd = np.zeros(world.n)
         self._steps_without_cmd = 0
         self._pending: tuple[int | None, np.ndarray] | None = None
+        #: Real time: the state stepped to on an on-time command, published at the next tick.
+        self._prepared: SimState | None = None
         self._waiting_since_ns = 0
         self._last_republish_ns = 0
         self._next_tick_ns = 0
@@ -328,8 +334,20 @@ class Stepper:
                 return [], None
             return self._advance_answering(tau, stamp_ns, now), None
         self._pending = (stamp_ns, tau)
-        self._begin(readers, now)
+        if self._begin(readers, now) and self._steps_early(stamp_ns):
+            self._pending = None
+            self._prepared = self._step(tau, stamp_ns, late=False)
         return [], None
+
+    def _steps_early(self, stamp_ns: int | None) -> bool:
+        """Real time: whether a command is stepped with on arrival (it answers the newest state, none was yet)."""
+        return (
+            stamp_ns is not None
+            and stamp_ns == self.last_published_ns
+            and self._prepared is None
+            and not self.paused
+            and not self._pause_ns_reached()
+        )
 
     def on_timer(self) -> list[Output]:
         """A tick of the node's timer (at least every REPUBLISH_S, and at rate_hz in real time or free run)."""
@@ -388,6 +406,7 @@ class Stepper:
         state = self.world.reset(q0, keep_time=self.started)
         self._last_cmd = np.zeros(self.world.n)
         self._pending = None
+        self._prepared = None
         self._steps_without_cmd = 0
         self.hold_since_ns = None
         self.latency.forget()
@@ -418,7 +437,12 @@ class Stepper:
         if now < self._next_tick_ns:
             return out
         pending, self._pending = self._pending, None
-        if pending is None:
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None:
+            # Stepped when its command came (on time); a command that came after it waits for the next tick.
+            self._pending = pending
+            out = [self._publish(prepared, stepped=True)]
+        elif pending is None:
             out = self._advance(None, None, late=True)
         else:
             stamp, tau = pending
@@ -452,7 +476,12 @@ class Stepper:
         return self._pause_ns is not None and self.world.t_ns >= self._pause_ns
 
     def _advance(self, tau: np.ndarray | None, stamp: int | None, late: bool) -> list[Output]:
-        """One step with a valid command ``tau`` (stamped ``stamp``), or without one (``None``)."""
+        """One step with a valid command ``tau`` (stamped ``stamp``), or without one (``None``), and its output."""
+        state = self._step(tau, stamp, late)
+        return [] if state is None else [self._publish(state, stepped=True)]
+
+    def _step(self, tau: np.ndarray | None, stamp: int | None, late: bool) -> SimState | None:
+        """One step of the world, as :meth:`_advance`; None when the pause holds it (nothing stepped)."""
         world = self.world
         if self._pause_ns_reached():
             if not self.paused:
@@ -460,7 +489,7 @@ class Stepper:
                 self.paused_wall_ns = self._clock_ns()
                 self.latency.forget()
                 self._log("info", f"paused at t = {world.t:.4f} s (pause_at_s)")
-            return []
+            return None
         if self.paused:
             # Resumed (pause_at_s moved on): the wall time spent paused is not part of the real-time factor.
             self.paused = False
@@ -498,7 +527,7 @@ class Stepper:
         if stall > 0.0:
             self._log("warning", f"fault injection: stalling {stall * 1e3:.0f} ms at t = {state.t:.4f} s")
             time.sleep(stall)
-        return [self._publish(state, stepped=True)]
+        return state
 
     def _accept(self, tau: np.ndarray, stamp: int | None) -> None:
         """A valid command holds from now on; it releases the watchdog's hold (not a safety stop).

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.model import JOINTS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_array_equal
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
@@ -162,3 +164,39 @@ def test_wrench_stamped_and_clock_encode_as_rclpy_reads_them(frame_id: str) -> N
     reference = WrenchStamped()
     reference.header.frame_id = frame_id
     assert len(codec.encode(5, np.zeros(3), np.zeros(3))) == len(serialize_message(reference))
+
+
+_NAME_LISTS = (NAMES, [NAMES[i] for i in (3, 0, 6, 1, 5, 2, 4)], [*NAMES, "gripper"], NAMES[:6])
+_VALUES = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([np.nan, np.inf, -np.inf]))
+
+
+@st.composite
+def _serialized(draw: st.DrawFn) -> bytes:
+    """A JointState of one of a few layouts, its values anything; sometimes one byte changed anywhere."""
+    names = draw(st.sampled_from(_NAME_LISTS))
+    lengths = [draw(st.sampled_from([0, len(names), len(names) - 1])) for _ in range(3)]
+    arrays = [draw(st.lists(_VALUES, min_size=k, max_size=k)) for k in lengths]
+    stamp = draw(st.integers(0, 2**40))
+    data = bytearray(
+        serialize_message(_message(names, *arrays, stamp_ns=stamp, frame_id=draw(st.sampled_from(["", "w"]))))
+    )
+    if draw(st.booleans()):
+        data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
+    return bytes(data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_serialized(), min_size=1, max_size=12))
+def test_a_reader_that_saw_earlier_messages_reads_each_as_a_fresh_reader_does(messages: list[bytes]) -> None:
+    """The layout of the last message is reused only where it is that message's layout: same result, same reason."""
+    warm = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+    for data in messages:
+        fresh = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+        expected, got = fresh.read_raw(data), warm.read_raw(data)
+        assert (got is None) == (expected is None)
+        if expected is None:
+            assert warm.last_reason == fresh.last_reason
+            continue
+        assert got[0] == expected[0] and got[1].keys() == expected[1].keys()
+        for key, values in expected[1].items():
+            assert_array_equal(got[1][key], values)

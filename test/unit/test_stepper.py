@@ -271,6 +271,73 @@ def test_realtime_steps_on_its_tick_with_the_newest_command() -> None:
     assert stepper.late == 2 and world.applied[-1][0] == 2.0
 
 
+def _ticked_until_regular(stepper: Stepper, clock: Clock) -> None:
+    """Started, and the ticks caught up with the clock: the next tick is 1 ms from now."""
+    stepper.on_command(stepper.last_published_ns, command(), 3)
+    while stepper.on_timer():
+        pass
+
+
+def test_realtime_steps_on_an_on_time_command_at_once_and_publishes_the_state_at_the_tick() -> None:
+    """The physics runs when the command for the newest state arrives; the state waits for the tick."""
+    stepper, world, clock, _ = make(lockstep=False)
+    _ticked_until_regular(stepper, clock)
+    published, steps, late, missed = stepper.last_published_ns, stepper.steps, stepper.late, stepper.missed
+    clock.advance(3e-4)
+    assert stepper.on_command(published, command(0.5), 3) == ([], None)
+    assert stepper.steps == steps + 1 and world.t_ns == published + DT_NS  # stepped on arrival
+    np.testing.assert_array_equal(world.applied[-1], command(0.5))
+    assert stepper.on_command(published, command(0.9), 3) == ([], None)  # the same state again: not stepped again
+    assert stepper.steps == steps + 1
+    clock.advance(5e-4)
+    assert stepper.on_timer() == [] and stepper.last_published_ns == published  # not before the tick
+    clock.advance(2e-4)
+    (out,) = stepper.on_timer()
+    assert out.stepped and out.state is world.state and [s.t_ns for s in out.samples] == [published + DT_NS]
+    assert (stepper.steps, stepper.late, len(world.applied)) == (steps + 1, late, steps + 1)  # one step, on time
+    clock.advance(1e-3)
+    stepper.on_timer()  # nothing answered the new state: the repeat, which came after the early step, is applied late
+    np.testing.assert_array_equal(world.applied[-1], command(0.9))
+    assert (stepper.late, stepper.missed) == (late + 1, missed)
+    clock.advance(3e-4)
+    stepper.on_command(stepper.last_published_ns, command(0.2), 3)  # the latency runs from the tick's publication
+    assert stepper.latency.samples_us()[-1] == pytest.approx(300.0)
+
+
+def test_realtime_early_step_is_dropped_by_a_reset_and_not_taken_at_a_pause() -> None:
+    stepper, world, clock, _ = make(lockstep=False, pause_at_s=0.01)
+    _ticked_until_regular(stepper, clock)
+    stepper.on_command(stepper.last_published_ns, command(0.5), 3)
+    state = stepper.reset(np.zeros(N)).state  # the reset's state is what goes out, not the early step's
+    clock.advance(1e-3)
+    (out,) = stepper.on_timer()
+    assert out.state.t_ns == state.t_ns + DT_NS and world.applied[-1] is not None and not world.applied[-1].any()
+    while not stepper.paused:
+        stepper.on_command(stepper.last_published_ns, command(0.1), 3)
+        clock.advance(1e-3)
+        stepper.on_timer()
+    t_paused, steps = world.t_ns, stepper.steps
+    stepper.on_command(stepper.last_published_ns, command(0.1), 3)  # held by the pause: no step, early or not
+    clock.advance(1e-3)
+    stepper.on_timer()
+    assert (world.t_ns, stepper.steps) == (t_paused, steps) and t_paused == 10 * DT_NS
+
+
+def test_unstamped_commands_are_stepped_with_at_the_tick() -> None:
+    """Nothing says which state an unstamped command answers: the newest at the tick is used, none earlier."""
+    stepper, world, clock, _ = make(lockstep=False, keep_last_command=True, stamped_commands=False)
+    stepper.on_command(None, command(0.1), 3)
+    while stepper.on_timer():
+        pass
+    steps = stepper.steps
+    stepper.on_command(None, command(0.3), 3)
+    stepper.on_command(None, command(0.4), 3)
+    assert stepper.steps == steps
+    clock.advance(1e-3)
+    stepper.on_timer()
+    assert stepper.steps == steps + 1 and world.applied[-1][0] == 0.4
+
+
 def test_latency_of_every_step_late_ones_included() -> None:
     """The latency of a state is the arrival of its command, however late; one that never arrives is NEVER."""
     stepper, world, clock, _ = make(lockstep=False)
