@@ -239,10 +239,10 @@ class LwrSimNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         del request
         self.commander.release()  # the next publisher of a valid command is followed
-        output = self.stepper.reset(np.array(self.params["q0"]))
-        self._publish([output])
+        outputs = self.stepper.reset(np.array(self.params["q0"]))
+        self._publish(outputs)
         response.success = True
-        state = output.state
+        state = outputs[-1].state
         response.message = f"robot at rest at q0 = {np.round(state.q_true, 4).tolist()}, t = {state.t:.6f} s"
         self.get_logger().info(response.message)
         return response

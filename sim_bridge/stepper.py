@@ -23,12 +23,14 @@ with two exceptions that do not depend on timing:
 
 Real time
 ---------
-A wall-clock tick at ``rate_hz`` publishes the next state, stepped with the newest valid command; a
-command whose stamp is not the newest published state's is late, a tick without a new command missed
-and late. A stamped command for the newest published state is stepped with as soon as it arrives, and
-the state that step gives waits for the tick: the result is the same as stepping at the tick, and the
-tick's publication, which the controller waits for, no longer waits behind the physics. Meanwhile the
-world is one step ahead of the published state.
+A wall-clock tick at ``rate_hz`` publishes the next state. The first valid command for the newest
+published state is stepped with as soon as it arrives, and the state that step gives waits for the
+tick, so that the tick's publication, which the controller waits for, does not wait behind the physics;
+commands that come after it for the same or an older state are superseded. Without such a command the
+tick steps with the newest one that came (late: its stamp is not the newest state's), or without one
+(missed and late; the last command holds). Between the early step and the tick the world is one step
+ahead of the published state: a push, a parameter change or a lowered ``pause_at_s`` that comes in
+that window acts one step later than at the tick, and a reset publishes the early step's state first.
 
 Commands without a stamp (``stamped_commands`` False: ros2_control's Float64MultiArray) need real
 time: nothing tells which state such a command answers, so a tick with a new command counts as on
@@ -400,18 +402,23 @@ class Stepper:
         """Paused, and pause_at_s still says so (a later pause_at_s set at run time resumes the run)."""
         return self.paused and self._pause_ns_reached()
 
-    def reset(self, q0: np.ndarray) -> Output:
-        """The robot back at rest at ``q0``; releases holds and the safety stop. Returns the state to publish."""
+    def reset(self, q0: np.ndarray) -> list[Output]:
+        """The robot back at rest at ``q0``; releases holds and the safety stop.
+
+        Returns what to publish: in real time the state of a step taken early and not yet published (so that
+        every step taken is published, in order), then the reset state.
+        """
+        prepared, self._prepared = self._prepared, None
+        out = [] if prepared is None else [self._publish(prepared, stepped=True)]
         self.safety_stop_ns = None
         state = self.world.reset(q0, keep_time=self.started)
         self._last_cmd = np.zeros(self.world.n)
         self._pending = None
-        self._prepared = None
         self._steps_without_cmd = 0
         self.hold_since_ns = None
         self.latency.forget()
         self._waiting_since_ns = self._clock_ns()
-        return self._publish(state, stepped=True)
+        return [*out, self._publish(state, stepped=True)]
 
     # ------------------------------------------------------------------ stepping
     def _begin(self, readers: int, now: int) -> bool:
@@ -439,9 +446,7 @@ class Stepper:
         pending, self._pending = self._pending, None
         prepared, self._prepared = self._prepared, None
         if prepared is not None:
-            # Stepped when its command came (on time); a command that came after it waits for the next tick.
-            self._pending = pending
-            out = [self._publish(prepared, stepped=True)]
+            out = [self._publish(prepared, stepped=True)]  # stepped when its command came: on time
         elif pending is None:
             out = self._advance(None, None, late=True)
         else:

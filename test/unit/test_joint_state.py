@@ -171,22 +171,30 @@ _VALUES = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([np.nan, np.inf, -np.i
 
 
 @st.composite
-def _serialized(draw: st.DrawFn) -> bytes:
-    """A JointState of one of a few layouts, its values anything; sometimes one byte changed anywhere."""
+def _layouts(draw: st.DrawFn) -> tuple[list[str], list[int], str]:
     names = draw(st.sampled_from(_NAME_LISTS))
     lengths = [draw(st.sampled_from([0, len(names), len(names) - 1])) for _ in range(3)]
-    arrays = [draw(st.lists(_VALUES, min_size=k, max_size=k)) for k in lengths]
-    stamp = draw(st.integers(0, 2**40))
-    data = bytearray(
-        serialize_message(_message(names, *arrays, stamp_ns=stamp, frame_id=draw(st.sampled_from(["", "w"]))))
-    )
-    if draw(st.booleans()):
-        data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
-    return bytes(data)
+    return names, lengths, draw(st.sampled_from(["", "w"]))
+
+
+@st.composite
+def _sequences(draw: st.DrawFn) -> list[bytes]:
+    """JointStates mostly of one layout, some of others, their values anything; some with one byte changed anywhere."""
+    base = draw(_layouts())
+    out = []
+    for _ in range(draw(st.integers(1, 12))):
+        names, lengths, frame_id = base if draw(st.integers(0, 3)) else draw(_layouts())
+        arrays = [draw(st.lists(_VALUES, min_size=k, max_size=k)) for k in lengths]
+        stamp = draw(st.integers(0, 2**40))
+        data = bytearray(serialize_message(_message(names, *arrays, stamp_ns=stamp, frame_id=frame_id)))
+        if not draw(st.integers(0, 3)):
+            data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
+        out.append(bytes(data))
+    return out
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(_serialized(), min_size=1, max_size=12))
+@given(_sequences())
 def test_a_reader_that_saw_earlier_messages_reads_each_as_a_fresh_reader_does(messages: list[bytes]) -> None:
     """The layout of the last message is reused only where it is that message's layout: same result, same reason."""
     warm = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
@@ -200,3 +208,21 @@ def test_a_reader_that_saw_earlier_messages_reads_each_as_a_fresh_reader_does(me
         assert got[0] == expected[0] and got[1].keys() == expected[1].keys()
         for key, values in expected[1].items():
             assert_array_equal(got[1][key], values)
+
+
+def test_a_message_of_the_last_layout_is_read_without_parsing(monkeypatch: pytest.MonkeyPatch) -> None:
+    codec = JointStateCodec(NAMES)
+    reader = JointStateReader(NAMES)
+    reader.read_raw(codec.encode(1, np.zeros(7), np.zeros(7), np.zeros(7)))
+
+    def no_parse(*args: object) -> None:
+        raise AssertionError("parsed")
+
+    monkeypatch.setattr("dcreact_ros.joint_state.decode_joint_state", no_parse)
+    values = np.linspace(-1.0, 1.0, 7)
+    stamp, fields = reader.read_raw(codec.encode(2_000_000_001, values, 2 * values, 3 * values))
+    assert stamp == 2_000_000_001
+    for key, scale in (("position", 1), ("velocity", 2), ("effort", 3)):
+        assert_array_equal(fields[key], scale * values)
+    with pytest.raises(AssertionError, match="parsed"):  # another layout (no effort) is parsed
+        reader.read_raw(codec.encode(3, values, values))

@@ -287,7 +287,7 @@ def test_realtime_steps_on_an_on_time_command_at_once_and_publishes_the_state_at
     assert stepper.on_command(published, command(0.5), 3) == ([], None)
     assert stepper.steps == steps + 1 and world.t_ns == published + DT_NS  # stepped on arrival
     np.testing.assert_array_equal(world.applied[-1], command(0.5))
-    assert stepper.on_command(published, command(0.9), 3) == ([], None)  # the same state again: not stepped again
+    assert stepper.on_command(published, command(0.9), 3) == ([], None)  # the same state again: superseded
     assert stepper.steps == steps + 1
     clock.advance(5e-4)
     assert stepper.on_timer() == [] and stepper.last_published_ns == published  # not before the tick
@@ -296,31 +296,44 @@ def test_realtime_steps_on_an_on_time_command_at_once_and_publishes_the_state_at
     assert out.stepped and out.state is world.state and [s.t_ns for s in out.samples] == [published + DT_NS]
     assert (stepper.steps, stepper.late, len(world.applied)) == (steps + 1, late, steps + 1)  # one step, on time
     clock.advance(1e-3)
-    stepper.on_timer()  # nothing answered the new state: the repeat, which came after the early step, is applied late
-    np.testing.assert_array_equal(world.applied[-1], command(0.9))
-    assert (stepper.late, stepper.missed) == (late + 1, missed)
+    stepper.on_timer()  # nothing answered the new state: missed and late, the first command holds
+    np.testing.assert_array_equal(world.applied[-1], command(0.5))
+    assert (stepper.late, stepper.missed) == (late + 1, missed + 1)
     clock.advance(3e-4)
     stepper.on_command(stepper.last_published_ns, command(0.2), 3)  # the latency runs from the tick's publication
     assert stepper.latency.samples_us()[-1] == pytest.approx(300.0)
 
 
-def test_realtime_early_step_is_dropped_by_a_reset_and_not_taken_at_a_pause() -> None:
+def test_a_reset_after_an_early_step_publishes_that_step_first() -> None:
+    """Every step taken is published, in order: the early step's state, then the reset state one step later."""
+    stepper, world, clock, _ = make(lockstep=False)
+    _ticked_until_regular(stepper, clock)
+    published, steps = stepper.last_published_ns, stepper.steps
+    stepper.on_command(published, command(0.5), 3)
+    outputs = stepper.reset(np.zeros(N))
+    assert [[s.t_ns for s in o.samples] for o in outputs] == [[published + DT_NS], [published + 2 * DT_NS]]
+    assert stepper.steps == steps + 1 and outputs[-1].state is world.state
+    clock.advance(1e-3)
+    (out,) = stepper.on_timer()  # from rest, without a command yet: zero torque, not the early step's
+    assert out.state.t_ns == published + 3 * DT_NS and not world.applied[-1].any()
+
+
+def test_a_command_that_comes_during_the_pause_is_applied_after_it() -> None:
+    """Held by the pause, a command is not stepped with early (that step would be refused): the resume applies it."""
     stepper, world, clock, _ = make(lockstep=False, pause_at_s=0.01)
     _ticked_until_regular(stepper, clock)
-    stepper.on_command(stepper.last_published_ns, command(0.5), 3)
-    state = stepper.reset(np.zeros(N)).state  # the reset's state is what goes out, not the early step's
-    clock.advance(1e-3)
-    (out,) = stepper.on_timer()
-    assert out.state.t_ns == state.t_ns + DT_NS and world.applied[-1] is not None and not world.applied[-1].any()
     while not stepper.paused:
         stepper.on_command(stepper.last_published_ns, command(0.1), 3)
         clock.advance(1e-3)
         stepper.on_timer()
     t_paused, steps = world.t_ns, stepper.steps
-    stepper.on_command(stepper.last_published_ns, command(0.1), 3)  # held by the pause: no step, early or not
+    stepper.on_command(stepper.last_published_ns, command(0.7), 3)
     clock.advance(1e-3)
     stepper.on_timer()
     assert (world.t_ns, stepper.steps) == (t_paused, steps) and t_paused == 10 * DT_NS
+    stepper.reconfigure(StepperConfig(lockstep=False, pause_at_s=0.02))
+    stepper.resume()  # the resume's tick steps with the command that came during the pause
+    assert stepper.steps == steps + 1 and world.applied[-1][0] == 0.7
 
 
 def test_unstamped_commands_are_stepped_with_at_the_tick() -> None:
