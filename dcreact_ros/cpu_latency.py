@@ -15,13 +15,18 @@ import os
 import struct
 from pathlib import Path
 
-__all__ = ["DEVICE", "NO_LIMIT_US", "CpuLatencyHold", "current_limit_us"]
+__all__ = ["DEVICE", "NO_LIMIT_US", "CpuLatencyHold", "current_limit_us", "valid_limit_us"]
 
 #: The PM QoS device of the CPU latency limit.
 DEVICE = Path("/dev/cpu_dma_latency")
 #: The kernel's value when nobody asks for a limit [µs] (PM_QOS_CPU_LATENCY_DEFAULT_VALUE).
 NO_LIMIT_US = 2_000_000_000
 _VALUE = struct.Struct("=i")
+
+
+def valid_limit_us(value: object) -> bool:
+    """Whether ``value`` is a limit one may ask for [µs]: an int in -1..NO_LIMIT_US, -1 meaning none."""
+    return isinstance(value, int) and not isinstance(value, bool) and -1 <= value <= NO_LIMIT_US
 
 
 def current_limit_us(device: Path = DEVICE) -> int | None:
@@ -54,8 +59,8 @@ class CpuLatencyHold:
         self.limit_us: int | None = None
 
     def hold(self, limit_us: int) -> str:
-        """Ask for ``limit_us`` [µs] (an int, 0 ≤ limit_us ≤ NO_LIMIT_US) instead of what was held; a negative value
-        releases. Never raises for the device: a refusal (no such device, no permission) holds nothing.
+        """Ask for ``limit_us`` [µs] (see :func:`valid_limit_us`) instead of what was held; -1 releases. Never raises
+        for the device: a refusal (no such device, no permission) holds nothing.
 
         Returns
         -------
@@ -65,10 +70,10 @@ class CpuLatencyHold:
         Raises
         ------
         ValueError
-            For a value that is not an int, or above NO_LIMIT_US.
+            For a value that is not an int in -1..NO_LIMIT_US.
         """
-        if isinstance(limit_us, bool) or not isinstance(limit_us, int) or limit_us > NO_LIMIT_US:
-            raise ValueError(f"a CPU latency limit is an int of at most {NO_LIMIT_US} µs, got {limit_us!r}")
+        if not valid_limit_us(limit_us):
+            raise ValueError(f"a CPU latency limit is an int in -1..{NO_LIMIT_US} µs, got {limit_us!r}")
         if limit_us == self.limit_us:
             return self.describe()
         if limit_us < 0:

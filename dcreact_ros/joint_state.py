@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import struct
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -391,6 +391,10 @@ class JointStateReader:
             raise ValueError(f"unknown JointState fields {sorted(unknown)}")
         self.required = tuple(f for f in self.FIELDS if f in required)
         self.optional = tuple(f for f in self.FIELDS if f in optional and f not in required)
+        # (name, index in FIELDS, optional) of each field read, worked out once instead of at every message.
+        self._read_fields = tuple(
+            (name, self.FIELDS.index(name), name in self.optional) for name in self.required + self.optional
+        )
         self.rejects = RejectCounter()
         self.last_reason = ""
         self._cached_names: tuple[str, ...] | None = None
@@ -409,7 +413,7 @@ class JointStateReader:
     def read(self, msg: object) -> dict[str, np.ndarray] | None:
         """The fields of a message object (``name``, ``position``, ... attributes: an rclpy or a rosbags
         JointState) as float arrays in model order, or ``None`` (counted) if invalid."""
-        return self._validate(msg.name, lambda name: np.asarray(getattr(msg, name), dtype=float))
+        return self._validate(msg.name, tuple(np.asarray(getattr(msg, name), dtype=float) for name in self.FIELDS))
 
     @property
     def last_names(self) -> tuple[str, ...]:
@@ -438,11 +442,14 @@ class JointStateReader:
                 self._known_names = (msg.name_block, msg.names)
             self._layout = _Layout(data, msg)
             stamp_ns, arrays, names = msg.stamp_ns, (msg.position, msg.velocity, msg.effort), msg.names
-        fields = self._validate(names, dict(zip(self.FIELDS, arrays, strict=True)).__getitem__)
+        fields = self._validate(names, arrays)
         return None if fields is None else (stamp_ns, fields)
 
-    def _validate(self, names: Sequence[str], field: Callable[[str], np.ndarray]) -> dict[str, np.ndarray] | None:
-        """The checks both readers share: names, lengths, finiteness; the fields in model order."""
+    def _validate(self, names: Sequence[str], arrays: Sequence[np.ndarray]) -> dict[str, np.ndarray] | None:
+        """The checks both readers share: names, lengths, finiteness; the fields in model order.
+
+        ``arrays``: position, velocity and effort as the message has them (message order, possibly empty).
+        """
         if len(names) < self.n:
             return self._reject("missing_joints")
         if not self.allow_extra and len(names) > self.n:
@@ -451,9 +458,9 @@ class JointStateReader:
         if order is _INVALID:
             return self._reject("unknown_or_duplicate_names")
         out: dict[str, np.ndarray] = {}
-        for name in self.required + self.optional:
-            values = field(name)
-            if len(values) == 0 and name in self.optional:
+        for name, index, optional in self._read_fields:
+            values = arrays[index]
+            if optional and len(values) == 0:
                 out[name] = np.full(self.n, np.nan)
                 continue
             if len(values) != len(names):

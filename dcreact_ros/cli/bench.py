@@ -61,9 +61,9 @@ def run(args: argparse.Namespace) -> int:
         config.work_dir = args.work_dir
     if args.cpu_latency_us is not None:
         from dcreact_ros.cli.main import CliError
-        from dcreact_ros.cpu_latency import NO_LIMIT_US
+        from dcreact_ros.cpu_latency import NO_LIMIT_US, valid_limit_us
 
-        if not -1 <= args.cpu_latency_us <= NO_LIMIT_US:
+        if not valid_limit_us(args.cpu_latency_us):
             raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
         config.cpu_latency_us = args.cpu_latency_us
     result = run_bench(config, progress=print)

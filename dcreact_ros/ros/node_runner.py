@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold
+from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold, valid_limit_us
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
@@ -313,7 +313,7 @@ def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
         if not node.has_parameter("cpu_latency_us"):
             continue
         value = node.get_parameter("cpu_latency_us").value
-        if isinstance(value, bool) or not isinstance(value, int) or not -1 <= value <= NO_LIMIT_US:
+        if not valid_limit_us(value):
             node.get_logger().warning(f"cpu latency: cpu_latency_us must be an int in -1..{NO_LIMIT_US}, got {value!r}")
         elif value >= 0:
             wanted.append(value)

@@ -34,7 +34,7 @@ from dcreact_ros.core.controller import resolve_direction
 from dcreact_ros.core.model import DEFAULT_EE_FRAME, ModelError, RobotModel
 from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES, split_task
-from dcreact_ros.cpu_latency import NO_LIMIT_US
+from dcreact_ros.cpu_latency import NO_LIMIT_US, valid_limit_us
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.resources import config_path, urdf_path
 from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
@@ -281,7 +281,7 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
         )
     if options.model not in MODELS:
         raise RunError(f"--model must be one of {', '.join(MODELS)}, got {options.model!r}")
-    if not -1 <= options.cpu_latency_us <= NO_LIMIT_US:
+    if not valid_limit_us(options.cpu_latency_us):
         raise RunError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {options.cpu_latency_us}")
     if options.urdf is not None and options.model != DEFAULT_MODEL:
         raise RunError(f"--model {options.model} is an inertia set of the package's LWR, not of {options.urdf}")

@@ -38,8 +38,8 @@ def test_a_refused_device_holds_nothing_and_says_why(tmp_path: Path) -> None:
     text = hold.hold(0)
     assert "refused" in text and "No such file" in text and hold.limit_us is None
     assert current_limit_us(tmp_path / "missing") is None
-    for bad in (NO_LIMIT_US + 1, 1.5, True, "0"):
-        with pytest.raises(ValueError, match="at most"):
+    for bad in (NO_LIMIT_US + 1, -2, 1.5, True, "0"):
+        with pytest.raises(ValueError, match="is an int in"):
             hold.hold(bad)  # type: ignore[arg-type]
     # A device that takes no write: refused, and its file closed again.
     full = CpuLatencyHold(Path("/dev/full"))
