@@ -167,8 +167,8 @@ class LatencyRecord:
 
     The statistics cover the newest ``capacity`` latencies. They are kept up to date as each latency is
     recorded (O(1)), so that :meth:`summary`, which lwr_sim's status calls up to 20 times a second in a run,
-    costs tens of microseconds however many latencies it covers, instead of sorting them all (5 ms at the
-    full capacity) in the loop's thread. Its median and p99 are exact order statistics all the same: each
+    does not go through all of them in the loop's thread (at the full capacity 0.36 ms in a tight loop,
+    against 4.9 ms for two percentiles and a histogram). Its median and p99 are exact order statistics: each
     latency also carries the index of a fine bin (about 1 % wide), the bins' counts say which bin holds the
     wanted rank, and only that bin's latencies are partitioned.
 
