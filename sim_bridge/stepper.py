@@ -167,8 +167,8 @@ class LatencyRecord:
 
     The statistics cover the newest ``capacity`` latencies. They are kept up to date as each latency is
     recorded (O(1)), so that :meth:`summary`, which lwr_sim's status calls up to 20 times a second in a run,
-    does not go through all of them in the loop's thread (at the full capacity 0.36 ms in a tight loop,
-    against 4.9 ms for two percentiles and a histogram). Its median and p99 are exact order statistics: each
+    does not go through all of them in the loop's thread (at the full capacity 0.28 ms in a tight loop,
+    against 3.9 to 4.9 ms for two percentiles and a histogram). Its median and p99 are exact order statistics: each
     latency also carries the index of a fine bin (about 1 % wide), the bins' counts say which bin holds the
     wanted rank, and only that bin's latencies are partitioned.
 
@@ -184,7 +184,7 @@ class LatencyRecord:
     def __init__(self, capacity: int = 1 << 17, pending_limit: int = 64) -> None:
         self._values_ns = np.zeros(capacity, dtype=np.float64)
         self._fine_of = np.zeros(capacity, dtype=np.int16)  # each kept latency's fine bin
-        self._fine_counts = [0] * _FINE_BINS
+        self._fine_counts = np.zeros(_FINE_BINS, dtype=np.int64)
         self._histogram = [0] * (len(LATENCY_BINS_US) + 1)
         self._never = 0
         self.count = 0
