@@ -165,12 +165,13 @@ class Output:
 class LatencyRecord:
     """Wall time from the publication of each state to the arrival of its command, for every state.
 
-    The statistics cover the newest ``capacity`` latencies. They are kept up to date as each latency is
-    recorded (O(1)), so that :meth:`summary`, which lwr_sim's status calls up to 20 times a second in a run,
-    does not go through all of them in the loop's thread (at the full capacity 0.28 ms in a tight loop,
-    against 3.9 to 4.9 ms for two percentiles and a histogram). Its median and p99 are exact order statistics: each
-    latency also carries the index of a fine bin (about 1 % wide), the bins' counts say which bin holds the
-    wanted rank, and only that bin's latencies are partitioned.
+    The statistics cover the newest ``capacity`` latencies. Their histogram, NEVER count and fine-bin counts are
+    kept up to date as each latency is recorded, so that :meth:`summary`, which lwr_sim's status calls up to 20
+    times a second in a run, needs a few vectorised passes over the kept latencies in the loop's thread instead of
+    two percentiles and a histogram (at the full capacity 0.28 ms in a tight loop, against 3.9 to 4.9 ms). Its
+    median and p99 are exact order statistics: each latency also carries the index of a fine bin (about 1 %
+    wide), the bins' counts say which bin holds the wanted rank, and only that bin's latencies are partitioned.
+    Latencies are never negative or NaN (both ends of one come from one monotonic clock).
 
     Parameters
     ----------
@@ -210,9 +211,9 @@ class LatencyRecord:
 
     def _add(self, value_ns: float) -> None:
         slot = self.count % self._values_ns.size
+        fine = _fine_bin(value_ns)
         if self.count >= self._values_ns.size:  # the oldest kept latency leaves the statistics
             self._count(float(self._values_ns[slot]), int(self._fine_of[slot]), -1)
-        fine = _fine_bin(value_ns)
         self._values_ns[slot] = value_ns
         self._fine_of[slot] = fine
         self._count(value_ns, fine, 1)
@@ -260,7 +261,10 @@ class LatencyRecord:
 
 
 def _fine_bin(value_ns: float) -> int:
-    """The fine bin of a latency [ns]: below 1 µs, then about 1 % wide up to 1000 s, then NEVER."""
+    """The fine bin of a latency [ns]: below 1 µs, then about 1 % wide up to about 1000 s, above, and NEVER.
+
+    Monotone in ``value_ns`` (tested at every bin's lower edge), which is all that the order statistics need.
+    """
     if value_ns == NEVER:
         return _FINE_BINS - 1
     if not value_ns >= 1e3:

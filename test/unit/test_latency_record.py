@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_bridge.stepper import LATENCY_BINS_US, NEVER, LatencyRecord
+from sim_bridge.stepper import _FINE_BINS, _FINE_PER_E, LATENCY_BINS_US, NEVER, LatencyRecord, _fine_bin
 
 #: Latencies [ns]: sub-µs (and 0), typical, around the histogram's edges, seconds and beyond 1000 s, NEVER.
 LATENCY_NS = st.one_of(
@@ -48,11 +48,12 @@ def test_the_statistics_equal_numpys_over_the_kept_latencies(
     """Exactly, after every latency: the ring of the newest ``capacity`` overwritten many times, NEVER
     included, values below 1 µs, on the histogram's edges and beyond the fine bins' range."""
     record = LatencyRecord(capacity=capacity)
-    for value_ns in latencies:
+    for k, value_ns in enumerate(latencies):
         record._add(value_ns)
         summary = record.summary(period_s)
-        assert summary.pop("samples") == record.count
-        assert summary == reference(record.samples_us(), period_s)
+        assert summary.pop("samples") == k + 1
+        newest_us = np.array(latencies[: k + 1][-capacity:]) * 1e-3  # the newest, not the record's own ring
+        assert summary == reference(newest_us, period_s)
 
 
 def test_many_latencies_in_few_bins() -> None:
@@ -64,6 +65,18 @@ def test_many_latencies_in_few_bins() -> None:
     summary = record.summary(1e-3)
     assert summary.pop("samples") == 20000
     assert summary == reference(record.samples_us(), 1e-3)
+
+
+def test_the_fine_bins_are_monotone_at_every_edge() -> None:
+    """A latency one ulp below a fine bin's lower edge is in a bin below it, one ulp above in the same or above:
+    within one bin the order statistics are then those of all the latencies."""
+    bins = [_fine_bin(float(v)) for v in np.geomspace(1.0, 1e13, 20001)]
+    assert bins == sorted(bins) and bins[0] == 0 and bins[-1] == _FINE_BINS - 2
+    for k in range(1, _FINE_BINS - 2):
+        edge = 1e3 * math.exp((k - 1) / _FINE_PER_E)
+        below, at, above = (_fine_bin(v) for v in (math.nextafter(edge, 0.0), edge, math.nextafter(edge, math.inf)))
+        assert below <= at <= above and below < k + 1 and above >= k - 1
+    assert _fine_bin(NEVER) == _FINE_BINS - 1 and _fine_bin(0.0) == 0
 
 
 def test_an_empty_record_has_no_statistics() -> None:
