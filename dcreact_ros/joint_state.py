@@ -413,7 +413,10 @@ class JointStateReader:
     def read(self, msg: object) -> dict[str, np.ndarray] | None:
         """The fields of a message object (``name``, ``position``, ... attributes: an rclpy or a rosbags
         JointState) as float arrays in model order, or ``None`` (counted) if invalid."""
-        return self._validate(msg.name, tuple(np.asarray(getattr(msg, name), dtype=float) for name in self.FIELDS))
+        arrays = [_EMPTY] * len(self.FIELDS)  # the fields not read stay empty: never converted, never checked
+        for name, index, _ in self._read_fields:
+            arrays[index] = np.asarray(getattr(msg, name), dtype=float)
+        return self._validate(msg.name, arrays)
 
     @property
     def last_names(self) -> tuple[str, ...]:

@@ -89,7 +89,7 @@ RECENT_STEPS = 100
 #: Upper edges of the latency histogram's bins [µs]; the last bin holds everything above, NEVER included.
 LATENCY_BINS_US = (100, 200, 300, 400, 500, 750, 1000, 2000, 5000, 10000)
 #: Fine bins of the latency statistics per factor e (about 1 % wide), and their number: below 1 µs, up to
-#: 1000 s, above, and NEVER.
+#: about 1000 s, above, and NEVER (the last, so that its count is the NEVER count).
 _FINE_PER_E = 100.0
 _FINE_BINS = int(math.log(1e9) * _FINE_PER_E) + 4
 
@@ -165,12 +165,13 @@ class Output:
 class LatencyRecord:
     """Wall time from the publication of each state to the arrival of its command, for every state.
 
-    The statistics cover the newest ``capacity`` latencies. Their histogram, NEVER count and fine-bin counts are
-    kept up to date as each latency is recorded, so that :meth:`summary`, which lwr_sim's status calls up to 20
-    times a second in a run, needs a few vectorised passes over the kept latencies in the loop's thread instead of
-    two percentiles and a histogram (at the full capacity 0.28 ms in a tight loop, against 3.9 to 4.9 ms). Its
-    median and p99 are exact order statistics: each latency also carries the index of a fine bin (about 1 %
-    wide), the bins' counts say which bin holds the wanted rank, and only that bin's latencies are partitioned.
+    The statistics cover the newest ``capacity`` latencies. Their histogram and fine-bin counts (NEVER has a bin
+    of its own) are kept up to date as each latency is recorded, so that :meth:`summary`, which lwr_sim's status
+    calls up to 20 times a second in a run, needs a few vectorised passes over the kept latencies in the loop's
+    thread instead of two percentiles and a histogram (at the full capacity 0.28 ms in a tight loop, against 3.9
+    to 4.9 ms). Its median and p99 are exact order statistics: each latency also carries the index of a fine bin
+    (about 1 % wide), the bins' counts say which bin holds the wanted rank, and only that bin's latencies are
+    partitioned.
     Latencies are never negative or NaN (both ends of one come from one monotonic clock).
 
     Parameters
@@ -187,7 +188,6 @@ class LatencyRecord:
         self._fine_of = np.zeros(capacity, dtype=np.int16)  # each kept latency's fine bin
         self._fine_counts = np.zeros(_FINE_BINS, dtype=np.int64)
         self._histogram = [0] * (len(LATENCY_BINS_US) + 1)
-        self._never = 0
         self.count = 0
         self._pending: OrderedDict[int, int] = OrderedDict()
         self._pending_limit = pending_limit
@@ -223,8 +223,6 @@ class LatencyRecord:
         self._fine_counts[fine] += change
         # The bins of np.histogram over samples_us(): [edge, next edge), NEVER in the last.
         self._histogram[bisect.bisect_right(LATENCY_BINS_US, value_ns * 1e-3)] += change
-        if value_ns == NEVER:
-            self._never += change
 
     def samples_us(self) -> np.ndarray:
         """The recorded latencies [µs] (NEVER as inf)."""
@@ -252,7 +250,7 @@ class LatencyRecord:
             "median_us": self._order_statistic_us(round((kept - 1) * 0.5), cumulative, kept),
             "p99_us": self._order_statistic_us(round((kept - 1) * 0.99), cumulative, kept),
             "over_period_fraction": float(np.count_nonzero(self.samples_us() > period_s * 1e6)) / kept,
-            "never_fraction": self._never / kept,
+            "never_fraction": int(self._fine_counts[_FINE_BINS - 1]) / kept,
             "histogram_us": {
                 f"<={edge:g}" if math.isfinite(edge) else f">{LATENCY_BINS_US[-1]}": count
                 for edge, count in zip(edges, self._histogram, strict=True)
