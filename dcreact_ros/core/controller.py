@@ -667,6 +667,11 @@ class SwitchingController:
         self.session = None
         self._pending = None
 
+    @property
+    def pending_cause(self) -> str | None:
+        """The cause of a reaction asked for and not started yet (it starts at the next :meth:`update`), or None."""
+        return None if self._pending is None else self._pending[0]
+
     def counters(self) -> dict[str, int | str]:
         """What the controller counted, for a status: requests ignored, safe commands, the limiter's and the
         speed guard's interventions (``speed_guard_stop_s``: when it last ended a reaction [s], '' if never)."""

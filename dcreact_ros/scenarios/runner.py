@@ -4,7 +4,8 @@ The runner claims a ROS domain of its own, writes each run's parameter file, and
 the observer, the monitor, the controller and ``lwr_sim`` at once from their installed executables,
 with lwr_sim holding at t = 0 (``pause_at_s`` 0) until they all see each other; then it sets lwr_sim's
 ``pause_at_s`` to the run's duration (the bag misses nothing, and no start-up waits for another),
-follows the simulated time (publishing ``/reaction/trigger`` for the paper's manual trigger), and stops
+follows the simulated time (publishing ``/reaction/trigger`` for the paper's manual trigger, in lockstep
+with lwr_sim held at the state before the trigger time until the controller has it), and stops
 the nodes once lwr_sim has paused at the run's end and every node has sent its last status. The same
 processes then serve the study's next run (:class:`_Suite`): each builds that run's node afresh from the
 run's own parameter file, with its own bag and logs (``--new-processes``: new processes every run).
@@ -807,6 +808,16 @@ class _Follower:
     def trigger(self) -> None:
         self.trigger_pub.publish(self._empty())
 
+    def held_at(self, pause_s: float) -> bool:
+        """Whether lwr_sim's newest status says it is paused at simulated time ``pause_s``: it has taken the command
+        for that state (in lockstep it pauses at the step that command would start)."""
+        sim = self.diagnostics.get("lwr_sim", {})
+        return sim.get("paused") == "true" and abs(float(sim.get("sim_time_s", "-1")) - pause_s) < 1e-6
+
+    def reaction_pending(self) -> bool:
+        """Whether the controller's newest status holds a reaction asked for and not started yet."""
+        return self.diagnostics.get("reaction_controller", {}).get("pending_reaction", "") != ""
+
     def statuses_settled(self, since: float) -> bool:
         """Whether every node has sent two statuses since ``since`` [wall time] with the same counters: it has
         taken everything queued for it (a node the machine's load held back may still be catching up)."""
@@ -993,9 +1004,14 @@ def _execute(
         # The nodes' own discovery of each other, beyond the follower's view (in reused processes the participants
         # know each other already: only the new endpoints match).
         follower.spin(REUSED_SETTLE_S if reused else START_SETTLE_S)
-        # Applied when the call returns, and lwr_sim steps on at once (its stall is caught below).
-        follower.set_parameter("lwr_sim", "pause_at_s", float(run.params["lwr_sim"]["pause_at_s"]))
+        # Applied when the call returns, and lwr_sim steps on at once (its stall is caught below). In lockstep a
+        # manual trigger holds it at the state before the trigger time first (trigger_pause_s).
+        end_pause_s = float(run.params["lwr_sim"]["pause_at_s"])
+        held_for_trigger_s = trigger_pause_s(run)
+        trigger_by_pause = held_for_trigger_s is not None
+        follower.set_parameter("lwr_sim", "pause_at_s", end_pause_s if not trigger_by_pause else held_for_trigger_s)
         triggers_sent, last_trigger = 0, -math.inf
+        first_trigger = last_trigger
         cpu_since = _cpu_of(processes)
         last_report = last_progress = running_since = last_rss = time.monotonic()
         last_time = first_time = follower.sim_time
@@ -1026,14 +1042,30 @@ def _execute(
                     value = rss_mb(process.proc.pid)
                     if value is not None:
                         rss[name].append((now - running_since, value))
-            if (
+            if held_for_trigger_s is not None:
+                # Lockstep: the trigger goes out once lwr_sim holds (so the controller has answered the state before
+                # the trigger time), and the run resumes once the controller holds the request: the reaction starts
+                # at the first state at or after the trigger time, whatever the load.
+                if follower.held_at(held_for_trigger_s) and now - last_trigger >= PAUSED_TRIGGER_RETRY_S:
+                    first_trigger = now if not triggers_sent else first_trigger
+                    follower.trigger()
+                    last_trigger = now
+                    triggers_sent += 1
+                waited = now - first_trigger if triggers_sent else 0.0
+                if follower.reaction_pending() or waited > PAUSED_TRIGGER_WAIT_S:
+                    if not follower.reaction_pending():
+                        progress(f"  {run.label}: the trigger not taken in {waited:.0f} s; the run resumes without it")
+                    follower.set_parameter("lwr_sim", "pause_at_s", end_pause_s)
+                    held_for_trigger_s = None
+            elif (
                 scenario.trigger == "topic"
+                and not trigger_by_pause
                 and follower.sim_time >= scenario.trigger_time_s
                 and not follower.reactions
                 and now - last_trigger >= TRIGGER_RETRY_S
             ):
-                # Like an operator pressing the button again: on a loaded machine a first sample can
-                # miss a reader still matching the publisher, and DDS repairs it only seconds later.
+                # Real time (or no state to hold at): as an operator would, pressing the button again: on a loaded
+                # machine a first sample can miss a reader still matching the publisher, repaired seconds later.
                 follower.trigger()
                 last_trigger = now
                 triggers_sent += 1
@@ -1160,8 +1192,29 @@ def _execute(
     return facts
 
 
+def trigger_pause_s(run: PlannedRun) -> float | None:
+    """Where lwr_sim holds a lockstep run for its manual trigger: the last state before the trigger time [s].
+
+    None in real time (the trigger is sent when its time goes by), without a manual trigger, and when that
+    state would be the first or the run would end before it.
+    """
+    sim = run.params["lwr_sim"]
+    if run.scenario.trigger != "topic" or sim.get("mode") == "realtime":
+        return None
+    step_ns = round(1e9 / float(sim["rate_hz"]))  # lwr_sim's step (sim_bridge.stepper)
+    before_ns = (math.ceil(round(run.scenario.trigger_time_s * 1e9) / step_ns) - 1) * step_ns
+    if before_ns <= 0 or before_ns * 1e-9 >= float(sim["pause_at_s"]):
+        return None
+    return before_ns * 1e-9
+
+
 #: Wall time between manual triggers while the controller has not switched to REACTION [s].
 TRIGGER_RETRY_S = 0.05
+#: The same while lwr_sim holds a lockstep run for the trigger: a status shows the request taken within about
+#: two status periods, and DDS repairs a sample a reader missed while matching within its heartbeat (3 s) [s].
+PAUSED_TRIGGER_RETRY_S = 1.0
+#: How long a held run waits for the controller to take the trigger before it resumes without [s, wall time].
+PAUSED_TRIGGER_WAIT_S = 10.0
 
 
 def bag_end_required(sim_params: dict[str, Any]) -> bool:

@@ -152,6 +152,29 @@ def test_a_run_beside_a_cpu_hog_equals_the_run_alone(tmp_path: Path) -> None:
     assert pytest.approx(run["trigger_time_s"]) == 0.1
 
 
+def test_exp1_s_manual_trigger_beside_a_cpu_hog_equals_the_run_alone(tmp_path: Path) -> None:
+    """exp1's trigger on /reaction/trigger: lwr_sim holds at the state before 0.1 s until the controller has taken
+    the trigger, so the reaction starts at the state of 0.1 s, alone and beside a CPU hog, bag for bag. (Sent when
+    the runner saw 0.1 s go by, it landed between 0.104 and 0.134 s, by however far lockstep had run on.)"""
+    quiet = _run(tmp_path / "quiet", ("projected",), scenario="exp1", duration="0.3")
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        loaded = _run(tmp_path / "loaded", ("projected",), scenario="exp1", duration="0.3")
+    finally:
+        hog.kill()
+        hog.wait()
+    assert _without_wall(loaded) == _without_wall(quiet)
+    a, b = (_streams(tmp_path / name / "projected" / "bag") for name in ("quiet", "loaded"))
+    for topic in STREAMS:
+        assert a[topic] == b[topic], topic
+    assert _stamps(a["/joint_states"]) == [k * 1_000_000 for k in range(301)]  # held at 0.099 s, no step lost
+    for run in (*quiet["runs"], *loaded["runs"]):
+        assert run["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
+        assert run["extra"]["triggers_sent"] >= 1 and run["late_cycles"] == 0
+        assert run["extra"]["diagnostics"]["reaction_controller"]["ignored_triggers"] == "0"
+        assert run["travel_m"] > 0.05
+
+
 def _stamps(stream: list[bytes]) -> list[int]:
     return [header_stamp_ns(data) for data in stream]
 

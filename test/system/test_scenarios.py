@@ -84,7 +84,8 @@ def test_exp1_shortened(tmp_path: Path) -> None:
     projected, unprojected = runs["projected"], runs["unprojected"]
     assert projected["a_des0"] == 30.0 and unprojected["a_des0"] == 25.8
     for row in runs.values():
-        assert row["trigger_time_s"] >= 0.1  # the manual trigger, sent on /reaction/trigger at t = 0.1 s
+        # The manual trigger on /reaction/trigger, lwr_sim held at 0.099 s until the controller took it.
+        assert row["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
         assert row["travel_m"] >= 0.15
         assert row["direction_base"] == pytest.approx([0.0, 0.0, 1.0])
     # On the ideal model the projection couples less into x and y (Exp. 1's claim).

@@ -32,11 +32,12 @@ def _controller(model: RobotModel, **reaction: object) -> SwitchingController:
 def test_hold_then_reaction_then_post_reaction_then_reset(model: RobotModel) -> None:
     ctl = _controller(model, strategy="projected", reaction_timeout_s=0.005)
     assert_allclose(ctl.update(0.0, Q0_SIM, ZERO), ZERO, atol=1e-12)  # at rest at the hold point: no torque
-    assert ctl.state is ControllerState.HOLD
+    assert ctl.state is ControllerState.HOLD and ctl.pending_cause is None
     assert ctl.request_reaction(direction=np.array([1.0, 0, 0]))
     assert not ctl.request_reaction(direction=np.array([0, 1.0, 0]))  # one pending reaction at a time
+    assert ctl.pending_cause == "trigger" and ctl.state is ControllerState.HOLD  # until the next update
     ctl.update(0.001, Q0_SIM, ZERO)
-    assert ctl.state is ControllerState.REACTION
+    assert ctl.state is ControllerState.REACTION and ctl.pending_cause is None
     assert not ctl.request_reaction(direction=np.array([0, 1.0, 0]))  # no new reaction during one
     assert ctl.reactions == 1 and ctl.ignored_requests == 2
     for k in range(2, 10):

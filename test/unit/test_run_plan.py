@@ -17,6 +17,7 @@ from dcreact_ros.scenarios.runner import (
     _shareable,
     dds_readers,
     plan_runs,
+    trigger_pause_s,
 )
 
 
@@ -46,6 +47,23 @@ def test_the_cpu_latency_limit_reaches_the_loops_nodes_and_keeps_their_processes
     for node in ("momentum_observer", "collision_monitor", "bag_recorder"):
         assert "cpu_latency_us" not in held.params[node], node
     assert _shareable(plain, plain) and not _shareable(plain, held) and not _shareable(held, plain)
+
+
+def test_a_lockstep_manual_trigger_holds_lwr_sim_at_the_state_before_the_trigger_time(tmp_path: Path) -> None:
+    """exp1's trigger at 0.1 s: held at 0.099 s at 1 kHz and at the last step before 0.1 s at other rates (one step
+    before it where 0.1 s is a step); no hold in real time, without a manual trigger, or in a run that ends first."""
+
+    def pause(scenario: str = "exp1", **options: object) -> float | None:
+        runs = plan_runs(scenario, tmp_path / f"p{len(list(tmp_path.iterdir()))}", RunOptions(**options))
+        return trigger_pause_s(runs[0])
+
+    assert pause() == pytest.approx(0.099, abs=1e-12)
+    step_300_ns = round(1e9 / 300.0)
+    assert pause(rate_hz=300.0) == pytest.approx(30 * step_300_ns * 1e-9, abs=1e-12)  # 10 ns before 0.1 s
+    assert pause(rate_hz=250.0) == pytest.approx(0.096, abs=1e-12)  # 0.1 s is the 25th step
+    assert pause(realtime=True) is None
+    assert pause(duration_s=0.05) is None
+    assert pause("sim_sec4") is None
 
 
 def test_placement_pins_the_loop(tmp_path: Path) -> None:
