@@ -385,7 +385,6 @@ class ReactionControllerNode(ManagedNode):
                 "refused_transitions": self.refused_transitions,
                 "commands": self.commands,
                 "cycles": self.cycles,
-                # (dcreact run releases lwr_sim's pause at a manual trigger once the controller holds the request.)
                 "pending_reaction": controller.pending_cause or "",
                 **self.sources.values("state_source"),
                 "rejected": rejects.total,
