@@ -163,6 +163,13 @@ def test_exp1_s_manual_trigger_beside_a_cpu_hog_equals_the_run_alone(tmp_path: P
     finally:
         hog.kill()
         hog.wait()
+    # A trigger sent again (no status had shown the first taken within PAUSED_TRIGGER_RETRY_S) is one the
+    # controller ignores, or one DDS has not delivered yet: how many there are is wall time's.
+    ignored = []
+    for run in (*quiet["runs"], *loaded["runs"]):
+        controller = run["extra"]["diagnostics"]["reaction_controller"]
+        ignored.append((int(controller.pop("ignored_triggers")), run["extra"]["triggers_sent"]))
+    assert all(0 <= count < sent for count, sent in ignored), ignored
     assert _without_wall(loaded) == _without_wall(quiet)
     a, b = (_streams(tmp_path / name / "projected" / "bag") for name in ("quiet", "loaded"))
     for topic in STREAMS:
@@ -170,9 +177,7 @@ def test_exp1_s_manual_trigger_beside_a_cpu_hog_equals_the_run_alone(tmp_path: P
     assert _stamps(a["/joint_states"]) == [k * 1_000_000 for k in range(301)]  # held at 0.099 s, no step lost
     for run in (*quiet["runs"], *loaded["runs"]):
         assert run["trigger_time_s"] == pytest.approx(0.1, abs=1e-9)
-        assert run["extra"]["triggers_sent"] >= 1 and run["late_cycles"] == 0
-        assert run["extra"]["diagnostics"]["reaction_controller"]["ignored_triggers"] == "0"
-        assert run["travel_m"] > 0.05
+        assert run["late_cycles"] == 0 and run["travel_m"] > 0.05
 
 
 def _stamps(stream: list[bytes]) -> list[int]:
