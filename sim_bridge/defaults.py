@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_Q0", "TYPICAL_FRICTION_SCALE"]
+__all__ = ["DEFAULT_Q0", "TYPICAL_FRICTION_SCALE", "step_ns"]
 
 #: The paper's q0 of the simulation study (Sec. IV) [rad].
 DEFAULT_Q0: tuple[float, ...] = (-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6)
 #: A representative ``friction_scale``: the LWR's joint-torque loop removes most of the drive
 #: friction; about 5 % of the identified values (0.6 Nm Coulomb on joint 1) is left on the link side.
 TYPICAL_FRICTION_SCALE = 0.05
+
+
+def step_ns(rate_hz: float) -> int:
+    """lwr_sim's step at ``rate_hz`` [ns]: the world's ``step_ns`` for ``dt = 1 / rate_hz``; every state's simulated
+    time is a multiple of it (the stepper's ticks and ``dcreact run``'s hold for a manual trigger use the same)."""
+    return round((1.0 / rate_hz) * 1e9)

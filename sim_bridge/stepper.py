@@ -65,6 +65,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sim_bridge.defaults import step_ns
 from sim_bridge.faults import FaultInjector, Sample
 
 if TYPE_CHECKING:  # the world imports PyBullet; the policy only calls it
@@ -221,8 +222,8 @@ class LatencyRecord:
 
     def _count(self, value_ns: float, fine: int, change: int) -> None:
         self._fine_counts[fine] += change
-        # The bins of np.histogram over samples_us(): [edge, next edge), NEVER in the last.
-        self._histogram[bisect.bisect_right(LATENCY_BINS_US, value_ns * 1e-3)] += change
+        # The bins their labels name: (last edge, edge], the last above LATENCY_BINS_US[-1], NEVER included.
+        self._histogram[bisect.bisect_left(LATENCY_BINS_US, value_ns * 1e-3)] += change
 
     def samples_us(self) -> np.ndarray:
         """The recorded latencies [µs] (NEVER as inf)."""
@@ -344,7 +345,7 @@ class Stepper:
         if old is not None and any(getattr(config, name) != getattr(old, name) for name in fixed):
             raise ValueError("the stepping mode and the kind of commands cannot change at run time")
         self.config = config
-        self._dt_ns = round(1e9 / config.rate_hz)
+        self._dt_ns = step_ns(config.rate_hz)
         self._watchdog_steps = max(1, math.ceil(config.watchdog_timeout_s * config.rate_hz - 1e-9))
         self._speed_limit = config.velocity_stop_factor * np.asarray(self.world.model.velocity_limit)
         self._pause_ns = round(config.pause_at_s * 1e9) if config.pause_at_s >= 0.0 else None

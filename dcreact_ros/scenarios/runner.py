@@ -41,6 +41,7 @@ from dcreact_ros.resources import config_path, urdf_path
 from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS, model_urdf_path
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE, claim_domain
 from dcreact_ros.scenarios.catalog import SCENARIOS, RunSpec, Scenario
+from sim_bridge.defaults import step_ns
 
 __all__ = [
     "PlannedRun",
@@ -808,16 +809,6 @@ class _Follower:
     def trigger(self) -> None:
         self.trigger_pub.publish(self._empty())
 
-    def held_at(self, pause_s: float) -> bool:
-        """Whether lwr_sim's newest status says it is paused at simulated time ``pause_s``: it has taken the command
-        for that state (in lockstep it pauses at the step that command would start)."""
-        sim = self.diagnostics.get("lwr_sim", {})
-        return sim.get("paused") == "true" and abs(float(sim.get("sim_time_s", "-1")) - pause_s) < 1e-6
-
-    def reaction_pending(self) -> bool:
-        """Whether the controller's newest status holds a reaction asked for and not started yet."""
-        return self.diagnostics.get("reaction_controller", {}).get("pending_reaction", "") != ""
-
     def statuses_settled(self, since: float) -> bool:
         """Whether every node has sent two statuses since ``since`` [wall time] with the same counters: it has
         taken everything queued for it (a node the machine's load held back may still be catching up)."""
@@ -1005,13 +996,12 @@ def _execute(
         # know each other already: only the new endpoints match).
         follower.spin(REUSED_SETTLE_S if reused else START_SETTLE_S)
         # Applied when the call returns, and lwr_sim steps on at once (its stall is caught below). In lockstep a
-        # manual trigger holds it at the state before the trigger time first (trigger_pause_s).
+        # manual trigger holds it at the state before the trigger time first (_HeldTrigger).
         end_pause_s = float(run.params["lwr_sim"]["pause_at_s"])
-        held_for_trigger_s = trigger_pause_s(run)
-        trigger_by_pause = held_for_trigger_s is not None
-        follower.set_parameter("lwr_sim", "pause_at_s", end_pause_s if not trigger_by_pause else held_for_trigger_s)
+        pause_s = trigger_pause_s(run)
+        held = None if pause_s is None else _HeldTrigger(pause_s, end_pause_s)
+        follower.set_parameter("lwr_sim", "pause_at_s", end_pause_s if held is None else held.pause_s)
         triggers_sent, last_trigger = 0, -math.inf
-        first_trigger = last_trigger
         cpu_since = _cpu_of(processes)
         last_report = last_progress = running_since = last_rss = time.monotonic()
         last_time = first_time = follower.sim_time
@@ -1042,24 +1032,12 @@ def _execute(
                     value = rss_mb(process.proc.pid)
                     if value is not None:
                         rss[name].append((now - running_since, value))
-            if held_for_trigger_s is not None:
-                # Lockstep: the trigger goes out once lwr_sim holds (so the controller has answered the state before
-                # the trigger time), and the run resumes once the controller holds the request: the reaction starts
-                # at the first state at or after the trigger time, whatever the load.
-                if follower.held_at(held_for_trigger_s) and now - last_trigger >= PAUSED_TRIGGER_RETRY_S:
-                    first_trigger = now if not triggers_sent else first_trigger
-                    follower.trigger()
-                    last_trigger = now
-                    triggers_sent += 1
-                waited = now - first_trigger if triggers_sent else 0.0
-                if follower.reaction_pending() or waited > PAUSED_TRIGGER_WAIT_S:
-                    if not follower.reaction_pending():
-                        progress(f"  {run.label}: the trigger not taken in {waited:.0f} s; the run resumes without it")
-                    follower.set_parameter("lwr_sim", "pause_at_s", end_pause_s)
-                    held_for_trigger_s = None
+            if held is not None:
+                warning = held.poll(follower, now)
+                if warning:
+                    progress(f"  {run.label}: {warning}")
             elif (
                 scenario.trigger == "topic"
-                and not trigger_by_pause
                 and follower.sim_time >= scenario.trigger_time_s
                 and not follower.reactions
                 and now - last_trigger >= TRIGGER_RETRY_S
@@ -1170,7 +1148,7 @@ def _execute(
             "closing": wall - (running_until - started),
         },
         "recovered_bag": recovered_bag,
-        "triggers_sent": triggers_sent,
+        "triggers_sent": triggers_sent + (0 if held is None else held.sent),
         "exit_codes": codes,
         "wall_time_s": wall,
         "rtf": rtf,
@@ -1201,11 +1179,50 @@ def trigger_pause_s(run: PlannedRun) -> float | None:
     sim = run.params["lwr_sim"]
     if run.scenario.trigger != "topic" or sim.get("mode") == "realtime":
         return None
-    step_ns = round(1e9 / float(sim["rate_hz"]))  # lwr_sim's step (sim_bridge.stepper)
-    before_ns = (math.ceil(round(run.scenario.trigger_time_s * 1e9) / step_ns) - 1) * step_ns
+    step = step_ns(float(sim["rate_hz"]))
+    before_ns = (math.ceil(round(run.scenario.trigger_time_s * 1e9) / step) - 1) * step
     if before_ns <= 0 or before_ns * 1e-9 >= float(sim["pause_at_s"]):
         return None
     return before_ns * 1e-9
+
+
+class _HeldTrigger:
+    """A lockstep run's manual trigger, with lwr_sim held at ``pause_s``, the state before the trigger time.
+
+    The trigger goes out once lwr_sim's status says it is paused there, so the controller has answered that
+    state; again every PAUSED_TRIGGER_RETRY_S while no status shows it taken. lwr_sim is let go (``pause_at_s``
+    back to ``end_pause_s``) once the controller's status holds the request (``pending_reaction``), so the
+    reaction starts at the first state at or after the trigger time, whatever the load; or, without that,
+    PAUSED_TRIGGER_WAIT_S after the first trigger.
+    """
+
+    def __init__(self, pause_s: float, end_pause_s: float) -> None:
+        self.pause_s = pause_s
+        self.end_pause_s = end_pause_s
+        self.holding = True
+        self.sent = 0
+        self._first = self._last = -math.inf  # wall times of the first and the last trigger [s]
+
+    def poll(self, follower: _Follower, now: float) -> str | None:
+        """Send or let go as due (``now``: wall time [s]); a warning when lwr_sim is let go without the trigger."""
+        if not self.holding:
+            return None
+        taken = follower.diagnostics.get("reaction_controller", {}).get("pending_reaction", "") != ""
+        sim = follower.diagnostics.get("lwr_sim", {})
+        # In lockstep lwr_sim pauses at the step that the command for the held state would start.
+        at_pause = sim.get("paused") == "true" and abs(float(sim.get("sim_time_s", "-1")) - self.pause_s) < 1e-6
+        if not taken and at_pause and now - self._last >= PAUSED_TRIGGER_RETRY_S:
+            follower.trigger()
+            if not self.sent:
+                self._first = now
+            self._last = now
+            self.sent += 1
+        waited = now - self._first if self.sent else 0.0
+        if not (taken or waited > PAUSED_TRIGGER_WAIT_S):
+            return None
+        follower.set_parameter("lwr_sim", "pause_at_s", self.end_pause_s)
+        self.holding = False
+        return None if taken else f"the trigger not taken in {waited:.0f} s; the run resumes without it"
 
 
 #: Wall time between manual triggers while the controller has not switched to REACTION [s].

@@ -23,7 +23,8 @@ LATENCY_NS = st.one_of(
 def reference(samples_us: np.ndarray, period_s: float) -> dict[str, object]:
     """The statistics computed from all the kept latencies at once (numpy's order statistics and histogram)."""
     edges = np.array((*LATENCY_BINS_US, np.inf))
-    counts = np.histogram(np.minimum(samples_us, 1e300), bins=np.concatenate(([0.0], edges[:-1], [1e301])))[0]
+    # The bins their labels name: a latency of exactly 100 µs is "<=100".
+    counts = np.bincount(np.searchsorted(LATENCY_BINS_US, samples_us, side="left"), minlength=edges.size)
     return {
         "median_us": float(np.percentile(samples_us, 50, method="nearest")),
         "p99_us": float(np.percentile(samples_us, 99, method="nearest")),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -10,10 +11,13 @@ import pytest
 
 from dcreact_ros.scenarios.runner import (
     LAYOUTS,
+    PAUSED_TRIGGER_RETRY_S,
+    PAUSED_TRIGGER_WAIT_S,
     RESIDUAL_READER_NODES,
     STATE_READER_NODES,
     RunError,
     RunOptions,
+    _HeldTrigger,
     _shareable,
     dds_readers,
     plan_runs,
@@ -54,8 +58,7 @@ def test_a_lockstep_manual_trigger_holds_lwr_sim_at_the_state_before_the_trigger
     before it where 0.1 s is a step); no hold in real time, without a manual trigger, or in a run that ends first."""
 
     def pause(scenario: str = "exp1", **options: object) -> float | None:
-        runs = plan_runs(scenario, tmp_path / f"p{len(list(tmp_path.iterdir()))}", RunOptions(**options))
-        return trigger_pause_s(runs[0])
+        return trigger_pause_s(plan_runs(scenario, tmp_path, RunOptions(**options))[0])  # (a plan writes nothing)
 
     assert pause() == pytest.approx(0.099, abs=1e-12)
     step_300_ns = round(1e9 / 300.0)
@@ -64,6 +67,60 @@ def test_a_lockstep_manual_trigger_holds_lwr_sim_at_the_state_before_the_trigger
     assert pause(realtime=True) is None
     assert pause(duration_s=0.05) is None
     assert pause("sim_sec4") is None
+
+
+class _Follower:
+    """What _HeldTrigger uses of the runner's follower: the newest statuses, the trigger, lwr_sim's pause_at_s."""
+
+    def __init__(self) -> None:
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.sent_at: list[float] = []
+        self.pauses: list[float] = []
+        self.now = 0.0
+
+    def trigger(self) -> None:
+        self.sent_at.append(self.now)
+
+    def set_parameter(self, node: str, name: str, value: float) -> None:
+        assert (node, name) == ("lwr_sim", "pause_at_s")
+        self.pauses.append(value)
+
+    def status(self, sim_time_s: float, paused: bool, pending: str = "") -> None:
+        self.diagnostics = {
+            "lwr_sim": {"paused": str(paused).lower(), "sim_time_s": f"{sim_time_s:.6f}"},
+            "reaction_controller": {"pending_reaction": pending},
+        }
+
+
+def _poll(held: _HeldTrigger, follower: _Follower, until_s: float, step_s: float = 0.25) -> list[str]:
+    """Poll every ``step_s`` of a fake wall clock (binary fractions: the times are exact) up to ``until_s``."""
+    warnings = []
+    while follower.now < until_s:
+        follower.now += step_s
+        warnings.append(held.poll(follower, follower.now))
+    return [w for w in warnings if w]
+
+
+def test_a_held_trigger_goes_out_once_lwr_sim_holds_and_lets_it_go_once_the_controller_has_it() -> None:
+    assert PAUSED_TRIGGER_RETRY_S == 1.0  # the times below
+    held, follower = _HeldTrigger(0.099, 0.3), _Follower()
+    follower.status(0.098, paused=False)  # still stepping towards the hold
+    assert _poll(held, follower, 5.0) == [] and follower.sent_at == [] and held.holding  # no time limit before
+    follower.status(0.099, paused=True)
+    _poll(held, follower, 8.0)  # held, the trigger not taken: sent at once, then every PAUSED_TRIGGER_RETRY_S
+    assert follower.sent_at == [5.25, 6.25, 7.25] and held.sent == 3 and follower.pauses == []
+    follower.status(0.099, paused=True, pending="trigger")  # at 8.25 s, when another would be due
+    assert _poll(held, follower, 9.0) == [] and follower.pauses == [0.3] and not held.holding
+    assert len(follower.sent_at) == 3  # nothing more once taken
+
+
+def test_a_held_trigger_that_is_never_taken_lets_lwr_sim_go_with_a_warning() -> None:
+    held, follower = _HeldTrigger(0.099, 0.3), _Follower()
+    follower.status(0.099, paused=True)
+    warnings = _poll(held, follower, 20.0)
+    assert follower.pauses == [0.3] and not held.holding and len(warnings) == 1 and "not taken" in warnings[0]
+    # Sent at 0.25 s and every second after it, up to PAUSED_TRIGGER_WAIT_S after the first; let go next.
+    assert follower.sent_at == [0.25 + k for k in range(math.floor(PAUSED_TRIGGER_WAIT_S) + 1)]
 
 
 def test_placement_pins_the_loop(tmp_path: Path) -> None:
