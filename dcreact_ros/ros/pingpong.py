@@ -13,6 +13,7 @@ simulator's step, which no node around the same physics can go below.
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -21,12 +22,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["round_trips"]
+__all__ = ["first_answer", "round_trips"]
 
 #: The echo's argument that makes it step the physics before each answer.
 SIMULATE = "simulate"
 PING = "dcreact_ping"
 PONG = "dcreact_pong"
+#: How long the measuring end waits for the first answer before it pings again [s].
+HANDSHAKE_RESEND_S = 0.1
 
 
 def _simulating_answer(publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
@@ -45,6 +48,38 @@ def _simulating_answer(publish: Callable[[bytes], None]) -> Callable[[bytes], No
         publish(data)
 
     return answer
+
+
+def first_answer(
+    send: Callable[[int], None],
+    spin: Callable[[float], None],
+    newest_answered: Callable[[], int],
+    deadline: float,
+    clock: Callable[[], float] = time.monotonic,
+    resend_s: float = HANDSHAKE_RESEND_S,
+) -> int:
+    """Ping (stamps 1, 2, ...) every ``resend_s`` [s] until an answer comes back; the last stamp sent.
+
+    Seeing the other end in the graph does not mean that both writers have matched their readers: a ping or
+    a pong written before that is lost for good (volatile durability; measured: the first ping went
+    unanswered in 2 of 25 round-trip runs under the CPU latency limit). So the first answer is waited for
+    with pings sent again, and only then does every ping count.
+
+    Raises
+    ------
+    RuntimeError
+        When no answer has come by ``deadline`` (on ``clock``).
+    """
+    stamp, sent_at = 0, -math.inf
+    while newest_answered() == 0:
+        now = clock()
+        if now > deadline:
+            raise RuntimeError(f"the echo process did not answer any of {stamp} pings")
+        if now - sent_at >= resend_s:
+            stamp, sent_at = stamp + 1, now
+            send(stamp)
+        spin(resend_s)
+    return stamp
 
 
 def _echo() -> int:
@@ -109,10 +144,14 @@ def round_trips(count: int = 5000, warmup: int = 500, priority: int = 0, simulat
         try:
             node = Node("dcreact_pingpong", context=context)
             publisher = node.create_publisher(JointState, PING, CONTROL_QOS)
-            received: list[int] = []
-            node.create_subscription(
-                JointState, PONG, lambda data: received.append(header_stamp_ns(data)), CONTROL_QOS, raw=True
-            )
+            newest = [0]  # the newest stamp answered
+
+            def on_pong(data: bytes) -> None:
+                stamp = header_stamp_ns(data)
+                if stamp is not None and stamp > newest[0]:
+                    newest[0] = stamp
+
+            node.create_subscription(JointState, PONG, on_pong, CONTROL_QOS, raw=True)
             executor = WaitSetExecutor(context=context)
             executor.add_node(node)
             deadline = time.monotonic() + 60.0
@@ -120,13 +159,19 @@ def round_trips(count: int = 5000, warmup: int = 500, priority: int = 0, simulat
                 if time.monotonic() > deadline:
                     raise RuntimeError("the echo process did not come up within 60 s")
                 executor.spin_once(timeout_sec=0.05)
+            first = 1 + first_answer(
+                lambda stamp: publisher.publish(codec.encode(stamp, values, values, values)),
+                lambda timeout_s: executor.spin_once(timeout_sec=timeout_s),
+                lambda: newest[0],
+                deadline,
+            )
             samples = np.empty(count)
             clock = time.perf_counter_ns
             for k in range(-warmup, count):
-                stamp = k + warmup + 1
+                stamp = first + k + warmup
                 start = clock()
                 publisher.publish(codec.encode(stamp, values, values, values))
-                while not received or received[-1] != stamp:
+                while newest[0] < stamp:
                     executor.spin_once(timeout_sec=1.0)
                     if clock() - start > 5e9:
                         raise RuntimeError(f"no answer to ping {stamp} within 5 s")
