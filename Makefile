@@ -1,5 +1,6 @@
 # dcreact_ros: set-up, tests and the paper's demo, from nothing.
-#   make test   create .venv (pinned requirements + this package, editable), then lint and every test
+#   make test   create .venv (requirements.lock + this package, editable), then lint and every test
+#   make lock   resolve requirements.txt again into requirements.lock (after editing requirements.txt)
 #   make test-unit  the unit layer only (no DDS, under a minute)
 #   make demo   create .venv, then run the paper's Sec. IV simulation study end to end
 #   make lint   ruff check + ruff format --check
@@ -11,22 +12,30 @@ PYTEST_ARGS ?=
 # Test processes (pytest-xdist) for the unit and system layers: every test claims a ROS domain of its own,
 # and lockstep results do not depend on the machine's load, so two run side by side on the 2-core machines.
 # The integration layer runs alone: its in-process nodes keep the nodes' wall-clock timeouts and liveliness
-# leases (0.5 s), which two test processes side by side broke (measured: 2 of 138 failed). 0 = one process.
+# leases (0.5 s). Measured with two test processes for it (2026-12-17): green in 11 of 11 runs on a quiet machine or
+# beside one CPU hog (95 s against 177 s alone), but 2 of 4 failed beside two hogs (a machine at half speed: a killed
+# observer's FAULT came 3 s late), where the layer alone passed. 0 = one process.
 PYTEST_JOBS ?= 2
 
-.PHONY: venv bytecode test test-unit soak lint format demo clean
+.PHONY: venv lock bytecode test test-unit soak lint format demo clean
 
 venv: $(STAMP)
 
-# Rebuilt only when the requirements or the package metadata change.
-$(STAMP): requirements.txt setup.py setup.cfg package.xml
+# Rebuilt only when the locked requirements or the package metadata change.
+$(STAMP): requirements.lock setup.py setup.cfg package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@# pip compiles the bytecode one file at a time; compileall does it on every core (measured: 41 s for
-	@# pip alone, 25 + 8 s this way).
-	$(BIN)/python -m pip install --quiet --no-compile -r requirements.txt
+	@# Exactly the lock, without resolving it again (measured on a new venv: 21 s, against 30 s resolving
+	@# requirements.txt); pip check fails for a lock that misses a dependency. pip compiles the bytecode one file
+	@# at a time; compileall does it on every core (measured: 41 s for pip alone, 25 + 8 s this way).
+	$(BIN)/python -m pip install --quiet --no-compile --no-deps -r requirements.lock
+	$(BIN)/python -m pip check
 	$(BIN)/python -m pip install --quiet --no-compile --no-deps --no-build-isolation -e .
 	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib
 	touch $@
+
+# Every distribution requirements.txt resolves to, pinned (tools/lock_requirements.py).
+lock:
+	$(PYTHON) tools/lock_requirements.py
 
 lint: venv
 	$(BIN)/ruff check .
