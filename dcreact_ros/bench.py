@@ -35,7 +35,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``cpu_latency_limit``: the floors, the trivial pair, the lockstep suite and ``realtime_floor_rate`` again under
   Linux's CPU latency limit (``BenchConfig.cpu_latency_us``, 0 µs: idle CPUs poll; :mod:`dcreact_ros.cpu_latency`),
   with their ``ratios`` to the section's own floor; without write access to the device only ``limit_us`` and
-  ``held`` (why not).
+  ``held`` (why not);
+* ``failed``, only in the document of a run that did not finish (:class:`BenchError`): the section that failed or
+  was interrupted, the error, and the work directory with its runs' logs; the figures before it are there.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
 from dcreact_ros.scenarios.runner import PlannedRun, RunOptions, execute_run, execute_runs, plan_runs
 
-__all__ = ["BenchConfig", "machine_description", "run_bench"]
+__all__ = ["BenchConfig", "BenchError", "machine_description", "run_bench"]
 
 
 @dataclass
@@ -395,21 +397,60 @@ def _realtime_run(
     return figures
 
 
-def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None] = print) -> dict[str, Any]:
-    """Measure everything; returns the JSON document of ``dcreact bench``."""
-    from dcreact_ros.ros.pingpong import round_trips
+class BenchError(RuntimeError):
+    """A section of the bench failed or was interrupted; ``partial`` is the document with every figure measured
+    before it and ``failed`` = {``section``: its progress line, ``error``: what went wrong, ``work_dir``: where
+    its runs' logs are}."""
 
+    def __init__(self, partial: dict[str, Any]) -> None:
+        failed = partial["failed"]
+        super().__init__(f"the bench failed in '{failed['section']}': {failed['error']}")
+        self.partial = partial
+
+
+def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None] = print) -> dict[str, Any]:
+    """Measure everything; returns the JSON document of ``dcreact bench``.
+
+    Raises
+    ------
+    BenchError
+        When a section fails (an exception of any kind) or is interrupted (Ctrl-C): it holds what was measured
+        before, so that a run of many minutes is not lost to its last section.
+    """
     config = config or BenchConfig()
     work = Path(config.work_dir or tempfile.mkdtemp(prefix="dcreact_bench_"))
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
-    model = RobotModel.from_urdf(urdf_path())
     result: dict[str, Any] = {
         "machine": machine_description(),
         "config": {k: v for k, v in vars(config).items() if k != "work_dir"},
     }
+    section = ["start"]
+
+    def announce(line: str) -> None:
+        section[0] = line.removesuffix(" ...")
+        progress(line)
+
+    try:
+        _measure(config, work, result, announce)
+    except (Exception, KeyboardInterrupt) as exc:
+        # The work directory stays: its runs' node logs say what went wrong.
+        result["failed"] = {"section": section[0], "error": f"{type(exc).__name__}: {exc}", "work_dir": str(work)}
+        result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        raise BenchError(_finite(result)) from exc
+    result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    if config.work_dir is None:
+        shutil.rmtree(work, ignore_errors=True)
+    return _finite(result)
+
+
+def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: Callable[[str], None]) -> None:
+    """Every section of the bench in turn, each adding its figures to ``result`` as it ends."""
+    from dcreact_ros.ros.pingpong import round_trips
+
     progress("control laws and observer ...")
+    model = RobotModel.from_urdf(urdf_path())
     result["control_law_us"] = control_law_costs(model, config.law_calls)
     result["observer_us"] = observer_cost(model, config.law_calls)
 
@@ -458,10 +499,6 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
     result["ratios"] = _ratios(result)
     if config.cpu_latency_us >= 0:
         result["cpu_latency_limit"] = cpu_latency_section(config, work / "cpu_latency", progress)
-    result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    if config.work_dir is None:
-        shutil.rmtree(work, ignore_errors=True)
-    return _finite(result)
 
 
 def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str], None]) -> dict[str, Any]:

@@ -24,9 +24,12 @@ _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def time_calls(call: Callable[[int], object], count: int, warmup: int = 200) -> np.ndarray:
-    """Wall time of ``call(i)`` for i in range(count), each timed alone [µs]."""
+    """Wall time of ``call(i)`` for i in range(count), each timed alone [µs], after ``warmup`` calls on the same
+    indices (cycling when ``count`` is smaller)."""
+    if count < 1:
+        raise ValueError(f"count must be at least 1, got {count}")
     for i in range(warmup):
-        call(i)
+        call(i % count)
     samples = np.empty(count)
     clock = time.perf_counter_ns
     for i in range(count):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -44,9 +45,12 @@ def run(args: argparse.Namespace) -> int:
             document = json.loads(args.markdown.read_text())
         except (OSError, ValueError) as exc:
             raise CliError(f"cannot read {args.markdown}: {exc}") from exc
+        failed = document.get("failed") if isinstance(document, dict) else None
+        if failed:
+            raise CliError(f"{args.markdown} is of a bench run that failed in '{failed.get('section')}': no report")
         print(markdown_report(document), end="")
         return 0
-    from dcreact_ros.bench import BenchConfig, run_bench
+    from dcreact_ros.bench import BenchConfig, BenchError, run_bench
 
     config = BenchConfig.quick() if args.quick else BenchConfig()
     for name in ("lockstep_s", "realtime_s", "memory_s"):
@@ -66,12 +70,28 @@ def run(args: argparse.Namespace) -> int:
         if not valid_limit_us(args.cpu_latency_us):
             raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
         config.cpu_latency_us = args.cpu_latency_us
-    result = run_bench(config, progress=print)
-    text = json.dumps(result, indent=2)
-    if args.out is None:
-        print(text)
-    else:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-        print(f"wrote {args.out}")
+    try:
+        result = run_bench(config, progress=print)
+    except BenchError as failed:
+        where = _write(failed.partial, args.out)
+        print(
+            f"dcreact bench: {failed}; the figures measured before it: {where}; the runs' logs: "
+            f"{failed.partial['failed']['work_dir']}",
+            file=sys.stderr,
+        )
+        return 1
+    where = _write(result, args.out)
+    if args.out is not None:
+        print(f"wrote {where}")
     return 0
+
+
+def _write(document: dict, out: Path | None) -> str:
+    """The document as JSON into ``out``, or printed when ``out`` is None; where it went, for a message."""
+    text = json.dumps(document, indent=2)
+    if out is None:
+        print(text)
+        return "printed above"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
+    return str(out)
