@@ -30,7 +30,7 @@ from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
 
-__all__ = ["EXIT_BAD_PARAMETER", "apply_realtime_priority", "requested_priority", "run_node"]
+__all__ = ["EXIT_BAD_PARAMETER", "LoopThreads", "requested_priority", "run_node"]
 
 EXIT_BAD_PARAMETER = 2
 
@@ -101,86 +101,103 @@ def requested_priority(args: Sequence[str], node_name: str) -> int:
     return priority
 
 
-def apply_realtime_priority(priority: int) -> str:
-    """Put this thread under SCHED_FIFO at ``priority``, before rclpy creates DDS's threads.
+def _thread_ids() -> set[int]:
+    """The ids of this process's threads (Linux)."""
+    return {int(tid) for tid in os.listdir("/proc/self/task")}
 
-    Call it before ``rclpy.init``: the threads created afterwards (Fast DDS's receive and event threads,
-    with the process's first node, :func:`_anchor_node`) inherit the policy, so the 1 kHz loop's threads
-    pre-empt the rest of the machine together and the spinning thread never waits at a high priority
-    for data that a normal-priority DDS thread must deliver (a priority inversion on 2 cores). Threads
-    that already exist keep the default scheduling, among them the BLAS worker threads numpy started at
-    import, which spin-wait and must not do so at a real-time priority. It needs CAP_SYS_NICE (root, or
-    an rtprio limit); without it nothing changes and the reason is returned. ``priority`` 0 leaves the
-    scheduling alone. :func:`run_node` holds the priority only while its loop spins.
 
-    Returns
-    -------
-    str
-        What was done, for the log.
+class LoopThreads:
+    """The priority option: the 1 kHz loop's threads under SCHED_FIFO at ``priority`` while the loop spins.
+
+    The loop's threads are the spinning thread and the threads that ``rclpy.init`` and the process's DDS
+    participant create (Fast DDS's receive, event and watchdog threads, rmw's graph listener): all of them,
+    so that the spinning thread never waits at a high priority for data that a normal-priority DDS thread
+    must deliver (a priority inversion on 2 cores; measured: 30 to 38 % of the steps late with the DDS threads
+    left out). They are found by what is new between :meth:`before_threads` and :meth:`after_threads`, so the
+    BLAS worker threads numpy started at import, which spin-wait, stay under the default scheduling, and so
+    do threads that building a node starts. Everything but the loop (imports, ``rclpy.init``, the
+    participant's creation, building, stopping and tearing down nodes) runs under the default scheduling:
+    under SCHED_FIFO on 2 cores that work would shut every other process out of a core meanwhile (measured: a
+    normal process's 10 ms sleep woke up at worst 18.6 ms late at the median of 20 runs' start-ups while lwr_sim
+    and the controller made their participants under SCHED_FIFO, 5.0 ms with them made under the default
+    scheduling; up to 74 ms while they built their nodes under SCHED_FIFO).
+
+    Needs CAP_SYS_NICE (root, or an rtprio limit); without it :attr:`priority` is 0, nothing changes and
+    :attr:`description` says why. ``priority`` 0 leaves the scheduling alone.
     """
-    if priority <= 0:
-        return "default scheduling"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError, AttributeError) as exc:
-        return f"SCHED_FIFO {priority} refused ({exc}); default scheduling"
-    return f"SCHED_FIFO priority {priority} for the spinning thread and the DDS threads"
+
+    def __init__(self, priority: int) -> None:
+        self.priority = 0
+        self._threads: list[int] = []
+        self._before: set[int] = set()
+        if priority <= 0:
+            self.description = "default scheduling"
+            return
+        try:  # asked once, at start-up: the loop's entries and exits must not fail
+            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(0, policy, param)
+        except (PermissionError, OSError, AttributeError) as exc:
+            self.description = f"SCHED_FIFO {priority} refused ({exc}); default scheduling"
+            return
+        self.priority = priority
+        self.description = f"SCHED_FIFO priority {priority} for the spinning thread and the DDS threads"
+
+    def before_threads(self) -> None:
+        """Just before ``rclpy.init``: the threads that exist now are not the loop's."""
+        if self.priority:
+            self._before = _thread_ids()
+
+    def after_threads(self) -> None:
+        """Once the process's participant exists (:func:`_anchor_node`): the threads made since are the loop's."""
+        if self.priority:
+            self._threads = sorted(_thread_ids() - self._before)
+
+    def enter(self) -> None:
+        """The spinning thread and the loop's threads under SCHED_FIFO (nothing without the option)."""
+        self._set(os.SCHED_FIFO, self.priority)
+
+    def leave(self) -> None:
+        """The same threads back under the default scheduling (no privilege needed)."""
+        self._set(os.SCHED_OTHER, 0)
+
+    def _set(self, policy: int, priority: int) -> None:
+        if not self.priority:
+            return
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+        for tid in self._threads:
+            with contextlib.suppress(ProcessLookupError):  # a thread that has ended
+                os.sched_setscheduler(tid, policy, os.sched_param(priority))
 
 
 @contextlib.contextmanager
-def _loop_scheduling(loop_priority: int) -> Iterator[None]:
-    """This thread under SCHED_FIFO at ``loop_priority`` for the block (the spin loop), then the default again.
-
-    Building, stopping and tearing down nodes is work of a hundred milliseconds and more (the robot model,
-    PyBullet, the participant); under SCHED_FIFO on 2 cores it would shut every other process out of a core
-    meanwhile (measured: a normal process's 10 ms sleep woke up to 74 ms late), so only the loop spins under
-    the priority. ``loop_priority`` 0 (the option not asked for, or refused) leaves the scheduling as it is.
-    """
-    _enter_fifo(loop_priority)
+def _loop_scheduling(loop: LoopThreads) -> Iterator[None]:
+    """The loop's threads under SCHED_FIFO for the block (the spin loop), then the default again."""
+    loop.enter()
     try:
         yield
     finally:
-        _leave_fifo(loop_priority)
+        loop.leave()
 
 
 @contextlib.contextmanager
-def _default_scheduling(loop_priority: int) -> Iterator[None]:
+def _default_scheduling(loop: LoopThreads) -> Iterator[None]:
     """Inside the loop, the default scheduling for the block (the runner's stop and start), then the loop's."""
-    _leave_fifo(loop_priority)
+    loop.leave()
     try:
         yield
     finally:
-        _enter_fifo(loop_priority)
-
-
-def _fifo_priority() -> int:
-    """This thread's SCHED_FIFO priority; 0 under any other policy (or where the OS has none)."""
-    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
-        return 0
-    return os.sched_getparam(0).sched_priority
-
-
-def _enter_fifo(loop_priority: int) -> None:
-    """This thread under SCHED_FIFO at ``loop_priority`` again (the option was granted at start-up); 0: nothing."""
-    if loop_priority > 0:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_priority))
-
-
-def _leave_fifo(loop_priority: int) -> None:
-    """This thread back under the default scheduling, if the option put it under SCHED_FIFO (no privilege needed)."""
-    if loop_priority > 0:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        loop.enter()
 
 
 def _anchor_node(name: str) -> Node:
     """A hidden node (no services, not spun) that holds this process's DDS participant.
 
     Fast DDS creates its threads with the participant, at the first node: made by this one, right after
-    ``rclpy.init``, they inherit the policy of :func:`apply_realtime_priority` before the nodes are built
-    under the default scheduling. rmw_fastrtps destroys the participant with the last node, so it also
-    lets a process build new nodes without a new discovery (the suite's reused runs), and the participant's
-    destruction (it hung once in some 40 stops, in ``DomainParticipant::set_listener``) waits for the
-    process's end.
+    ``rclpy.init``, they are there for :meth:`LoopThreads.after_threads` before the nodes are built.
+    rmw_fastrtps destroys the participant with the last node, so it also lets a process build new nodes
+    without a new discovery (the suite's reused runs), and the participant's destruction (it hung once in
+    some 40 stops, in ``DomainParticipant::set_listener``) waits for the process's end.
     """
     return Node(
         f"_{name}_process",
@@ -219,19 +236,16 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
     """
     # A crash in native code (rmw, PyBullet, compression) then leaves a Python traceback in the log.
     faulthandler.enable()
-    loop_priority = 0  # the SCHED_FIFO priority of the spin loop, once the option is applied
     try:
         # rclpy's own signal handling shuts the context down from a thread of its own while the node
         # is still running; the stop is ours instead: finish the node's work (close the bag), then
         # take ROS down, in that order.
         argv = list(sys.argv if args is None else args)
-        # Before rclpy.init, so that the DDS threads it creates inherit the policy (see apply_realtime_priority).
-        priority = requested_priority(argv, name)
-        scheduling = apply_realtime_priority(priority)
-        loop_priority = priority if priority > 0 and _fifo_priority() == priority else 0
+        # Read before rclpy.init: the threads it and the participant create are the loop's (LoopThreads).
+        loop = LoopThreads(requested_priority(argv, name))
+        loop.before_threads()
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl's argument parser raises RCLError/RuntimeError on bad --ros-args
-        _leave_fifo(loop_priority)
         print(f"[{name}] invalid command line arguments: {exc}", file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
     stop = _StopRequest()
@@ -240,30 +254,27 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
     anchor: Node | None = None
     try:
         # Under the priority option the DDS threads must be made now; a runner's process keeps its participant.
-        try:
-            anchor = _anchor_node(name) if loop_priority or os.environ.get(SUITE_CONTROL_VARIABLE) else None
-        finally:
-            # DDS's threads have the priority now; all but the spin loop runs under the default scheduling.
-            _leave_fifo(loop_priority)
+        anchor = _anchor_node(name) if loop.priority or os.environ.get(SUITE_CONTROL_VARIABLE) else None
+        loop.after_threads()
         try:
             nodes = _as_nodes(factory())
         except ParameterError as exc:
             print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
-        _log_scheduling(nodes, scheduling)
+        _log_scheduling(nodes, loop.description)
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        control = _SuiteControl.from_environment(executor, loop_priority)
+        control = _SuiteControl.from_environment(executor, loop)
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
-            with _loop_scheduling(loop_priority), CpuLatencyHold() as latency:
+            with _loop_scheduling(loop), CpuLatencyHold() as latency:
                 _hold_latency(nodes, latency)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
                     if control is not None and control.pending():
-                        nodes = control.serve(nodes, factory, name, scheduling)
+                        nodes = control.serve(nodes, factory, name, loop.description)
                         _hold_latency(nodes, latency)
                     if control is not None and control.runner_gone:
                         break
@@ -344,9 +355,9 @@ class _SuiteControl:
     of several nodes stops and builds all of them together.
     """
 
-    def __init__(self, executor: Executor, reply_fd: int, loop_priority: int = 0) -> None:
+    def __init__(self, executor: Executor, reply_fd: int, loop: LoopThreads | None = None) -> None:
         self._executor = executor
-        self._loop_priority = loop_priority
+        self._loop = loop or LoopThreads(0)
         self._reply_fd = reply_fd
         self._commands: queue.Queue[dict[str, Any]] = queue.Queue()
         self._pending = threading.Event()
@@ -354,9 +365,9 @@ class _SuiteControl:
         threading.Thread(target=self._read, name="suite_control", daemon=True).start()
 
     @classmethod
-    def from_environment(cls, executor: Executor, loop_priority: int = 0) -> _SuiteControl | None:
+    def from_environment(cls, executor: Executor, loop: LoopThreads | None = None) -> _SuiteControl | None:
         fd = os.environ.get(SUITE_CONTROL_VARIABLE)
-        return cls(executor, int(fd), loop_priority) if fd else None
+        return cls(executor, int(fd), loop) if fd else None
 
     def _read(self) -> None:
         for line in sys.stdin:
@@ -380,7 +391,7 @@ class _SuiteControl:
         self, nodes: tuple[Node, ...], factory: Callable[..., Built], name: str, scheduling: str
     ) -> tuple[Node, ...]:
         """Carry out the queued commands; the nodes the process runs afterwards (none after a stop)."""
-        with _default_scheduling(self._loop_priority):  # not the loop's work
+        with _default_scheduling(self._loop):  # not the loop's work
             return self._serve(nodes, factory, name, scheduling)
 
     def _serve(

@@ -90,24 +90,28 @@ def _echo() -> int:
 
     from dcreact_ros.ros.executor import WaitSetExecutor
     from dcreact_ros.ros.io import CONTROL_QOS
-    from dcreact_ros.ros.node_runner import apply_realtime_priority
+    from dcreact_ros.ros.node_runner import LoopThreads
 
     priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
     simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
-    apply_realtime_priority(priority)  # before rclpy.init, as the suite's nodes do
+    loop = LoopThreads(priority)  # as the suite's nodes do: DDS's threads and the spin loop under SCHED_FIFO
+    loop.before_threads()
     rclpy.init()
     node = Node("dcreact_pingpong_echo")
+    loop.after_threads()
     publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
     answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
     node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
     executor = WaitSetExecutor()
     executor.add_node(node)
     try:
+        loop.enter()
         while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
             executor.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
     finally:
+        loop.leave()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()

@@ -1,7 +1,9 @@
 """The priority option's scheduling (run_node): the loop and DDS's threads under SCHED_FIFO, the rest not.
 
-Building a node, serving the runner's stop and start and the process's end are work of a hundred ms and
-more; under SCHED_FIFO on 2 cores they shut the machine's other processes out of a core (BENCHMARKS.md).
+Creating the DDS participant, building a node, serving the runner's stop and start and the process's end are
+work of a hundred ms and more; under SCHED_FIFO on 2 cores they shut the machine's other processes out of a core
+(BENCHMARKS.md). So the participant's threads are made under the default scheduling and put under SCHED_FIFO only
+while the loop spins (LoopThreads).
 """
 
 from __future__ import annotations
@@ -29,23 +31,23 @@ from dcreact_ros.ros import node_runner
 
 POLICY = {os.SCHED_OTHER: "other", os.SCHED_FIFO: "fifo"}
 controlled = len(sys.argv) > 2 and sys.argv[2] == "control"
+# Per phase, for each node: the policy of this (the spinning) thread, and of each of Fast DDS's threads by name.
 seen = {"build": [], "spin": [], "close": []}
 
 
-def policies(prefix):
-    found = {}
+def policies():
+    dds = {}
     for tid in os.listdir("/proc/self/task"):
         with open(f"/proc/self/task/{tid}/comm") as f:
             name = f.read().strip()
-        if name.startswith(prefix):
-            found[name] = POLICY.get(os.sched_getscheduler(int(tid)), "?")
-    return found
+        if name.startswith("dds."):
+            dds[name] = POLICY.get(os.sched_getscheduler(int(tid)), "?")
+    return {"thread": POLICY[os.sched_getscheduler(0)], "dds": dds}
 
 
 class Probe(Node):
     def __init__(self, **kwargs):
-        seen["build"].append(POLICY[os.sched_getscheduler(0)])
-        seen.setdefault("dds_at_build", policies("dds."))
+        seen["build"].append(policies())
         super().__init__("scheduling_probe", **kwargs)
         self.ticked = False
         self.create_timer(0.05, self.tick)
@@ -54,20 +56,19 @@ class Probe(Node):
         if self.ticked:
             return
         self.ticked = True
-        seen["spin"].append(POLICY[os.sched_getscheduler(0)])
-        seen.setdefault("dds_at_spin", policies("dds."))
+        seen["spin"].append(policies())
         if controlled and len(seen["build"]) == 1:
             print("spinning", flush=True)
         else:
             os.kill(os.getpid(), signal.SIGINT)
 
     def close(self):
-        seen["close"].append(POLICY[os.sched_getscheduler(0)])
+        seen["close"].append(policies())
 
 
 argv = ["scheduling_probe", "--ros-args", "-p", f"realtime_priority:={sys.argv[1]}"]
 code = node_runner.run_node(Probe, "scheduling_probe", argv)
-seen["after"] = POLICY[os.sched_getscheduler(0)]
+seen["after"] = policies()
 print(json.dumps(seen), flush=True)
 sys.exit(code)
 """
@@ -100,30 +101,44 @@ def _fifo_allowed(priority: int) -> bool:
     return True
 
 
-def test_the_priority_option_covers_the_loop_and_the_dds_threads_and_nothing_else() -> None:
-    """With ``realtime_priority`` 10, the loop and the DDS threads run under SCHED_FIFO and nothing else does.
+def _phase(seen: dict, phase: str, thread: str, dds: str) -> None:
+    """Every node of ``seen`` in ``phase``: this thread under ``thread``, and Fast DDS's threads (there: the anchor
+    node made them before the first node) all under ``dds``."""
+    for record in seen[phase]:
+        assert record["thread"] == thread and record["dds"], (phase, seen)
+        assert set(record["dds"].values()) == {dds}, (phase, seen)
 
-    The DDS threads exist before the node is built, under SCHED_FIFO. The constructor runs under the default
-    scheduling, the spin loop under SCHED_FIFO, the node's close and the process's end under the default
-    scheduling again. Without the privilege (not root, no rtprio limit) the option is refused and everything
-    runs under the default scheduling; as root (CI) the privilege is there.
+
+def test_the_priority_option_covers_the_loop_and_the_dds_threads_and_nothing_else() -> None:
+    """With ``realtime_priority`` 10, the loop and the DDS threads run under SCHED_FIFO while the loop spins, and
+    nothing else does.
+
+    The DDS threads exist before the node is built (the anchor node made them), under the default scheduling. The
+    constructor runs under the default scheduling; the spin loop and the same DDS threads under SCHED_FIFO; the
+    node's close and the process's end under the default scheduling again, the DDS threads too. Without the
+    privilege (not root, no rtprio limit) the option is refused and everything runs under the default scheduling;
+    as root (CI) the privilege is there.
     """
     allowed = _fifo_allowed(PRIORITY)
     assert allowed or os.geteuid() != 0, "root may use SCHED_FIFO"
     seen = _run(PRIORITY)
-    dds = seen["dds_at_build"]
     if allowed:
-        assert dds, "Fast DDS's threads must exist before the node is built (the anchor node makes them)"
-        assert set(dds.values()) == {"fifo"} and seen["dds_at_spin"] == dds, seen
-        assert (seen["build"], seen["spin"], seen["close"], seen["after"]) == (["other"], ["fifo"], ["other"], "other")
+        assert [len(seen[phase]) for phase in ("build", "spin", "close")] == [1, 1, 1], seen
+        _phase(seen, "build", "other", "other")
+        _phase(seen, "spin", "fifo", "fifo")
+        _phase(seen, "close", "other", "other")
+        assert seen["spin"][0]["dds"].keys() == seen["build"][0]["dds"].keys(), "the same threads, raised"
+        assert seen["after"]["thread"] == "other" and set(seen["after"]["dds"].values()) <= {"other"}, seen
     else:  # refused: no anchor, DDS starts with the node
-        assert dds == {} and set(seen["dds_at_spin"].values()) == {"other"}, seen
-        assert {*seen["build"], *seen["spin"], *seen["close"], seen["after"]} == {"other"}
+        assert seen["build"][0]["dds"] == {}, seen
+        assert {r["thread"] for phase in ("build", "spin", "close") for r in seen[phase]} == {"other"}, seen
+        assert set(seen["spin"][0]["dds"].values()) == {"other"}, seen
 
 
 def test_the_runners_stop_and_start_run_under_the_default_scheduling(tmp_path: Path) -> None:
     """A runner's process (its control pipe) under the priority option: the node is stopped (closed) and a new
-    one built under the default scheduling, and the new node's loop spins under SCHED_FIFO again."""
+    one built under the default scheduling, the DDS threads too, and the new node's loop spins under SCHED_FIFO
+    with them again."""
     allowed = _fifo_allowed(PRIORITY)
     assert allowed or os.geteuid() != 0, "root may use SCHED_FIFO"
     read_fd, write_fd = os.pipe()
@@ -153,15 +168,18 @@ def test_the_runners_stop_and_start_run_under_the_default_scheduling(tmp_path: P
             proc.wait()
     seen = json.loads(log.read_text().strip().splitlines()[-1])  # the second node logs into ``log``
     if allowed:
-        assert (seen["build"], seen["spin"], seen["close"]) == (["other", "other"], ["fifo", "fifo"], ["other"] * 2)
-        assert set(seen["dds_at_build"].values()) == {"fifo"}, seen
+        assert [len(seen[phase]) for phase in ("build", "spin", "close")] == [2, 2, 2], seen
+        _phase(seen, "build", "other", "other")
+        _phase(seen, "spin", "fifo", "fifo")
+        _phase(seen, "close", "other", "other")
     else:
-        assert {*seen["build"], *seen["spin"], *seen["close"]} == {"other"}, seen
+        assert {r["thread"] for phase in ("build", "spin", "close") for r in seen[phase]} == {"other"}, seen
 
 
 def test_without_the_priority_option_nothing_runs_under_sched_fifo() -> None:
     """No anchor node either (a process of ``ros2 run`` has its own nodes only): DDS starts with the node."""
     seen = _run(0)
-    assert seen["dds_at_build"] == {}, seen
-    assert set(seen["dds_at_spin"].values()) == {"other"}, seen
-    assert {*seen["build"], *seen["spin"], *seen["close"], seen["after"]} == {"other"}
+    assert seen["build"][0]["dds"] == {}, seen
+    assert set(seen["spin"][0]["dds"].values()) == {"other"}, seen
+    assert {r["thread"] for phase in ("build", "spin", "close") for r in seen[phase]} == {"other"}, seen
+    assert seen["after"]["thread"] == "other"
