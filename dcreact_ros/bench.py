@@ -404,7 +404,7 @@ class BenchError(RuntimeError):
 
     def __init__(self, partial: dict[str, Any]) -> None:
         failed = partial["failed"]
-        super().__init__(f"the bench failed in '{failed['section']}': {failed['error']}")
+        super().__init__(f"failed in '{failed['section']}': {failed['error']}")
         self.partial = partial
 
 
