@@ -11,7 +11,8 @@ DEFAULT_Q0: tuple[float, ...] = (-0.44, 0.9, 0.68, -1.1, 0.2, -0.4, 1.6)
 TYPICAL_FRICTION_SCALE = 0.05
 
 
-def step_ns(rate_hz: float) -> int:
-    """lwr_sim's step at ``rate_hz`` [ns]: the world's ``step_ns`` for ``dt = 1 / rate_hz``; every state's simulated
-    time is a multiple of it (the stepper's ticks and ``dcreact run``'s hold for a manual trigger use the same)."""
-    return round((1.0 / rate_hz) * 1e9)
+def step_ns(dt_s: float) -> int:
+    """A simulated step of ``dt_s`` [s] in integer ns, as :class:`~sim_bridge.world.LwrWorld` keeps it: every state's
+    simulated time is a multiple of it. lwr_sim's ``dt_s`` is ``1 / rate_hz``; ``dcreact run``'s hold for a manual
+    trigger, which has no world, computes the same from the run's ``rate_hz``."""
+    return round(dt_s * 1e9)

@@ -65,7 +65,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim_bridge.defaults import step_ns
 from sim_bridge.faults import FaultInjector, Sample
 
 if TYPE_CHECKING:  # the world imports PyBullet; the policy only calls it
@@ -345,7 +344,7 @@ class Stepper:
         if old is not None and any(getattr(config, name) != getattr(old, name) for name in fixed):
             raise ValueError("the stepping mode and the kind of commands cannot change at run time")
         self.config = config
-        self._dt_ns = step_ns(config.rate_hz)
+        self._dt_ns = self.world.step_ns  # the states' own step: the ticks and the stamps never part
         self._watchdog_steps = max(1, math.ceil(config.watchdog_timeout_s * config.rate_hz - 1e-9))
         self._speed_limit = config.velocity_stop_factor * np.asarray(self.world.model.velocity_limit)
         self._pause_ns = round(config.pause_at_s * 1e9) if config.pause_at_s >= 0.0 else None

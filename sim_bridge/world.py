@@ -70,7 +70,7 @@ import pybullet as p
 from dcreact_ros.core.friction import JUBIEN_COULOMB_NM, JUBIEN_VISCOUS_NMS
 from dcreact_ros.core.model import DEFAULT_EE_FRAME, ModelError, RobotModel
 from dcreact_ros.resources import urdf_path as package_urdf_path
-from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE
+from sim_bridge.defaults import DEFAULT_Q0, TYPICAL_FRICTION_SCALE, step_ns
 from sim_bridge.scenario import ObstacleSpec, PushSpec, ScenarioError, check_wrench
 
 __all__ = [
@@ -398,7 +398,7 @@ class LwrWorld:
         cfg = SimConfig() if config is None else config
         cfg.check()
         self.config = cfg
-        self.step_ns = round(cfg.dt * 1e9)
+        self.step_ns = step_ns(cfg.dt)
         self.dt = self.step_ns * 1e-9
         self.nominal_urdf_path = cfg.urdf_path or str(package_urdf_path())
         self._client = -1

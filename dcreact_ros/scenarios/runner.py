@@ -1179,7 +1179,7 @@ def trigger_pause_s(run: PlannedRun) -> float | None:
     sim = run.params["lwr_sim"]
     if run.scenario.trigger != "topic" or sim.get("mode") == "realtime":
         return None
-    step = step_ns(float(sim["rate_hz"]))
+    step = step_ns(1.0 / float(sim["rate_hz"]))  # as lwr_sim gives its world
     before_ns = (math.ceil(round(run.scenario.trigger_time_s * 1e9) / step) - 1) * step
     if before_ns <= 0 or before_ns * 1e-9 >= float(sim["pause_at_s"]):
         return None

@@ -41,6 +41,7 @@ class FakeWorld:
     """Steps t by 1 ms; q̇ = the command (so a test chooses the speed); records every command applied."""
 
     n = N
+    step_ns = DT_NS
     model = FakeModel()
     joint_names = tuple(f"j{i}" for i in range(N))
 
