@@ -9,12 +9,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dcreact-installed
 PYTEST_ARGS ?=
-# Test processes (pytest-xdist) for the unit and system layers: every test claims a ROS domain of its own,
-# and lockstep results do not depend on the machine's load, so two run side by side on the 2-core machines.
-# The integration layer runs alone: its in-process nodes keep the nodes' wall-clock timeouts and liveliness
-# leases (0.5 s). Measured with two test processes for it (2026-12-17): green in 11 of 11 runs on a quiet machine or
-# beside one CPU hog (95 s against 177 s alone), but 2 of 4 failed beside two hogs (a machine at half speed: a killed
-# observer's FAULT came 3 s late), where the layer alone passed. 0 = one process.
+# Test processes (pytest-xdist) for each layer: every test claims a ROS domain of its own, and lockstep results
+# do not depend on the machine's load, so two run side by side on the 2-core machines. The integration layer's
+# in-process nodes keep the nodes' wall-clock timeouts and liveliness leases (0.5 s); it runs in two processes
+# since the controller judges every other supervision check however late its executor is (2026-12-18: beside
+# two CPU hogs, a machine at half speed, 8 of 8 runs green in about 132 s, where 2 of 4 had failed before on a
+# killed observer's FAULT coming 3 s late; alone, beside two hogs, 3 min 46 s). 0 = one process.
 PYTEST_JOBS ?= 2
 
 .PHONY: venv lock bytecode test test-unit soak lint format demo clean
@@ -48,7 +48,7 @@ format: venv
 test: venv lint bytecode
 ifeq ($(strip $(PYTEST_ARGS)),)
 	@# Both layers run whatever the first gives, unless it was interrupted or could not run (exit code > 1).
-	$(BIN)/python -m pytest test/integration; first=$$?; [ $$first -le 1 ] || exit $$first; \
+	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/integration; first=$$?; [ $$first -le 1 ] || exit $$first; \
 	$(BIN)/python -m pytest -n $(PYTEST_JOBS) test/unit test/system; second=$$?; \
 	[ $$first -eq 0 ] && [ $$second -eq 0 ]
 else

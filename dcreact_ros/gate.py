@@ -234,7 +234,9 @@ class SupervisionConfig:
         Whether a lagging observer is a fault.
     self_stall_s : float
         A gap this long between two checks means this process itself was not running: that check
-        is skipped, since inputs may be waiting in its queues [s].
+        is skipped, since inputs may be waiting in its queues [s]. The check after a skipped one is
+        judged whatever its gap: the executor took what was queued in the round of the skipped check,
+        so a process that is late for every check still judges every other one.
     """
 
     state_timeout_s: float = 0.5
@@ -254,6 +256,9 @@ class StreamSupervisor:
     ----------
     self_stalls : int
         Checks skipped because this process had not been running (see SupervisionConfig).
+    late_checks : int
+        Checks judged although they too came after a gap longer than ``self_stall_s`` (the one before was
+        skipped).
     """
 
     def __init__(self, states: StateGate, residuals: StateGate, config: SupervisionConfig) -> None:
@@ -261,7 +266,9 @@ class StreamSupervisor:
         self.residuals = residuals
         self.config = config
         self.self_stalls = 0
+        self.late_checks = 0
         self._last_check_s: float | None = None
+        self._skipped_last = False
         # Wall time since which the residual stream has lagged the states without progress.
         self._lag_since_s: float | None = None
 
@@ -285,12 +292,23 @@ class StreamSupervisor:
         self._lag_since_s = None
         self._last_check_s = None
 
+    def counters(self) -> dict[str, int]:
+        """The checks skipped as self-stalls and those judged late, for a status."""
+        return {"self_stalls": self.self_stalls, "late_checks": self.late_checks}
+
     def check(self, now_s: float) -> str | None:
         """The reason the inputs count as lost at ``now_s`` [s, wall], or None."""
         last, self._last_check_s = self._last_check_s, now_s
-        if last is not None and now_s - last > self.config.self_stall_s:
+        stalled = last is not None and now_s - last > self.config.self_stall_s
+        if stalled and not self._skipped_last:
             self.self_stalls += 1
+            self._skipped_last = True
             return None
+        self._skipped_last = False
+        late = ""
+        if stalled:
+            self.late_checks += 1
+            late = f"; this process was late too, its last two checks {now_s - last:.3f} s or more apart"
         config = self.config
         timeout = config.state_timeout_s
         if not self.states.started:
@@ -298,10 +316,10 @@ class StreamSupervisor:
         age = self.states.age_s(now_s)
         if age is not None and age > timeout:
             started = "" if self.states.started else " (the source had not started)"
-            return f"no valid joint state for {age:.3f} s{started}"
+            return f"no valid joint state for {age:.3f} s{started}{late}"
         lag = self._lag_since_s
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
-            return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress"
+            return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress{late}"
         return None
 
 

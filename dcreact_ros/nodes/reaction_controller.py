@@ -389,7 +389,7 @@ class ReactionControllerNode(ManagedNode):
                 **self.sources.values("state_source"),
                 "rejected": rejects.total,
                 "rejected_by_reason": rejects.summary(),
-                "self_stalls": self.supervisor.self_stalls,
+                **self.supervisor.counters(),
                 **controller.counters(),
             },
         )

@@ -1271,7 +1271,7 @@ RECORDER_MATCHES = frozenset(
 #: Longest wait for their last statuses after a run [s]: the slowest publishes at 2 Hz, two are needed.
 STATUS_WAIT_S = 3.0
 #: Status keys that change while a paused run stands still (re-sends, rates, latencies): not counters.
-_VOLATILE_STATUS_KEYS = ("commands", "realtime_factor", "latency", "self_stalls", "rejected")
+_VOLATILE_STATUS_KEYS = ("commands", "realtime_factor", "latency", "self_stalls", "late_checks", "rejected")
 
 
 def _counters(values: dict[str, str]) -> dict[str, str]:

@@ -44,6 +44,7 @@ WALL_DIAGNOSTICS = (
     "latency",
     "rejected",
     "self_stalls",
+    "late_checks",
     "refused",
     "commander",
     "state_source",

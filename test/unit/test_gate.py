@@ -119,6 +119,46 @@ def test_a_self_stall_skips_one_check() -> None:
     assert supervisor.check(0.05) is None
     assert supervisor.check(1.0) is None and supervisor.self_stalls == 1  # stalled: skipped
     assert supervisor.check(1.02) is not None  # the next regular check judges the stream
+    assert supervisor.late_checks == 0
+
+
+def test_a_process_late_for_every_check_judges_every_other_one() -> None:
+    """Checks 0.15 s apart (each a self-stall): the one after a skipped check is judged, since the skipped check's
+    round took what was queued. A stream that stops is then found within its timeout and two such gaps, where
+    skipping every late check would never judge it; while states keep coming, nothing is found."""
+    gap_s, timeout_s = 0.15, 0.5
+    states, residuals, supervisor = _supervised(state_timeout_s=timeout_s, observer_timeout_s=timeout_s)
+    reasons = []
+    for k in range(40):  # 6 s, states and residuals arriving between the checks
+        now, stamp = k * gap_s, k + 1
+        states.admit(state(stamp), now_s=now - 0.01)
+        supervisor.after_state(now - 0.01)
+        residuals.admit(state(stamp), now_s=now - 0.005)
+        supervisor.after_residual(now - 0.005)
+        reasons.append(supervisor.check(now))
+    assert reasons == [None] * 40
+    assert supervisor.counters() == {"self_stalls": 20, "late_checks": 19}
+    stopped_s = 39 * gap_s - 0.01  # the last state
+    now, reason = stopped_s, None
+    while reason is None:
+        now += gap_s
+        reason = supervisor.check(now)
+        assert now - stopped_s < timeout_s + 2 * gap_s + 1e-9, "a stopped stream went unnoticed"
+    assert reason.startswith("no valid joint state for") and "this process was late too" in reason, reason
+
+
+def test_a_skipped_check_is_one_only_after_a_judged_one() -> None:
+    """Skip, judge, skip: a long gap after a regular check is skipped again; the first check after resume() judges."""
+    states, _, supervisor = _supervised(state_timeout_s=0.5, self_stall_s=0.1)
+    states.admit(state(1), now_s=0.0)
+    states.admit(state(2), now_s=0.0)
+    assert supervisor.check(0.0) is None
+    assert supervisor.check(0.2) is None and supervisor.self_stalls == 1  # skipped
+    states.admit(state(3), now_s=0.21)
+    assert supervisor.check(0.22) is None and supervisor.late_checks == 0  # regular gap: judged, fresh
+    assert supervisor.check(0.5) is None and supervisor.self_stalls == 2  # skipped again
+    supervisor.resume()
+    assert supervisor.check(5.0) is not None  # the first check after resume() judges: the state is 4.8 s old
 
 
 def test_the_source_follower_keeps_the_first_valid_publisher_until_released() -> None:
