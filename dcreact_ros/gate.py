@@ -308,7 +308,7 @@ class StreamSupervisor:
         late = ""
         if stalled:
             self.late_checks += 1
-            late = f"; this process was late too, its last two checks {now_s - last:.3f} s or more apart"
+            late = f"; this process was late too, its checks {now_s - last:.3f} s apart"
         config = self.config
         timeout = config.state_timeout_s
         if not self.states.started:

@@ -48,8 +48,8 @@ MOTION = {
 #: winds the observer up, or a false re-seed transient, shows as a multiple of that.
 RESIDUAL_MARGIN = 0.5
 #: Wall time allowed past a lost node's 0.5 s timeout for the controller's FAULT [s]. It checks every 20 ms
-#: and skips a check after a stall of its own (100 ms); 1 s covers several such stalls of a machine at half
-#: speed running four nodes in the test process. It still fails for a loss that is not detected, or
+#: and skips a check after a stall of its own (100 ms), but never two in a row; 1 s covers several such stalls
+#: of a machine at half speed running four nodes in the test process. It still fails for a loss that is not detected, or
 #: detected only by a later, unrelated timeout (the start-up grace is 3 s).
 FAULT_SLACK_S = 1.0
 
@@ -256,6 +256,62 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         assert ratio < RESIDUAL_MARGIN
         restart = min(s for s in probe.commands if s > fault_stamp)
         check_commands(probe.commands, model, restarts=[restart])
+    finally:
+        process.stop(signal.SIGINT)
+
+
+#: How seldom the test process's executor runs in the late test below [s]: above the controller's self_stall_s
+#: (0.1 s), so that every supervision check (every 20 ms) comes after a gap it takes for a stall of its own.
+LATE_S = 0.15
+
+
+def _spin_late(ros: RosHarness, predicate, timeout_s: float, what: str) -> None:
+    """One round of the executor every LATE_S, until ``predicate()`` holds (a process that seldom gets a core)."""
+    end = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < end, f"timed out after {timeout_s} s waiting for {what}"
+        time.sleep(LATE_S)
+        ros.executor.spin_once(timeout_sec=0.0)
+
+
+def test_a_controller_late_for_every_check_still_faults_on_a_killed_observer(
+    ros: RosHarness, model: RobotModel, tmp_path: Path
+) -> None:
+    """The test process, which hosts lwr_sim, the monitor and the controller, runs its executor only once every
+    LATE_S = 0.15 s: every supervision check of the controller comes late. Then the observer (a process of its
+    own) is killed with SIGKILL.
+
+    Pass: while the observer lives, 1 s of such late running faults nothing, and the controller both skipped
+    checks as stalls of its own and judged late ones (so the test made the condition it is for); after the kill
+    the controller enters FAULT on the residuals' lag within observer_timeout_s (0.5 s) + 4 × LATE_S +
+    FAULT_SLACK_S, saying it was late too. (Skipping every late check, the controller never judged the stream:
+    no FAULT came at all.)
+    """
+    params = {"lwr_sim": _sim_params(), "reaction_controller": MOTION}
+    probe = ReliabilityProbe(ros.node("probe"))
+    process = NodeProcess("momentum_observer", ros_args_for({}), log_dir=tmp_path)
+    try:
+        ros.spin_until(lambda: probe.node.count_publishers("/observer/external_torque") >= 1, 30.0, "the observer")
+        nodes = start_inprocess(ros, params, [n for n in SUITE if n != "momentum_observer"])
+        controller = nodes["reaction_controller"]
+        ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
+        supervisor = controller.supervisor
+        stalls, late = supervisor.self_stalls, supervisor.late_checks
+        residuals = len(probe.residuals)
+        started = time.monotonic()
+        _spin_late(ros, lambda: time.monotonic() - started > 1.0, 5.0, "1 s of late running")
+        assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
+        assert len(probe.residuals) > residuals  # the observer went on answering the late-running suite
+        assert supervisor.self_stalls > stalls and supervisor.late_checks > late, supervisor.counters()
+        process.proc.kill()
+        killed = time.monotonic()
+        _spin_late(ros, lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
+        delay = time.monotonic() - killed
+        reason = controller.controller.fault_reason
+        print(f"late controller, observer killed: FAULT after {delay:.3f} s ({reason}); {supervisor.counters()}")
+        assert delay <= 0.5 + 4 * LATE_S + FAULT_SLACK_S
+        assert "residuals lag" in reason and "this process was late too" in reason, reason
+        process.wait(10.0)
     finally:
         process.stop(signal.SIGINT)
 
