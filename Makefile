@@ -13,7 +13,7 @@ PYTEST_ARGS ?=
 # do not depend on the machine's load, so two run side by side on the 2-core machines. The integration layer's
 # in-process nodes keep the nodes' wall-clock timeouts and liveliness leases (0.5 s); it runs in two processes
 # since the controller judges every other supervision check however late its executor is (2026-12-18: beside
-# two CPU hogs, a machine at half speed, 8 of 8 runs green in about 132 s, where 2 of 4 had failed before on a
+# two CPU hogs, a machine at half speed, 10 of 10 runs green in 124 to 141 s, where 2 of 4 had failed before on a
 # killed observer's FAULT coming 3 s late; alone, beside two hogs, 3 min 46 s). 0 = one process.
 PYTEST_JOBS ?= 2
 
