@@ -1,7 +1,8 @@
 """The targets of the real-time issue judged on a ``dcreact bench`` document, as Markdown (ROS-free).
 
 ``dcreact bench --markdown BENCH_JSON`` prints the tables that BENCHMARKS.md holds: every target as a
-ratio to the floor measured in the same run, met or not, and the latency histograms.
+ratio to the floor measured in the same run, met or not, and the latency histograms. ``dcreact bench
+--compare`` sets the headline figures of several runs side by side (:func:`comparison`).
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["RESPONSIVE_WAKEUP_RATIO", "markdown_report", "targets"]
+__all__ = ["RESPONSIVE_WAKEUP_RATIO", "comparison", "markdown_report", "targets"]
 
 #: The priority option keeps the machine responsive while a normal-priority 10 ms sleep beside it wakes at
 #: worst this many times later than beside the same run under default scheduling (the floor of the same run:
@@ -254,4 +255,112 @@ def _cpu_table(doc: dict[str, Any]) -> str:
     out += "|---|" + "---|" * len(columns) + "\n"
     for name in names:
         out += f"| {name} | " + " | ".join(_fmt(values.get(name), 0) for _, values in columns) + " |\n"
+    return out
+
+
+def _percent(value: Any) -> str:
+    return "–" if value is None else f"{_fmt(100 * value, 1)} %"
+
+
+def _ratio(numerator: Any, denominator: Any) -> Any:
+    ok = all(isinstance(v, (int, float)) for v in (numerator, denominator)) and denominator > 0
+    return numerator / denominator if ok else None
+
+
+def _us_per_step(steps_per_s: Any) -> Any:
+    return 1e6 / steps_per_s if isinstance(steps_per_s, (int, float)) and steps_per_s > 0 else None
+
+
+def _largest(values: Any) -> Any:
+    return max(values.values(), default=None) if isinstance(values, dict) else None
+
+
+def _floor_rate(doc: dict[str, Any], scheduling: str, *keys: str) -> Any:
+    return _get(doc, "realtime_floor_rate", scheduling, *keys)
+
+
+#: The rows of :func:`comparison`: a figure and how to write it from one bench document.
+_COMPARED: tuple[tuple[str, Any], ...] = (
+    ("measured at (UTC)", lambda d: _fmt(d.get("measured_at")).replace("T", " ")[:16]),
+    (
+        "pingpong median / p99 [µs]",
+        lambda d: (
+            f"{_fmt(_get(d, 'floor', 'pingpong_us', 'median'), 0)} / {_fmt(_get(d, 'floor', 'pingpong_us', 'p99'), 0)}"
+        ),
+    ),
+    (
+        "trivial pair per step [µs] (/ pingpong median; target ≤ 1.5)",
+        lambda d: (
+            f"{_fmt(_us_per_step(d.get('lockstep_trivial_controller_steps_per_s')), 0)} "
+            f"({_fmt(_get(d, 'ratios', 'trivial_step_over_pingpong'))})"
+        ),
+    ),
+    (
+        "the physics' floor [µs] (/ pingpong median)",
+        lambda d: (
+            f"{_fmt(_get(d, 'floor', 'simulated_pingpong_us', 'median'), 0)} "
+            f"({_fmt(_get(d, 'ratios', 'simulated_pingpong_over_pingpong'))})"
+        ),
+    ),
+    ("suite / trivial RTF (target ≥ 0.75)", lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf"))),
+    ("composed and pinned / trivial RTF", lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf_composed"))),
+    ("lockstep CPU per step [µs]", lambda d: _fmt(_get(d, "lockstep_cpu_us_per_step", "total"), 0)),
+    (
+        "1 kHz, priority option: late, p99 [µs]",
+        lambda d: (
+            f"{_percent(_get(d, 'realtime', 'late_fraction'))}, {_fmt(_get(d, 'realtime', 'latency_us', 'p99'), 0)}"
+        ),
+    ),
+    (
+        "floor rate, priority option: late (≤ 1 %), p99 [µs] (/ pingpong p99: ≤ 2.5)",
+        lambda d: (
+            f"{_percent(_floor_rate(d, 'priority', 'late_fraction'))}, "
+            f"{_fmt(_floor_rate(d, 'priority', 'latency_us', 'p99'), 0)} "
+            f"({_fmt(_ratio(_floor_rate(d, 'priority', 'latency_us', 'p99'), _get(d, 'floor', 'pingpong_us', 'p99')))})"
+        ),
+    ),
+    (
+        "floor rate, default scheduling: late, p99 [µs]",
+        lambda d: (
+            f"{_percent(_floor_rate(d, 'default', 'late_fraction'))}, "
+            f"{_fmt(_floor_rate(d, 'default', 'latency_us', 'p99'), 0)}"
+        ),
+    ),
+    (
+        "worst wake-up beside the floor-rate run, priority / default [ms]",
+        lambda d: (
+            f"{_fmt(_floor_rate(d, 'priority', 'responsiveness', 'wakeup_delay_ms_max'), 1)} / "
+            f"{_fmt(_floor_rate(d, 'default', 'responsiveness', 'wakeup_delay_ms_max'), 1)}"
+        ),
+    ),
+    (
+        "CPU latency limit: trivial / pingpong, floor-rate late (priority)",
+        lambda d: (
+            f"{_fmt(_get(d, 'cpu_latency_limit', 'ratios', 'trivial_step_over_pingpong'))}, "
+            f"{_percent(_get(d, 'cpu_latency_limit', 'realtime_floor_rate', 'priority', 'late_fraction'))}"
+        ),
+    ),
+    (
+        "300-s bag: states, commands lost; largest memory growth [MB]",
+        lambda d: (
+            f"{_fmt(_get(d, 'bag_counts', 'missing_states'))}, {_fmt(_get(d, 'bag_counts', 'missing_commands'))}; "
+            f"{_fmt(_largest(d.get('rss_growth_mb')))}"
+        ),
+    ),
+    (
+        "dcreact run sim_sec4: start-up and closing / wall (≤ 25 %)",
+        lambda d: _percent(_get(d, "run_overhead", "overhead_fraction")),
+    ),
+)
+
+
+def comparison(documents: list[tuple[str, dict[str, Any]]]) -> str:
+    """The headline figures of several bench documents side by side, one column per (label, document).
+
+    A figure a document lacks (an older run, a section it did not measure) is written ``–``.
+    """
+    out = "| figure | " + " | ".join(label for label, _ in documents) + " |\n"
+    out += "|---|" + "---|" * len(documents) + "\n"
+    for figure, cell in _COMPARED:
+        out += f"| {figure} | " + " | ".join(cell(doc) for _, doc in documents) + " |\n"
     return out

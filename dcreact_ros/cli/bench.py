@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -33,23 +34,59 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="BENCH_JSON",
         help="print the targets (met or not) and the latency histograms of an earlier run's JSON as Markdown, and exit",
     )
+    parser.add_argument(
+        "--compare",
+        nargs="+",
+        default=None,
+        metavar="[LABEL=]BENCH_JSON",
+        help="print the headline figures of earlier runs' JSON side by side as Markdown, one column each "
+        "(headed LABEL, or the file's name), and exit",
+    )
     parser.set_defaults(func=run)
+
+
+def _read_finished(path: Path) -> dict:
+    """A finished bench run's document, or a CliError saying why not."""
+    from dcreact_ros.cli.main import CliError
+
+    try:
+        document = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CliError(f"cannot read {path}: {exc}") from exc
+    if not isinstance(document, dict):
+        raise CliError(f"{path} is not a bench document (a JSON object)")
+    failed = document.get("failed")
+    if failed:
+        raise CliError(f"{path} is of a bench run that failed in '{failed.get('section')}': no report")
+    return document
+
+
+def _report(make: Callable[[], str], what: str) -> int:
+    """Print the report ``make`` writes; a document without the figures it needs is a CliError, not a traceback."""
+    from dcreact_ros.cli.main import CliError
+
+    try:
+        text = make()
+    except (KeyError, TypeError, AttributeError, ValueError, ZeroDivisionError) as exc:
+        raise CliError(f"{what} is not a complete bench document ({type(exc).__name__}: {exc})") from exc
+    print(text, end="")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     if args.markdown is not None:
         from dcreact_ros.bench_report import markdown_report
-        from dcreact_ros.cli.main import CliError
 
-        try:
-            document = json.loads(args.markdown.read_text())
-        except (OSError, ValueError) as exc:
-            raise CliError(f"cannot read {args.markdown}: {exc}") from exc
-        failed = document.get("failed") if isinstance(document, dict) else None
-        if failed:
-            raise CliError(f"{args.markdown} is of a bench run that failed in '{failed.get('section')}': no report")
-        print(markdown_report(document), end="")
-        return 0
+        document = _read_finished(args.markdown)
+        return _report(lambda: markdown_report(document), str(args.markdown))
+    if args.compare is not None:
+        from dcreact_ros.bench_report import comparison
+
+        columns = []
+        for item in args.compare:
+            label, _, path = item.rpartition("=")
+            columns.append((label or Path(path).stem, _read_finished(Path(path))))
+        return _report(lambda: comparison(columns), "one of " + ", ".join(args.compare))
     from dcreact_ros.bench import BenchConfig, BenchError, run_bench
 
     config = BenchConfig.quick() if args.quick else BenchConfig()

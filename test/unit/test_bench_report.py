@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import copy
+import json
+from pathlib import Path
 from typing import Any
 
 import pytest
 
-from dcreact_ros.bench_report import RESPONSIVE_WAKEUP_RATIO, markdown_report, targets
+from dcreact_ros.bench_report import RESPONSIVE_WAKEUP_RATIO, comparison, markdown_report, targets
+from dcreact_ros.cli.main import main
 
 
 def _run(late: float, p99: float, steps: int, wakeup_ms: float) -> dict[str, Any]:
@@ -160,3 +163,52 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     # Refused (not root): no rows of its own.
     refused = {"limit_us": 0, "held": "CPU latency limit 0 µs refused (Permission denied: /dev/cpu_dma_latency)"}
     assert len(targets({**doc, "cpu_latency_limit": refused})) == len(plain)
+
+
+def _rows(table: str) -> dict[str, list[str]]:
+    lines = table.strip().split("\n")
+    assert lines[1].count("---") == len(lines[0].split("|")) - 2  # a Markdown table: its rule under its header
+    return {cells[0]: cells[1:] for cells in ([c.strip() for c in line.split("|")[1:-1]] for line in lines)}
+
+
+def test_the_comparison_writes_each_document_in_a_column_of_its_own() -> None:
+    """Two documents side by side: each column holds its own figures; what a document lacks is a dash."""
+    fast, slow = _doc(), _doc()
+    slow["floor"]["pingpong_us"] = {"median": 400.0, "p99": 1000.0}
+    slow["realtime_floor_rate"]["priority"]["late_fraction"] = 0.25
+    slow["realtime_floor_rate"]["priority"]["latency_us"]["p99"] = 3000.0
+    del slow["rss_growth_mb"], slow["run_overhead"]
+    rows = _rows(comparison([("fast", fast), ("slow", slow), ("empty", {})]))
+    assert rows["figure"] == ["fast", "slow", "empty"]
+    assert rows["pingpong median / p99 [µs]"] == ["200 / 400", "400 / 1000", "– / –"]
+    assert rows["trivial pair per step [µs] (/ pingpong median; target ≤ 1.5)"] == ["280 (1.40)", "280 (1.40)", "– (–)"]
+    floor_rate = rows["floor rate, priority option: late (≤ 1 %), p99 [µs] (/ pingpong p99: ≤ 2.5)"]
+    assert floor_rate == ["0.5 %, 800 (2.00)", "25.0 %, 3000 (3.00)", "–, – (–)"]
+    assert rows["300-s bag: states, commands lost; largest memory growth [MB]"] == ["0, 0; 4.00", "0, 0; –", "–, –; –"]
+    assert rows["dcreact run sim_sec4: start-up and closing / wall (≤ 25 %)"] == ["20.0 %", "–", "–"]
+
+
+def test_the_command_compares_finished_runs_and_refuses_what_is_not_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--compare LABEL=FILE FILE``: the label heads its column, else the file's name, and a document without some
+    figures gets dashes for them. A failed run and a file that is not a JSON object end ``--compare`` and
+    ``--markdown`` with a clear error, and so does a document without the figures the targets need ``--markdown``."""
+    good, partial = tmp_path / "bench_a.json", tmp_path / "partial.json"
+    good.write_text(json.dumps(_doc()))
+    partial.write_text(json.dumps({"rss_growth_mb": 5, "floor": 3}))
+    assert main(["bench", "--compare", f"first={good}", str(good), str(partial)]) == 0
+    rows = _rows(capsys.readouterr().out)
+    assert rows["figure"] == ["first", "bench_a", "partial"]
+    assert rows["pingpong median / p99 [µs]"] == ["200 / 400", "200 / 400", "– / –"]
+    assert main(["bench", "--markdown", str(partial)]) == 2
+    assert "is not a complete bench document (KeyError" in capsys.readouterr().err
+    for name, content, message in (
+        ("failed.json", {"failed": {"section": "floor"}}, "is of a bench run that failed in 'floor'"),
+        ("list.json", [1, 2], "is not a bench document"),
+    ):
+        bad = tmp_path / name
+        bad.write_text(json.dumps(content))
+        for args in (["--compare", str(good), str(bad)], ["--markdown", str(bad)]):
+            assert main(["bench", *args]) == 2, (name, args)
+            assert message in capsys.readouterr().err, (name, args)
