@@ -426,17 +426,18 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
         "machine": machine_description(),
         "config": {k: v for k, v in vars(config).items() if k != "work_dir"},
     }
-    section = ["start"]
+    section = "start"
 
     def announce(line: str) -> None:
-        section[0] = line.removesuffix(" ...")
+        nonlocal section
+        section = line.removesuffix(" ...")
         progress(line)
 
     try:
         _measure(config, work, result, announce)
     except (Exception, KeyboardInterrupt) as exc:
         # The work directory stays: its runs' node logs say what went wrong.
-        result["failed"] = {"section": section[0], "error": f"{type(exc).__name__}: {exc}", "work_dir": str(work)}
+        result["failed"] = {"section": section, "error": f"{type(exc).__name__}: {exc}", "work_dir": str(work)}
         result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         raise BenchError(_finite(result)) from exc
     result["measured_at"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())

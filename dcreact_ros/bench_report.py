@@ -35,6 +35,11 @@ def _fmt(value: Any, digits: int = 2) -> str:
     return str(value)
 
 
+def _percent(fraction: Any, digits: int = 1) -> str:
+    """A fraction as a percentage, ``–`` when unknown."""
+    return "–" if fraction is None else f"{_fmt(100 * fraction, digits)} %"
+
+
 def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     """(figure, target, measured, met) for every target; met is None where the figure is only reported."""
     rows = _step_rows(doc, "")
@@ -56,7 +61,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         (
             "real time at 1 kHz, full suite (priority option)",
             "reported",
-            f"late {_fmt(100 * realtime.get('late_fraction', math.nan), 1)} %, latency median "
+            f"late {_percent(realtime.get('late_fraction', math.nan))}, latency median "
             f"{_fmt(_get(realtime, 'latency_us', 'median'), 0)} µs, "
             f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs",
             None,
@@ -81,7 +86,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         (
             "dcreact run sim_sec4: start-up and closing / wall time",
             "≤ 25 %",
-            f"{_fmt(100 * fraction if fraction is not None else None, 0)} % "
+            f"{_percent(fraction, 0)} "
             f"(start-up {_fmt(overhead.get('startup_s'), 1)} s, closing {_fmt(overhead.get('closing_s'), 1)} s, "
             f"running {_fmt(overhead.get('running_s'), 1)} s, report {_fmt(overhead.get('report_s'), 1)} s "
             f"of {_fmt(overhead.get('wall_s'), 1)} s)",
@@ -146,8 +151,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
             (
                 f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {kind} scheduling{suffix}",
                 f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
-                f"late {_fmt(100 * late if late is not None else None, 2)} %, p99 {_fmt(p99, 0)} µs "
-                f"({run.get('steps')} steps)",
+                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps)",
                 met,
             )
         )
@@ -224,7 +228,7 @@ def _layout_table(doc: dict[str, Any]) -> str:
     for title, run in (("separate processes", separate), ("composed", composed)):
         late = run.get("late_fraction")
         out += (
-            f"| {title} | {_fmt(100 * late if late is not None else None, 1)} % | "
+            f"| {title} | {_percent(late)} | "
             f"{_fmt(_get(run, 'latency_us', 'median'), 0)} | {_fmt(_get(run, 'latency_us', 'p99'), 0)} | "
             f"{_fmt(_get(run, 'cpu_us_per_step', 'total'), 0)} |\n"
         )
@@ -256,10 +260,6 @@ def _cpu_table(doc: dict[str, Any]) -> str:
     for name in names:
         out += f"| {name} | " + " | ".join(_fmt(values.get(name), 0) for _, values in columns) + " |\n"
     return out
-
-
-def _percent(value: Any) -> str:
-    return "–" if value is None else f"{_fmt(100 * value, 1)} %"
 
 
 def _ratio(numerator: Any, denominator: Any) -> Any:
@@ -341,7 +341,7 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
         ),
     ),
     (
-        "300-s bag: states, commands lost; largest memory growth [MB]",
+        "bag of the memory run: states, commands lost; largest memory growth [MB]",
         lambda d: (
             f"{_fmt(_get(d, 'bag_counts', 'missing_states'))}, {_fmt(_get(d, 'bag_counts', 'missing_commands'))}; "
             f"{_fmt(_largest(d.get('rss_growth_mb')))}"

@@ -153,13 +153,25 @@ class LoopThreads:
         if self.priority:
             self._threads = sorted(_thread_ids() - self._before)
 
-    def enter(self) -> None:
-        """The spinning thread and the loop's threads under SCHED_FIFO (nothing without the option)."""
+    @contextlib.contextmanager
+    def spinning(self) -> Iterator[None]:
+        """The spinning thread and the loop's threads under SCHED_FIFO for the block (the spin loop), then the
+        default scheduling again (nothing without the option)."""
         self._set(os.SCHED_FIFO, self.priority)
+        try:
+            yield
+        finally:
+            self._set(os.SCHED_OTHER, 0)
 
-    def leave(self) -> None:
-        """The same threads back under the default scheduling (no privilege needed)."""
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """Inside :meth:`spinning`, the default scheduling for the block (the runner's stop and start), then the
+        loop's again."""
         self._set(os.SCHED_OTHER, 0)
+        try:
+            yield
+        finally:
+            self._set(os.SCHED_FIFO, self.priority)
 
     def _set(self, policy: int, priority: int) -> None:
         if not self.priority:
@@ -168,26 +180,6 @@ class LoopThreads:
         for tid in self._threads:
             with contextlib.suppress(ProcessLookupError):  # a thread that has ended
                 os.sched_setscheduler(tid, policy, os.sched_param(priority))
-
-
-@contextlib.contextmanager
-def _loop_scheduling(loop: LoopThreads) -> Iterator[None]:
-    """The loop's threads under SCHED_FIFO for the block (the spin loop), then the default again."""
-    loop.enter()
-    try:
-        yield
-    finally:
-        loop.leave()
-
-
-@contextlib.contextmanager
-def _default_scheduling(loop: LoopThreads) -> Iterator[None]:
-    """Inside the loop, the default scheduling for the block (the runner's stop and start), then the loop's."""
-    loop.leave()
-    try:
-        yield
-    finally:
-        loop.enter()
 
 
 def _anchor_node(name: str) -> Node:
@@ -269,7 +261,7 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
-            with _loop_scheduling(loop), CpuLatencyHold() as latency:
+            with loop.spinning(), CpuLatencyHold() as latency:
                 _hold_latency(nodes, latency)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
@@ -391,7 +383,7 @@ class _SuiteControl:
         self, nodes: tuple[Node, ...], factory: Callable[..., Built], name: str, scheduling: str
     ) -> tuple[Node, ...]:
         """Carry out the queued commands; the nodes the process runs afterwards (none after a stop)."""
-        with _default_scheduling(self._loop):  # not the loop's work
+        with self._loop.paused():  # not the loop's work
             return self._serve(nodes, factory, name, scheduling)
 
     def _serve(

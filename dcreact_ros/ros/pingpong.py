@@ -105,13 +105,12 @@ def _echo() -> int:
     executor = WaitSetExecutor()
     executor.add_node(node)
     try:
-        loop.enter()
-        while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
-            executor.spin_once(timeout_sec=0.1)
+        with loop.spinning():
+            while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
+                executor.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
     finally:
-        loop.leave()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()

@@ -184,7 +184,11 @@ def test_the_comparison_writes_each_document_in_a_column_of_its_own() -> None:
     assert rows["trivial pair per step [µs] (/ pingpong median; target ≤ 1.5)"] == ["280 (1.40)", "280 (1.40)", "– (–)"]
     floor_rate = rows["floor rate, priority option: late (≤ 1 %), p99 [µs] (/ pingpong p99: ≤ 2.5)"]
     assert floor_rate == ["0.5 %, 800 (2.00)", "25.0 %, 3000 (3.00)", "–, – (–)"]
-    assert rows["300-s bag: states, commands lost; largest memory growth [MB]"] == ["0, 0; 4.00", "0, 0; –", "–, –; –"]
+    assert rows["bag of the memory run: states, commands lost; largest memory growth [MB]"] == [
+        "0, 0; 4.00",
+        "0, 0; –",
+        "–, –; –",
+    ]
     assert rows["dcreact run sim_sec4: start-up and closing / wall (≤ 25 %)"] == ["20.0 %", "–", "–"]
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
+from packaging.requirements import InvalidRequirement, Requirement
+from packaging.utils import canonicalize_name
+
 ROOT = Path(__file__).resolve().parents[2]
-PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)(\[[^\]]*\])?==([^\s;#]+)$")
 
 
 def _pins(path: Path) -> dict[str, str]:
@@ -16,11 +17,15 @@ def _pins(path: Path) -> dict[str, str]:
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
-        match = PIN.match(line)
-        assert match, f"{path.name}:{number}: not an exact pin: {raw!r}"
-        name = re.sub(r"[-_.]+", "-", match.group(1)).lower()
+        try:
+            requirement = Requirement(line)
+        except InvalidRequirement as exc:
+            raise AssertionError(f"{path.name}:{number}: {exc}") from exc
+        specifiers = list(requirement.specifier)
+        assert [s.operator for s in specifiers] == ["=="], f"{path.name}:{number}: not an exact pin: {raw!r}"
+        name = canonicalize_name(requirement.name)
         assert name not in pins, f"{path.name}:{number}: {name} pinned twice"
-        pins[name] = match.group(3)
+        pins[name] = specifiers[0].version
     return pins
 
 
