@@ -10,6 +10,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   figure; ``floor.pingpong_priority_us`` the same with the echo under SCHED_FIFO;
   ``floor.simulated_pingpong_us`` the same with one step of lwr_sim's physics (``LwrWorld.step``) in the echo
   before each answer: the least a lockstep step of this simulator costs, its node aside;
+  ``floor.realtime_pingpong`` {``default``, ``priority``} the same round trip on a wall clock at the floor rate
+  (below), both ends processes under either scheduling, with the figures of a real-time run: the least late
+  fraction and latency that two processes doing nothing else reach at that rate;
 * ``lockstep_trivial_controller_steps_per_s``: lwr_sim answered by a bare zero-torque node;
 * ``lockstep_rtf_default_scheduling`` and ``lockstep_rtf`` (with the priority option): simulated
   seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
@@ -546,9 +549,10 @@ def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str
 def _floors_and_lockstep(
     config: BenchConfig, work: Path, progress: Callable[[str], None]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``}), the trivial pair and the full suite in
-    lockstep under default scheduling (its RTF and CPU per step): the figures, and that run's facts."""
-    from dcreact_ros.ros.pingpong import round_trips
+    """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``, ``realtime_pingpong``}), the trivial pair
+    and the full suite in lockstep under default scheduling (its RTF and CPU per step): the figures, and that run's
+    facts."""
+    from dcreact_ros.ros.pingpong import realtime_round_trips, round_trips
 
     progress("the floor: JointState round trips between two processes ...")
     figures: dict[str, Any] = {
@@ -556,6 +560,12 @@ def _floors_and_lockstep(
             "pingpong_us": _stats(round_trips(config.pingpong_count)),
             "simulated_pingpong_us": _stats(round_trips(config.pingpong_count, simulate=True)),
         }
+    }
+    rate = floor_rate(figures["floor"]["pingpong_us"]["median"])
+    progress(f"the real-time floor: the round trip on a wall clock at {rate} Hz, {config.realtime_s:g} s each ...")
+    figures["floor"]["realtime_pingpong"] = {
+        "default": realtime_round_trips(rate, config.realtime_s),
+        "priority": realtime_round_trips(rate, config.realtime_s, config.realtime_priority),
     }
     progress("lwr_sim in lockstep with a trivial controller ...")
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)

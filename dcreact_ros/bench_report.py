@@ -142,6 +142,18 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
     rows: list[tuple[str, str, str, bool | None]] = []
     floor = _get(doc, "floor", "pingpong_us") or {}
     for kind in ("default", "priority"):
+        bare = _get(doc, "floor", "realtime_pingpong", kind)
+        if bare:  # documents before it have none
+            rows.append(
+                (
+                    f"the real-time floor: the round trip on a wall clock at {_fmt(bare.get('rate_hz'), 0)} Hz, "
+                    f"{kind} scheduling, two processes that do nothing else{suffix}",
+                    "reported: the least the row below can reach",
+                    f"late {_percent(bare.get('late_fraction'), 2)}, p99 {_fmt(_get(bare, 'latency_us', 'p99'), 0)} µs "
+                    f"({bare.get('steps')} steps)",
+                    None,
+                )
+            )
         run = _get(doc, "realtime_floor_rate", kind) or {}
         late = run.get("late_fraction")
         p99 = _get(run, "latency_us", "p99")
@@ -317,6 +329,13 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
             f"{_percent(_floor_rate(d, 'priority', 'late_fraction'))}, "
             f"{_fmt(_floor_rate(d, 'priority', 'latency_us', 'p99'), 0)} "
             f"({_fmt(_ratio(_floor_rate(d, 'priority', 'latency_us', 'p99'), _get(d, 'floor', 'pingpong_us', 'p99')))})"
+        ),
+    ),
+    (
+        "the real-time floor at the floor rate, priority / default: late",
+        lambda d: (
+            f"{_percent(_get(d, 'floor', 'realtime_pingpong', 'priority', 'late_fraction'), 2)} / "
+            f"{_percent(_get(d, 'floor', 'realtime_pingpong', 'default', 'late_fraction'), 2)}"
         ),
     ),
     (

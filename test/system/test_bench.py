@@ -42,6 +42,16 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     for key in ("pingpong_us", "pingpong_priority_us", "simulated_pingpong_us"):
         floor = doc["floor"][key]
         assert floor["count"] == 200 and 0 < floor["median"] <= floor["p99"]
+    rate = doc["realtime_floor_rate"]["default"]["rate_hz"]
+    # The real-time floor: the bare round trip on a wall clock at the floor rate, under either scheduling.
+    bare = doc["floor"]["realtime_pingpong"]
+    assert set(bare) == {"default", "priority"}
+    assert bare["default"]["realtime_priority"] == 0 and bare["priority"]["realtime_priority"] == 40
+    for realtime in bare.values():
+        assert realtime["rate_hz"] == rate and realtime["duration_s"] == 1.0
+        assert 0.0 <= realtime["late_fraction"] <= 1.0 and realtime["steps"] > 50
+        assert realtime["latency_us"]["samples"] == realtime["steps"] + 1  # every ping, the first tick's too
+        assert sum(realtime["latency_histogram_us"].values()) == realtime["latency_us"]["samples"]
     for realtime in (doc["realtime"], doc["realtime_default_scheduling"], *doc["realtime_floor_rate"].values()):
         assert realtime["duration_s"] == 1.0
         assert 0.0 <= realtime["late_fraction"] <= 1.0
@@ -56,7 +66,6 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert sum(realtime["latency_histogram_us"].values()) == min(latency["samples"], 1 << 17)
         assert _number(realtime["responsiveness"]["wakeup_delay_ms_max"])
     assert doc["realtime"]["rate_hz"] == 1000
-    rate = doc["realtime_floor_rate"]["default"]["rate_hz"]
     assert rate % 100 == 0 and 100 <= rate <= 1000
     assert rate == doc["realtime_floor_rate"]["priority"]["rate_hz"] == doc["bag_counts"]["rate_hz"]
     assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores"}
@@ -121,6 +130,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     if writable:
         assert section["held"] == "CPU latency limit 0 µs held (idle CPUs poll)", section["held"]
         assert all(section["floor"][key]["count"] == 200 for key in ("pingpong_us", "simulated_pingpong_us"))
+        assert all(run["steps"] > 50 for run in section["floor"]["realtime_pingpong"].values())
         assert _number(section["lockstep_rtf_default_scheduling"]) and section["lockstep_rtf_default_scheduling"] > 0
         assert set(section["lockstep_cpu_us_per_step"]) == {*doc["rss_growth_mb"], "total"}
         for realtime in section["realtime_floor_rate"].values():
@@ -146,6 +156,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == judged
     assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout
+    assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0)
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout
     # The runs it measured left their bags and logs where asked.
     assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()

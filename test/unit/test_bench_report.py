@@ -136,6 +136,34 @@ def test_the_physics_floor_is_reported_beside_the_trivial_step_and_judged_by_nob
     assert met is None and measured == "1.30 (260 µs)"
 
 
+def test_the_realtime_floor_is_reported_beside_the_suite_at_its_rate_and_judged_by_nobody() -> None:
+    """A document with the real-time floor gets one reported row per scheduling, just above the suite's run at the
+    same rate; the judged rows and their verdicts stay as they were, and a document without the floor has none."""
+    plain = targets(_doc())
+    doc = copy.deepcopy(_doc())
+    doc["floor"]["realtime_pingpong"] = {
+        "default": _run(0.0123, 1234.0, 29990, 0.0),
+        "priority": _run(0.0045, 678.0, 29995, 0.0),
+    }
+    rows = targets(doc)
+    assert len(rows) == len(plain) + 2
+    assert [row for row in rows if row[3] is not None] == [row for row in plain if row[3] is not None]
+    figures = [figure for figure, *_ in rows]
+    for kind, measured in (
+        ("default", "late 1.23 %, p99 1234 µs (29990 steps)"),
+        ("priority", "late 0.45 %, p99 678 µs (29995 steps)"),
+    ):
+        figure = (
+            f"the real-time floor: the round trip on a wall clock at 1000 Hz, {kind} scheduling, "
+            "two processes that do nothing else"
+        )
+        row = rows[figures.index(figure)]
+        assert row[2:] == (measured, None)
+        assert rows[figures.index(figure) + 1][0] == f"real time at the floor rate (1000 Hz), {kind} scheduling"
+    compared = _rows(comparison([("with", doc), ("without", _doc())]))
+    assert compared["the real-time floor at the floor rate, priority / default: late"] == ["0.45 % / 1.23 %", "– / –"]
+
+
 def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     """The section measured under the CPU latency limit gets its own rows, each against the section's floor: a
     p99 that passes against the main run's floor (2.5 × 400 µs) fails against the section's (2.5 × 100 µs)."""
