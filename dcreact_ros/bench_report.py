@@ -360,6 +360,13 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
         ),
     ),
     (
+        "CPU latency limit: the real-time floor, priority / default: late",
+        lambda d: (
+            f"{_percent(_get(d, 'cpu_latency_limit', 'floor', 'realtime_pingpong', 'priority', 'late_fraction'), 2)} / "
+            f"{_percent(_get(d, 'cpu_latency_limit', 'floor', 'realtime_pingpong', 'default', 'late_fraction'), 2)}"
+        ),
+    ),
+    (
         "bag of the memory run: states, commands lost; largest memory growth [MB]",
         lambda d: (
             f"{_fmt(_get(d, 'bag_counts', 'missing_states'))}, {_fmt(_get(d, 'bag_counts', 'missing_commands'))}; "

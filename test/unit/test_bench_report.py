@@ -160,8 +160,14 @@ def test_the_realtime_floor_is_reported_beside_the_suite_at_its_rate_and_judged_
         row = rows[figures.index(figure)]
         assert row[2:] == (measured, None)
         assert rows[figures.index(figure) + 1][0] == f"real time at the floor rate (1000 Hz), {kind} scheduling"
+    doc["cpu_latency_limit"] = {
+        "floor": {
+            "realtime_pingpong": {"default": _run(0.003, 500.0, 29999, 0.0), "priority": _run(0.0, 300.0, 30000, 0.0)}
+        }
+    }
     compared = _rows(comparison([("with", doc), ("without", _doc())]))
     assert compared["the real-time floor at the floor rate, priority / default: late"] == ["0.45 % / 1.23 %", "– / –"]
+    assert compared["CPU latency limit: the real-time floor, priority / default: late"] == ["0.00 % / 0.30 %", "– / –"]
 
 
 def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:

@@ -1,0 +1,35 @@
+"""BENCHMARKS.md shows what `dcreact bench` prints of the run it names: its tables are the report of docs/bench.json."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from dcreact_ros.bench_report import comparison, markdown_report
+
+ROOT = Path(__file__).resolve().parents[2]
+BENCHMARKS = (ROOT / "BENCHMARKS.md").read_text()
+
+
+def _document(path: str) -> dict:
+    return json.loads((ROOT / path).read_text())
+
+
+def test_the_tables_of_the_headline_run_are_its_report() -> None:
+    """Every line of ``dcreact bench --markdown docs/bench.json`` (targets, histograms, CPU, layouts) is in
+    BENCHMARKS.md as printed, and the run's commit and time head the document."""
+    document = _document("docs/bench.json")
+    missing = [line for line in markdown_report(document).splitlines() if line and line not in BENCHMARKS]
+    assert not missing, missing[:5]
+    assert f"measured at {document['measured_at']}" in BENCHMARKS
+
+
+def test_the_table_of_full_runs_is_the_comparison_it_names() -> None:
+    """The full-runs table is ``dcreact bench --compare`` of the files its command names, in that order."""
+    command = re.search(r"`dcreact bench --compare\s+((?:\S+=docs/\S+\.json\s*)+)`", BENCHMARKS)
+    assert command, "BENCHMARKS.md names the --compare command of its full-runs table"
+    documents = [label_path.split("=", 1) for label_path in command.group(1).split()]
+    assert documents[-1][1] == "docs/bench.json", "the headline run is the last column"
+    table = comparison([(label, _document(path)) for label, path in documents])
+    assert table in BENCHMARKS
