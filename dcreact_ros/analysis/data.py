@@ -135,8 +135,13 @@ class StateChange:
     Attributes
     ----------
     time_s : float or None
-        Stamp of the last ``/joint_states`` sample received before it [s]; ``None`` when
-        it came before any (e.g. the latched initial ``HOLD``).
+        Stamp of the state the controller changed at [s]: that of the first ``/torque_command``
+        recorded after it (the controller publishes a change during the state's cycle, before that
+        cycle's command, which echoes the state's stamp), else (no stamped command follows: a FAULT,
+        the run's end) that of the last ``/joint_states`` sample recorded before it; ``None`` when it
+        came before any state (e.g. the latched initial ``HOLD``). Not the last state before it in
+        every case: the recorder's receive order across two processes follows the machine's load
+        (a change at the state of 0.570 s was recorded before that state beside a CPU hog).
     state : str
         ``HOLD``, ``IMPEDANCE``, ``REACTION``, ``POST_REACTION`` or ``FAULT``.
     """
@@ -410,6 +415,7 @@ def load_run(
     contact: list[tuple[float, float, float]] = []
     events: list[CollisionEvent] = []
     changes: list[tuple[int | None, str]] = []
+    undated: list[int] = []  # changes after the first state that no command has followed yet
     reactions: list[dict[str, Any]] = []
     diagnostics: dict[str, dict[str, str]] = {}
     read: Counter = Counter()
@@ -438,7 +444,11 @@ def load_run(
                     last_state_ns = added
                 continue
             if topic == "/torque_command":
-                commands.add(message.data)
+                command_ns = commands.add(message.data)
+                if command_ns is not None:
+                    for index in undated:  # the changes this cycle's command follows (StateChange.time_s)
+                        changes[index] = (command_ns, changes[index][1])
+                    undated.clear()
                 continue
             if topic == "/observer/external_torque":
                 residuals.add(message.data)
@@ -459,6 +469,8 @@ def load_run(
                     )
                 )
             elif topic == "/controller/state":
+                if last_state_ns is not None:
+                    undated.append(len(changes))
                 changes.append((last_state_ns, str(msg.data)))
             elif topic == "/reaction/active":
                 try:

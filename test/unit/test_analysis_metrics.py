@@ -20,6 +20,7 @@ from helpers.bags import (
     WALL_NS,
     SyntheticRun,
     assert_metrics_equal,
+    joint_state,
     write_synthetic_bag,
 )
 from helpers.model import JOINTS, Q0_SIM
@@ -224,6 +225,35 @@ def test_thresholds_given_reported_or_default(tmp_path: Path, synthetic: Synthet
     for bad in ([1.0] * 6, [1.0] * 6 + [math.nan], [1.0] * 6 + [0.0], "1,2,x"):
         with pytest.raises(AnalysisError, match="thresholds"):
             load_run(tmp_path / "plain", thresholds=bad)  # type: ignore[arg-type]
+
+
+def test_a_change_is_dated_by_the_command_of_its_cycle_whatever_the_recorders_order(tmp_path: Path) -> None:
+    """The controller publishes a change during a state's cycle, before that cycle's command. Beside a CPU hog the
+    recorder once logged the change before the state itself (from another process): dated by the last state
+    before it, POST_REACTION moved one step earlier. Dated by the command after it, both orders give the state of
+    the cycle; a change that no command follows (FAULT) keeps the last state's stamp, one before any state None."""
+    ms = 1_000_000
+    quiet = ["HOLD", ("s", 1), ("c", 1), ("s", 2), "POST_REACTION", ("c", 2), ("s", 3), ("c", 3), "FAULT"]
+    loaded = ["HOLD", ("s", 1), ("c", 1), "POST_REACTION", ("s", 2), ("c", 2), ("s", 3), ("c", 3), "FAULT"]
+    dated = []
+    for name, order in (("quiet", quiet), ("loaded", loaded)):
+        with BagWriter(tmp_path / name) as writer:
+            ids = {
+                topic: writer.add_topic(topic, kind)
+                for topic, kind in (
+                    ("/joint_states", "sensor_msgs/msg/JointState"),
+                    ("/torque_command", "sensor_msgs/msg/JointState"),
+                    ("/controller/state", "std_msgs/msg/String"),
+                )
+            }
+            for log, item in enumerate(order):
+                if isinstance(item, str):
+                    writer.write(ids["/controller/state"], serialize_message(String(data=item)), WALL_NS + log)
+                else:
+                    topic = "/joint_states" if item[0] == "s" else "/torque_command"
+                    writer.write(ids[topic], serialize_message(joint_state(item[1] * ms, item[1])), WALL_NS + log)
+        dated.append([(c.state, c.time_s) for c in load_run(tmp_path / name).controller_states])
+    assert dated[0] == dated[1] == [("HOLD", None), ("POST_REACTION", 0.002), ("FAULT", 0.003)]
 
 
 def test_loader_errors_are_clear(tmp_path: Path, synthetic: SyntheticRun) -> None:
