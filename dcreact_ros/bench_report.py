@@ -291,6 +291,14 @@ def _floor_rate(doc: dict[str, Any], scheduling: str, *keys: str) -> Any:
     return _get(doc, "realtime_floor_rate", scheduling, *keys)
 
 
+def _realtime_floor_lates(doc: dict[str, Any], *section: str) -> str:
+    """The real-time floor's late fractions, priority option / default scheduling, of ``doc`` or of its ``section``."""
+    return " / ".join(
+        _percent(_get(doc, *section, "floor", "realtime_pingpong", kind, "late_fraction"), 2)
+        for kind in ("priority", "default")
+    )
+
+
 #: The rows of :func:`comparison`: a figure and how to write it from one bench document.
 _COMPARED: tuple[tuple[str, Any], ...] = (
     ("measured at (UTC)", lambda d: _fmt(d.get("measured_at")).replace("T", " ")[:16]),
@@ -331,13 +339,7 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
             f"({_fmt(_ratio(_floor_rate(d, 'priority', 'latency_us', 'p99'), _get(d, 'floor', 'pingpong_us', 'p99')))})"
         ),
     ),
-    (
-        "the real-time floor at the floor rate, priority / default: late",
-        lambda d: (
-            f"{_percent(_get(d, 'floor', 'realtime_pingpong', 'priority', 'late_fraction'), 2)} / "
-            f"{_percent(_get(d, 'floor', 'realtime_pingpong', 'default', 'late_fraction'), 2)}"
-        ),
-    ),
+    ("the real-time floor at the floor rate, priority / default: late", lambda d: _realtime_floor_lates(d)),
     (
         "floor rate, default scheduling: late, p99 [µs]",
         lambda d: (
@@ -361,10 +363,7 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
     ),
     (
         "CPU latency limit: the real-time floor, priority / default: late",
-        lambda d: (
-            f"{_percent(_get(d, 'cpu_latency_limit', 'floor', 'realtime_pingpong', 'priority', 'late_fraction'), 2)} / "
-            f"{_percent(_get(d, 'cpu_latency_limit', 'floor', 'realtime_pingpong', 'default', 'late_fraction'), 2)}"
-        ),
+        lambda d: _realtime_floor_lates(d, "cpu_latency_limit"),
     ),
     (
         "bag of the memory run: states, commands lost; largest memory growth [MB]",
