@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from helpers.ros import BIN
 
+from dcreact_ros.analysis.data import load_run
 from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.joint_state import header_stamp_ns
 
@@ -260,3 +261,7 @@ def test_a_detection_and_the_reflex_in_the_composed_layout_beside_a_cpu_hog_equa
     assert run["trigger_time_s"] == pytest.approx(run["detection_time_s"] + 0.001, abs=1e-6)
     assert _without_wall(loaded) == _without_wall(quiet)
     _same_record(tmp_path / "quiet" / "reflex" / "bag", tmp_path / "loaded" / "reflex" / "bag")
+    for name in ("quiet", "loaded"):
+        # Each change of the controller is dated by the state it was made at, however the recorder received it.
+        changes = {c.state: c.time_s for c in load_run(tmp_path / name / "reflex" / "bag").controller_states}
+        assert changes["REACTION"] == pytest.approx(run["trigger_time_s"], abs=1e-9), (name, changes)
