@@ -277,7 +277,8 @@ def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
             {
                 "rate_hz": rate_hz,
                 "duration_s": duration_s,
-                "realtime_priority": priority,
+                "realtime_priority": loop.priority,  # as it took effect (0 without the right to SCHED_FIFO)
+                "scheduling": loop.description,
                 "steps": counts["ticks"],
                 "late_fraction": counts["late"] / steps,
                 "latency_us": {
@@ -299,7 +300,9 @@ def realtime_round_trips(rate_hz: float, duration_s: float, priority: int = 0) -
 
     Both ends are processes of their own, under SCHED_FIFO at ``priority`` while they spin (0 = default
     scheduling), as lwr_sim and the controller are under the priority option. Returns the figures of a real-time
-    run of the suite (``dcreact bench``'s ``realtime``): ``rate_hz``, ``steps`` (ticks after the first ping),
+    run of the suite (``dcreact bench``'s ``realtime``): ``rate_hz``, ``realtime_priority`` and ``scheduling`` (the
+    ticking end's, as they took effect: without the right to SCHED_FIFO 0 and why), ``steps`` (ticks after the
+    first ping),
     ``late_fraction`` (ticks before the answer to the ping before them), ``latency_us`` {``median``, ``p99``,
     ``samples``, ``over_period_fraction``, ``never_fraction``} of every ping, one never answered counting as
     more than a period, and ``latency_histogram_us`` over lwr_sim's bins.

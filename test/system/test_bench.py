@@ -46,7 +46,12 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     # The real-time floor: the bare round trip on a wall clock at the floor rate, under either scheduling.
     bare = doc["floor"]["realtime_pingpong"]
     assert set(bare) == {"default", "priority"}
-    assert bare["default"]["realtime_priority"] == 0 and bare["priority"]["realtime_priority"] == 40
+    assert bare["default"]["realtime_priority"] == 0 and bare["default"]["scheduling"] == "default scheduling"
+    if os.geteuid() == 0:  # CI: root may use SCHED_FIFO
+        assert bare["priority"]["realtime_priority"] == 40, bare["priority"]["scheduling"]
+        assert bare["priority"]["scheduling"].startswith("SCHED_FIFO priority 40")
+    else:
+        assert bare["priority"]["realtime_priority"] == 40 or "refused" in bare["priority"]["scheduling"]
     for realtime in bare.values():
         assert realtime["rate_hz"] == rate and realtime["duration_s"] == 1.0
         assert 0.0 <= realtime["late_fraction"] <= 1.0 and realtime["steps"] > 50
