@@ -37,8 +37,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``ratios``: the targets' ratios to the floor;
 * ``cpu_latency_limit``: the floors, the trivial pair, the lockstep suite and ``realtime_floor_rate`` again under
   Linux's CPU latency limit (``BenchConfig.cpu_latency_us``, 0 µs: idle CPUs poll; :mod:`dcreact_ros.cpu_latency`),
-  with their ``ratios`` to the section's own floor; without write access to the device only ``limit_us`` and
-  ``held`` (why not);
+  the latter with a third run, ``priority_controller_own_core`` (the priority option and ``--placement
+  controller-own-core``: every option that helps the real-time loop at once), with their ``ratios`` to the
+  section's own floor; without write access to the device only ``limit_us`` and ``held`` (why not);
 * ``failed``, only in the document of a run that did not finish (:class:`BenchError`): the section that failed or
   was interrupted, the error, and the work directory with its runs' logs; the figures before it are there.
 """
@@ -67,9 +68,12 @@ from dcreact_ros.cpu_latency import CpuLatencyHold
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
-from dcreact_ros.scenarios.runner import PlannedRun, RunOptions, execute_run, execute_runs, plan_runs
+from dcreact_ros.scenarios.runner import PLACEMENTS, PlannedRun, RunOptions, execute_run, execute_runs, plan_runs
 
 __all__ = ["BenchConfig", "BenchError", "machine_description", "run_bench"]
+
+#: The placement that leaves a core to the controller alone (``dcreact run --placement``).
+OWN_CORE = "controller-own-core"
 
 
 @dataclass
@@ -382,10 +386,11 @@ class _Responsiveness:
 
 
 def _realtime_run(
-    label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0, layout: str = "separate"
+    label: str, work: Path, duration: float, priority: int, rate_hz: float = 1000.0, **options: Any
 ) -> dict[str, Any]:
+    """The Sec. IV run in real time at ``rate_hz`` for ``duration`` [s], with these further :class:`RunOptions`."""
     run = _sec4_plan(
-        label, work, duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz, layout=layout
+        label, work, duration_s=duration, realtime=True, realtime_priority=priority, rate_hz=rate_hz, **options
     )
     watch = _Responsiveness()  # the run, its start-up and its end included
     try:
@@ -469,7 +474,7 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     progress(f"full suite in lockstep per CPU placement and per executor, {short:g} s each ...")
     result["lockstep_rtf_by_placement"] = {
         placement: _suite_run(f"placement_{placement}", work, short, realtime=False, placement=placement)[1]["rtf"]
-        for placement in ("none", "same-core", "two-cores")
+        for placement in PLACEMENTS
     }
     result["lockstep_rtf_by_executor"] = executor_comparison(work, short)
     progress(f"full suite in lockstep composed, {config.lockstep_s:g} s each, and composed in real time ...")
@@ -538,6 +543,12 @@ def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str
         rate = floor_rate(section["floor"]["pingpong_us"]["median"])
         limited(f"real time at the floor rate, {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
         section["realtime_floor_rate"] = _floor_rate_runs(config, work, rate)
+        limited(
+            f"the same with the priority option and the controller on a core of its own, {config.realtime_s:g} s ..."
+        )
+        section["realtime_floor_rate"]["priority_controller_own_core"] = _realtime_run(
+            "floor_priority_own_core", work, config.realtime_s, config.realtime_priority, rate, placement=OWN_CORE
+        )
     p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
     section["ratios"] = {
         **_step_ratios(section),

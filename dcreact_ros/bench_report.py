@@ -137,11 +137,24 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
     return rows
 
 
+#: The suite's real-time runs at the floor rate (``realtime_floor_rate``): their key, and how a row names them.
+_FLOOR_RATE_RUNS = (
+    ("default", "default scheduling"),
+    ("priority", "priority scheduling"),
+    (
+        "priority_controller_own_core",
+        "priority scheduling, the controller on a core of its own (`--placement controller-own-core`)",
+    ),
+)
+
+
 def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bool | None]]:
     """Real time at the floor rate, both schedulings, against ``doc``'s own floor; the priority option's row."""
     rows: list[tuple[str, str, str, bool | None]] = []
     floor = _get(doc, "floor", "pingpong_us") or {}
-    for kind in ("default", "priority"):
+    for kind, scheduling in _FLOOR_RATE_RUNS:
+        if kind not in ("default", "priority") and _get(doc, "realtime_floor_rate", kind) is None:
+            continue  # measured in some sections only
         bare = _get(doc, "floor", "realtime_pingpong", kind)
         if bare:  # documents before it have none
             rows.append(
@@ -161,7 +174,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
         met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound
         rows.append(
             (
-                f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {kind} scheduling{suffix}",
+                f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {scheduling}{suffix}",
                 f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
                 f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps)",
                 met,
@@ -209,6 +222,10 @@ def markdown_report(doc: dict[str, Any]) -> str:
         ("floor rate, priority option", ("realtime_floor_rate", "priority")),
         ("floor rate, default scheduling, CPU latency limit", ("cpu_latency_limit", "realtime_floor_rate", "default")),
         ("floor rate, priority option, CPU latency limit", ("cpu_latency_limit", "realtime_floor_rate", "priority")),
+        (
+            "floor rate, priority option, the controller on a core of its own, CPU latency limit",
+            ("cpu_latency_limit", "realtime_floor_rate", "priority_controller_own_core"),
+        ),
     ):
         run = _get(doc, *keys)
         if run:
@@ -260,6 +277,10 @@ def _cpu_table(doc: dict[str, Any]) -> str:
                 "real time, priority option, CPU latency limit",
                 ("cpu_latency_limit", "realtime_floor_rate", "priority", "cpu_us_per_step"),
             ),
+            (
+                "the same, the controller on a core of its own",
+                ("cpu_latency_limit", "realtime_floor_rate", "priority_controller_own_core", "cpu_us_per_step"),
+            ),
         )
     ]
     columns = [(title, values) for title, values in columns if values]
@@ -298,6 +319,8 @@ def _realtime_floor_lates(doc: dict[str, Any], *section: str) -> str:
         for kind in ("priority", "default")
     )
 
+
+_OWN_CORE_RUN = ("realtime_floor_rate", "priority_controller_own_core")
 
 #: The rows of :func:`comparison`: a figure and how to write it from one bench document.
 _COMPARED: tuple[tuple[str, Any], ...] = (
@@ -359,6 +382,13 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
         lambda d: (
             f"{_fmt(_get(d, 'cpu_latency_limit', 'ratios', 'trivial_step_over_pingpong'))}, "
             f"{_percent(_get(d, 'cpu_latency_limit', 'realtime_floor_rate', 'priority', 'late_fraction'))}"
+        ),
+    ),
+    (
+        "CPU latency limit, priority option, the controller on a core of its own: late, p99 [µs]",
+        lambda d: (
+            f"{_percent(_get(d, 'cpu_latency_limit', *_OWN_CORE_RUN, 'late_fraction'), 2)}, "
+            f"{_fmt(_get(d, 'cpu_latency_limit', *_OWN_CORE_RUN, 'latency_us', 'p99'), 0)}"
         ),
     ),
     (

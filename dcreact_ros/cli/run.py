@@ -83,10 +83,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--placement",
-        choices=("none", "same-core", "two-cores"),
+        choices=("none", "same-core", "two-cores", "controller-own-core"),
         default="none",
         help="CPUs of the 1 kHz loop: lwr_sim and the controller on CPU 0 (same-core), on CPUs 0 and 1 "
-        "(two-cores), or wherever the scheduler puts them (none, the default)",
+        "(two-cores), the controller alone on CPU 1 and every other process on CPU 0 (controller-own-core), or "
+        "wherever the scheduler puts them (none, the default)",
     )
     parser.add_argument(
         "--layout",

@@ -129,7 +129,8 @@ class RunOptions:
     #: Put before every run's label (and output folder): set-ups of a sweep side by side.
     label_prefix: str = ""
     #: Where the 1 kHz loop runs: ``none`` (the scheduler decides), ``same-core`` (lwr_sim and the
-    #: controller on CPU 0), ``two-cores`` (lwr_sim on CPU 0, the controller on CPU 1).
+    #: controller on CPU 0), ``two-cores`` (lwr_sim on CPU 0, the controller on CPU 1), ``controller-own-core``
+    #: (the controller alone on CPU 1, every other process on CPU 0).
     placement: str = "none"
     #: One set of node processes for every run of the study (each run's nodes built afresh in them), instead of
     #: new processes for every run (``dcreact run --new-processes``).
@@ -139,11 +140,19 @@ class RunOptions:
     layout: str = "separate"
 
 
-#: CPUs of lwr_sim and the controller for each ``RunOptions.placement``.
-PLACEMENTS: dict[str, dict[str, tuple[int, ...]]] = {
+#: CPU numbers by node or by process name.
+CpuSets = dict[str, tuple[int, ...]]
+#: CPUs of the nodes' processes for each ``RunOptions.placement`` (a node not named: wherever the scheduler puts it).
+#: ``controller-own-core`` leaves CPU 1 to the controller alone, so that the other processes' work does not evict
+#: its caches between two states (BENCHMARKS.md: its CPU per step fell by a third in real time).
+PLACEMENTS: dict[str, CpuSets] = {
     "none": {},
     "same-core": {"lwr_sim": (0,), "reaction_controller": (0,)},
     "two-cores": {"lwr_sim": (0,), "reaction_controller": (1,)},
+    "controller-own-core": {
+        "reaction_controller": (1,),
+        **{node: (0,) for node in ("lwr_sim", "momentum_observer", "collision_monitor", "bag_recorder")},
+    },
 }
 
 
@@ -157,7 +166,7 @@ class PlannedRun:
     out_dir: Path
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: CPUs each node process is pinned to, by process (none: the scheduler decides).
-    cpus: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    cpus: CpuSets = field(default_factory=dict)
     prefix: str = ""
     #: The node processes (:data:`LAYOUTS`).
     layout: str = "separate"
@@ -318,12 +327,20 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
             layout=options.layout,
         )
         run.params = _node_parameters(scenario, spec, run.a_des0, options, run)
-        # A process takes the CPUs of the loop's node it hosts (composed: the controller's).
-        placement = PLACEMENTS[options.placement]
-        hosted = LAYOUTS[options.layout].items()
-        run.cpus = {process: placement[n] for process, nodes in hosted for n in nodes if n in placement}
+        run.cpus = _process_cpus(PLACEMENTS[options.placement], LAYOUTS[options.layout])
         planned.append(run)
     return planned
+
+
+def _process_cpus(placement: CpuSets, layout: dict[str, tuple[str, ...]]) -> CpuSets:
+    """The CPUs of each process of ``layout`` that ``placement`` pins: those of the controller where the process
+    hosts it (composed: ``reaction_stack``, the loop's node), else those of its first node."""
+    cpus = {}
+    for process, nodes in layout.items():
+        node = "reaction_controller" if "reaction_controller" in nodes else nodes[0]
+        if node in placement:
+            cpus[process] = placement[node]
+    return cpus
 
 
 def run_urdf(options: RunOptions) -> str:

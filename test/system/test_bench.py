@@ -73,7 +73,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert doc["realtime"]["rate_hz"] == 1000
     assert rate % 100 == 0 and 100 <= rate <= 1000
     assert rate == doc["realtime_floor_rate"]["priority"]["rate_hz"] == doc["bag_counts"]["rate_hz"]
-    assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores"}
+    assert set(doc["lockstep_rtf_by_placement"]) == {"none", "same-core", "two-cores", "controller-own-core"}
     assert all(_number(v) and v > 0 for v in doc["lockstep_rtf_by_placement"].values())
     layouts = doc["layouts"]
     assert set(layouts["lockstep"]) == {"separate", "composed", "composed_two_cores"}
@@ -138,6 +138,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert all(run["steps"] > 50 for run in section["floor"]["realtime_pingpong"].values())
         assert _number(section["lockstep_rtf_default_scheduling"]) and section["lockstep_rtf_default_scheduling"] > 0
         assert set(section["lockstep_cpu_us_per_step"]) == {*doc["rss_growth_mb"], "total"}
+        assert set(section["realtime_floor_rate"]) == {"default", "priority", "priority_controller_own_core"}
         for realtime in section["realtime_floor_rate"].values():
             assert realtime["steps"] > 50 and 0.0 <= realtime["late_fraction"] <= 1.0
             assert realtime["rate_hz"] == floor_rate(section["floor"]["pingpong_us"]["median"])
@@ -157,7 +158,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )
     assert report.returncode == 0, report.stderr
-    judged = 8 + (5 if writable else 0)  # the physics floor is reported, not judged
+    judged = 8 + (6 if writable else 0)  # the physics' and the real-time floors are reported, not judged
     assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == judged
     assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout

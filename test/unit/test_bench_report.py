@@ -194,6 +194,21 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     assert rows["real time at the floor rate (1000 Hz), default scheduling"] is True  # 800 ≤ 1000 µs
     report = markdown_report({**doc, "cpu_latency_limit": section})
     assert "Latency of every step, floor rate, priority option, CPU latency limit" in report
+    # With the run of every option at once (the controller on a core of its own): one judged row more, its
+    # histogram and its CPU column; without it (above) none of them.
+    own_core = "real time at the floor rate (1000 Hz), priority scheduling, the controller on a core of its own"
+    assert not any(figure.startswith(own_core) for figure in rows) and "on a core of its own" not in report
+    section["realtime_floor_rate"]["priority_controller_own_core"] = {
+        **_run(0.009, 240.0, 30000, 10.0),
+        "cpu_us_per_step": {"reaction_controller": 250.0, "total": 1250.0},
+    }
+    section["lockstep_cpu_us_per_step"] = {"reaction_controller": 480.0, "total": 1700.0}
+    rows = {figure: met for figure, _, _, met in targets({**doc, "cpu_latency_limit": section})}
+    assert len(rows) == len(plain) + 7
+    assert rows[f"{own_core} (`--placement controller-own-core`){suffix}"] is True  # 0.9 % late, 240 ≤ 250 µs
+    report = markdown_report({**doc, "cpu_latency_limit": section})
+    assert "floor rate, priority option, the controller on a core of its own, CPU latency limit" in report
+    assert "| the same, the controller on a core of its own |" in report and "| 250 |" in report
     # Refused (not root): no rows of its own.
     refused = {"limit_us": 0, "held": "CPU latency limit 0 µs refused (Permission denied: /dev/cpu_dma_latency)"}
     assert len(targets({**doc, "cpu_latency_limit": refused})) == len(plain)

@@ -128,6 +128,15 @@ def test_placement_pins_the_loop(tmp_path: Path) -> None:
     if len(os.sched_getaffinity(0)) >= 2:
         (run,) = plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], placement="two-cores"))
         assert run.cpus == {"lwr_sim": (0,), "reaction_controller": (1,)}
+        options = RunOptions(strategies=["projected"], placement="controller-own-core")
+        (run,) = plan_runs("sim_sec4", tmp_path / "own", options)
+        assert run.cpus == {
+            "reaction_controller": (1,),
+            **{process: (0,) for process in ("lwr_sim", "momentum_observer", "collision_monitor", "bag_recorder")},
+        }
+        # Composed: the process that hosts the controller takes its CPU, whatever else it hosts.
+        (run,) = plan_runs("sim_sec4", tmp_path / "stack", replace(options, layout="composed"))
+        assert run.cpus == {"reaction_stack": (1,), "lwr_sim": (0,), "bag_recorder": (0,)}
     else:
         with pytest.raises(RunError, match="needs CPUs"):
             plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], placement="two-cores"))
