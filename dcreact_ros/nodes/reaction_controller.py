@@ -243,8 +243,7 @@ class ReactionControllerNode(ManagedNode):
         if tau is None:
             self._last_command = None
             self._publish_fault_command()  # (float64_multiarray) before FAULT is announced
-        # A change goes out before this cycle's command: the analysis dates it by that command's stamp.
-        self._publish_state()
+        self._publish_state()  # before this cycle's command: the analysis dates a change by the command's stamp
         self._publish_reaction()
         if tau is None:
             return
