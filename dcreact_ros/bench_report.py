@@ -137,13 +137,15 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
     return rows
 
 
-#: The suite's real-time runs at the floor rate (``realtime_floor_rate``): their key, and how a row names them.
+#: The suite's real-time runs at the floor rate (``realtime_floor_rate``): their key, how a row names them, and
+#: whether every document has them (a row of dashes where one lacks it) or only some sections (no row then).
 _FLOOR_RATE_RUNS = (
-    ("default", "default scheduling"),
-    ("priority", "priority scheduling"),
+    ("default", "default scheduling", True),
+    ("priority", "priority scheduling", True),
     (
         "priority_controller_own_core",
         "priority scheduling, the controller on a core of its own (`--placement controller-own-core`)",
+        False,
     ),
 )
 
@@ -152,15 +154,15 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
     """Real time at the floor rate, both schedulings, against ``doc``'s own floor; the priority option's row."""
     rows: list[tuple[str, str, str, bool | None]] = []
     floor = _get(doc, "floor", "pingpong_us") or {}
-    for kind, scheduling in _FLOOR_RATE_RUNS:
-        if kind not in ("default", "priority") and _get(doc, "realtime_floor_rate", kind) is None:
-            continue  # measured in some sections only
+    for kind, scheduling, everywhere in _FLOOR_RATE_RUNS:
+        if not everywhere and _get(doc, "realtime_floor_rate", kind) is None:
+            continue
         bare = _get(doc, "floor", "realtime_pingpong", kind)
         if bare:  # documents before it have none
             rows.append(
                 (
                     f"the real-time floor: the round trip on a wall clock at {_fmt(bare.get('rate_hz'), 0)} Hz, "
-                    f"{kind} scheduling, two processes that do nothing else{suffix}",
+                    f"{scheduling}, two processes that do nothing else{suffix}",
                     "reported: the least the row below can reach",
                     f"late {_percent(bare.get('late_fraction'), 2)}, p99 {_fmt(_get(bare, 'latency_us', 'p99'), 0)} µs "
                     f"({bare.get('steps')} steps)",

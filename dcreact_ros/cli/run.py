@@ -6,8 +6,11 @@ import argparse
 from pathlib import Path
 
 from dcreact_ros.cli.main import CliError
+from dcreact_ros.core.profiles import PROFILES
 from dcreact_ros.core.reaction import STRATEGIES
+from dcreact_ros.robot_models import DEFAULT_MODEL, MODELS
 from dcreact_ros.scenarios.catalog import SCENARIOS
+from dcreact_ros.scenarios.runner import LAYOUTS, PLACEMENTS
 
 
 def _floats(text: str, count: int, option: str) -> list[float]:
@@ -53,15 +56,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--profile",
-        choices=("retreat", "linear", "pulse"),
+        choices=PROFILES,
         default=None,
         help="the reactions' a_des profile: retreat (ours, the default), linear (falls with the travel to 0 at "
         "the retreat distance), pulse (a_des0 for the controller's pulse_duration_s)",
     )
     parser.add_argument(
         "--model",
-        choices=("gaz", "piaggio", "isir"),
-        default="gaz",
+        choices=MODELS,
+        default=DEFAULT_MODEL,
         help="the arm's inertia set, for lwr_sim and every node: gaz (Gaz 2016, Table L-B, the default), piaggio "
         "(CentroEPiaggio, L-A) or isir (ISIR, L-C) of the fact sheet",
     )
@@ -83,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--placement",
-        choices=("none", "same-core", "two-cores", "controller-own-core"),
+        choices=tuple(PLACEMENTS),
         default="none",
         help="CPUs of the 1 kHz loop: lwr_sim and the controller on CPU 0 (same-core), on CPUs 0 and 1 "
         "(two-cores), the controller alone on CPU 1 and every other process on CPU 0 (controller-own-core), or "
@@ -91,7 +94,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--layout",
-        choices=("separate", "composed"),
+        choices=tuple(LAYOUTS),
         default="separate",
         help="node processes: one per node (separate, the default), or the observer, the monitor and the "
         "controller in one process (composed: the reaction_stack executable, which hands the state and the residual "

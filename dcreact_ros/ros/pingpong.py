@@ -18,13 +18,15 @@ that do nothing but answer each other reach on this machine at that rate.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +36,8 @@ __all__ = ["first_answer", "realtime_round_trips", "round_trips"]
 SIMULATE = "simulate"
 #: The first argument that makes this module the ticking end of :func:`realtime_round_trips`.
 TICK = "tick"
+#: This module as a process: the echo end, or with TICK the ticking end.
+_MODULE = (sys.executable, "-m", "dcreact_ros.ros.pingpong")
 PING = "dcreact_ping"
 PONG = "dcreact_pong"
 #: How long the ticking end waits, after its last tick, for the answers still to come [s].
@@ -92,39 +96,114 @@ def first_answer(
     return stamp
 
 
-def _echo() -> int:
-    parent = os.getppid()  # before the slow start (imports, PyBullet): the measuring end may die meanwhile
+@contextlib.contextmanager
+def _loop_node(name: str, priority: int) -> Iterator[tuple[Any, Any, Any]]:
+    """This process's node and executor (node, executor, :class:`LoopThreads`), its loop's threads as the suite's
+    nodes have them under the priority option; torn down at the block's end."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
-    from sensor_msgs.msg import JointState
 
     from dcreact_ros.ros.executor import WaitSetExecutor
-    from dcreact_ros.ros.io import CONTROL_QOS
     from dcreact_ros.ros.node_runner import LoopThreads
 
-    priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
-    simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
-    loop = LoopThreads(priority)  # as the suite's nodes do: DDS's threads and the spin loop under SCHED_FIFO
+    loop = LoopThreads(priority)
     loop.before_threads()
     rclpy.init()
-    node = Node("dcreact_pingpong_echo")
+    node = Node(name)
     loop.after_threads()
-    publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
-    answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
-    node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
     executor = WaitSetExecutor()
     executor.add_node(node)
     try:
-        with loop.spinning():
-            while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
-                executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT, or SIGTERM through rclpy's handler
-        pass
+        yield node, executor, loop
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+@contextlib.contextmanager
+def _echo_process(priority: int, simulate: bool = False) -> Iterator[None]:
+    """The echo end, a process of its own on this process's domain, for the block."""
+    echo = subprocess.Popen(
+        [*_MODULE, str(priority), *([SIMULATE] if simulate else [])],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        yield
+    finally:
+        echo.terminate()
+        echo.wait(timeout=20)
+
+
+class _PingEnd:
+    """The measuring end on ``node``: pings a 7-joint JointState stamped ``stamp`` [ns] on PING, takes the answers
+    on PONG; ``newest`` is the newest stamp answered, and ``on_answer(stamp)`` hears of every answer."""
+
+    def __init__(self, node: Any, on_answer: Callable[[int], None] | None = None) -> None:
+        from sensor_msgs.msg import JointState
+
+        from dcreact_ros.joint_state import JointStateCodec
+        from dcreact_ros.ros.io import CONTROL_QOS
+
+        self._codec = JointStateCodec([f"joint_{i}" for i in range(1, 8)])
+        self._values = np.linspace(-1.0, 1.0, 7)
+        self._node = node
+        self._on_answer = on_answer
+        self.newest = 0
+        self._publisher = node.create_publisher(JointState, PING, CONTROL_QOS)
+        node.create_subscription(JointState, PONG, self._on_pong, CONTROL_QOS, raw=True)
+
+    def _on_pong(self, data: bytes) -> None:
+        from dcreact_ros.joint_state import header_stamp_ns
+
+        stamp = header_stamp_ns(data)
+        if stamp is not None:
+            self.newest = max(self.newest, stamp)
+            if self._on_answer is not None:
+                self._on_answer(stamp)
+
+    def send(self, stamp: int) -> None:
+        self._publisher.publish(self._codec.encode(stamp, self._values, self._values, self._values))
+
+    def connect(self, executor: Any, timeout_s: float = 60.0) -> int:
+        """Wait until the echo is matched both ways and has answered (:func:`first_answer`); the last stamp sent.
+
+        Raises
+        ------
+        RuntimeError
+            When the echo does not come up, or does not answer, within ``timeout_s`` [s].
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._publisher.get_subscription_count() == 0 or self._node.count_publishers(PONG) == 0:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the echo process did not come up within {timeout_s:g} s")
+            executor.spin_once(timeout_sec=0.05)
+        spin = executor.spin_once
+        return first_answer(self.send, lambda timeout: spin(timeout_sec=timeout), lambda: self.newest, deadline)
+
+
+def _echo() -> int:
+    parent = os.getppid()  # before the slow start (imports, PyBullet): the measuring end may die meanwhile
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
+
+    from dcreact_ros.ros.io import CONTROL_QOS
+
+    priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
+    simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
+    # As the suite's nodes do: DDS's threads and the spin loop under SCHED_FIFO with the option.
+    with _loop_node("dcreact_pingpong_echo", priority) as (node, executor, loop):
+        publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
+        answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
+        node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
+        try:
+            with loop.spinning():
+                while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
+                    executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT, or SIGTERM through rclpy's handler
+            pass
     return 0
 
 
@@ -138,54 +217,26 @@ def round_trips(count: int = 5000, warmup: int = 500, priority: int = 0, simulat
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
-    from sensor_msgs.msg import JointState
 
-    from dcreact_ros.joint_state import JointStateCodec, header_stamp_ns
     from dcreact_ros.ros.domains import claim_domain
     from dcreact_ros.ros.executor import WaitSetExecutor
-    from dcreact_ros.ros.io import CONTROL_QOS
 
-    codec = JointStateCodec([f"joint_{i}" for i in range(1, 8)])
-    values = np.linspace(-1.0, 1.0, 7)
-    with claim_domain() as domain:
-        echo = subprocess.Popen(
-            [sys.executable, "-m", "dcreact_ros.ros.pingpong", str(priority), *([SIMULATE] if simulate else [])],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+    with claim_domain() as domain, _echo_process(priority, simulate):
         context = Context()
         rclpy.init(context=context, domain_id=domain)
         try:
             node = Node("dcreact_pingpong", context=context)
-            publisher = node.create_publisher(JointState, PING, CONTROL_QOS)
-            newest = [0]  # the newest stamp answered
-
-            def on_pong(data: bytes) -> None:
-                stamp = header_stamp_ns(data)
-                if stamp is not None and stamp > newest[0]:
-                    newest[0] = stamp
-
-            node.create_subscription(JointState, PONG, on_pong, CONTROL_QOS, raw=True)
+            end = _PingEnd(node)
             executor = WaitSetExecutor(context=context)
             executor.add_node(node)
-            deadline = time.monotonic() + 60.0
-            while publisher.get_subscription_count() == 0 or node.count_publishers(PONG) == 0:
-                if time.monotonic() > deadline:
-                    raise RuntimeError("the echo process did not come up within 60 s")
-                executor.spin_once(timeout_sec=0.05)
-            first = 1 + first_answer(
-                lambda stamp: publisher.publish(codec.encode(stamp, values, values, values)),
-                lambda timeout_s: executor.spin_once(timeout_sec=timeout_s),
-                lambda: newest[0],
-                deadline,
-            )
+            first = 1 + end.connect(executor)
             samples = np.empty(count)
             clock = time.perf_counter_ns
             for k in range(-warmup, count):
                 stamp = first + k + warmup
                 start = clock()
-                publisher.publish(codec.encode(stamp, values, values, values))
-                while newest[0] < stamp:
+                end.send(stamp)
+                while end.newest < stamp:
                     executor.spin_once(timeout_sec=1.0)
                     if clock() - start > 5e9:
                         raise RuntimeError(f"no answer to ping {stamp} within 5 s")
@@ -195,83 +246,42 @@ def round_trips(count: int = 5000, warmup: int = 500, priority: int = 0, simulat
             node.destroy_node()
         finally:
             rclpy.try_shutdown(context=context)
-            echo.terminate()
-            echo.wait(timeout=20)
     return samples * 1e-3
 
 
 def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
     """The ticking end of :func:`realtime_round_trips`: pings on a wall-clock timer, prints its figures as JSON."""
-    import rclpy
     from rclpy.clock import Clock, ClockType
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
 
-    from dcreact_ros.joint_state import JointStateCodec, header_stamp_ns
-    from dcreact_ros.ros.executor import WaitSetExecutor
-    from dcreact_ros.ros.io import CONTROL_QOS
-    from dcreact_ros.ros.node_runner import LoopThreads
     from sim_bridge.stepper import LatencyRecord
 
-    loop = LoopThreads(priority)  # the loop's threads as lwr_sim's and the controller's under the option
-    loop.before_threads()
-    rclpy.init()
-    node = Node("dcreact_pingpong_tick")
-    loop.after_threads()
-    codec = JointStateCodec([f"joint_{i}" for i in range(1, 8)])
-    values = np.linspace(-1.0, 1.0, 7)
-    publisher = node.create_publisher(JointState, PING, CONTROL_QOS)
     record = LatencyRecord()
     clock = time.monotonic_ns
-    newest = {"answered": 0, "sent": 0}  # the newest stamp answered, and sent by the timer
-    counts = {"ticks": 0, "late": 0}
+    counts = {"pings": 0, "late": 0, "sent": 0}  # the timer's pings and late ticks, the newest stamp sent
 
-    def on_pong(data: bytes) -> None:
-        stamp = header_stamp_ns(data)
-        if stamp is not None:
-            record.arrived(stamp, clock())
-            newest["answered"] = max(newest["answered"], stamp)
+    with _loop_node("dcreact_pingpong_tick", priority) as (node, executor, loop):
+        end = _PingEnd(node, on_answer=lambda stamp: record.arrived(stamp, clock()))
 
-    def send(stamp: int) -> None:
-        publisher.publish(codec.encode(stamp, values, values, values))
+        def on_tick() -> None:
+            if counts["pings"]:  # the ping before this tick was the timer's: was it answered in time?
+                counts["late"] += end.newest < counts["sent"]
+            counts["pings"] += 1
+            counts["sent"] += 1
+            record.published(counts["sent"], clock())
+            end.send(counts["sent"])
 
-    def on_tick() -> None:
-        if newest["sent"]:
-            counts["ticks"] += 1
-            counts["late"] += newest["answered"] < newest["sent"]
-        newest["sent"] = stamp = max(newest["sent"], newest["answered"]) + 1
-        record.published(stamp, clock())
-        send(stamp)
-
-    node.create_subscription(JointState, PONG, on_pong, CONTROL_QOS, raw=True)
-    executor = WaitSetExecutor()
-    executor.add_node(node)
-    try:
-        deadline = time.monotonic() + 60.0
-        while publisher.get_subscription_count() == 0 or node.count_publishers(PONG) == 0:
-            if time.monotonic() > deadline:
-                raise RuntimeError("the echo process did not come up within 60 s")
-            executor.spin_once(timeout_sec=0.05)
-        newest["sent"] = first_answer(
-            send, lambda s: executor.spin_once(timeout_sec=s), lambda: newest["answered"], deadline
-        )
-        newest["answered"] = newest["sent"]  # the handshake's pings are not the loop's
-        newest["sent"] = 0
+        counts["sent"] = end.connect(executor)  # the handshake's pings are not the loop's
         timer = node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        end = time.monotonic() + duration_s
+        stop = time.monotonic() + duration_s
         with loop.spinning():
-            while time.monotonic() < end:
+            while time.monotonic() < stop:
                 executor.spin_once(timeout_sec=0.1)
         timer.cancel()
-        end = time.monotonic() + DRAIN_S  # the last pings' answers, so that every ping has its latency
-        while newest["answered"] < newest["sent"] and time.monotonic() < end:
+        stop = time.monotonic() + DRAIN_S  # the last pings' answers, so that every ping has its latency
+        while end.newest < counts["sent"] and time.monotonic() < stop:
             executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
     summary = record.summary(1.0 / rate_hz)
-    steps = max(counts["ticks"], 1)
+    steps = max(counts["pings"] - 1, 0)  # ticks that judged the ping before them
     print(
         json.dumps(
             {
@@ -279,8 +289,8 @@ def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
                 "duration_s": duration_s,
                 "realtime_priority": loop.priority,  # as it took effect (0 without the right to SCHED_FIFO)
                 "scheduling": loop.description,
-                "steps": counts["ticks"],
-                "late_fraction": counts["late"] / steps,
+                "steps": steps,
+                "late_fraction": counts["late"] / max(steps, 1),
                 "latency_us": {
                     "median": summary.get("median_us", math.nan),
                     "p99": summary.get("p99_us", math.nan),
@@ -302,10 +312,9 @@ def realtime_round_trips(rate_hz: float, duration_s: float, priority: int = 0) -
     scheduling), as lwr_sim and the controller are under the priority option. Returns the figures of a real-time
     run of the suite (``dcreact bench``'s ``realtime``): ``rate_hz``, ``realtime_priority`` and ``scheduling`` (the
     ticking end's, as they took effect: without the right to SCHED_FIFO 0 and why), ``steps`` (ticks after the
-    first ping),
-    ``late_fraction`` (ticks before the answer to the ping before them), ``latency_us`` {``median``, ``p99``,
-    ``samples``, ``over_period_fraction``, ``never_fraction``} of every ping, one never answered counting as
-    more than a period, and ``latency_histogram_us`` over lwr_sim's bins.
+    first ping), ``late_fraction`` (ticks before the answer to the ping before them), ``latency_us`` {``median``,
+    ``p99``, ``samples``, ``over_period_fraction``, ``never_fraction``} of every ping, one never answered counting
+    as more than a period, and ``latency_histogram_us`` over lwr_sim's bins.
 
     Raises
     ------
@@ -314,19 +323,13 @@ def realtime_round_trips(rate_hz: float, duration_s: float, priority: int = 0) -
     """
     from dcreact_ros.ros.domains import claim_domain
 
-    module = [sys.executable, "-m", "dcreact_ros.ros.pingpong"]
-    with claim_domain():
-        echo = subprocess.Popen([*module, str(priority)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            ticking = subprocess.run(
-                [*module, TICK, repr(float(rate_hz)), repr(float(duration_s)), str(priority)],
-                capture_output=True,
-                text=True,
-                timeout=duration_s + 120.0,
-            )
-        finally:
-            echo.terminate()
-            echo.wait(timeout=20)
+    with claim_domain(), _echo_process(priority):
+        ticking = subprocess.run(
+            [*_MODULE, TICK, repr(float(rate_hz)), repr(float(duration_s)), str(priority)],
+            capture_output=True,
+            text=True,
+            timeout=duration_s + 120.0,
+        )
     lines = ticking.stdout.strip().splitlines()
     if ticking.returncode != 0 or not lines:
         raise RuntimeError(f"the ticking end failed (exit code {ticking.returncode}): {ticking.stderr.strip()[-2000:]}")

@@ -151,7 +151,7 @@ PLACEMENTS: dict[str, CpuSets] = {
     "two-cores": {"lwr_sim": (0,), "reaction_controller": (1,)},
     "controller-own-core": {
         "reaction_controller": (1,),
-        **{node: (0,) for node in ("lwr_sim", "momentum_observer", "collision_monitor", "bag_recorder")},
+        **{node: (0,) for node in LAYOUTS["separate"] if node != "reaction_controller"},
     },
 }
 

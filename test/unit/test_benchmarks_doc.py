@@ -17,11 +17,14 @@ def _document(path: str) -> dict:
 
 
 def test_the_tables_of_the_headline_run_are_its_report() -> None:
-    """Every line of ``dcreact bench --markdown docs/bench.json`` (targets, histograms, CPU, layouts) is in
-    BENCHMARKS.md as printed, and the run's commit and time head the document."""
+    """Every block of ``dcreact bench --markdown docs/bench.json`` (the targets table, each histogram with its title,
+    the CPU and layout tables) is in BENCHMARKS.md as printed, its lines together and in order, and the run's time
+    heads the document."""
     document = _document("docs/bench.json")
-    missing = [line for line in markdown_report(document).splitlines() if line and line not in BENCHMARKS]
-    assert not missing, missing[:5]
+    blocks = [block.strip() for block in markdown_report(document).split("\n\n") if block.strip()]
+    assert len(blocks) > 10  # the targets table, titles and tables of the histograms, CPU, layouts
+    missing = [block for block in blocks if block not in BENCHMARKS]
+    assert not missing, missing[:2]
     assert f"measured at {document['measured_at']}" in BENCHMARKS
 
 
