@@ -15,7 +15,8 @@ configures and activates at start.
 FAULT (nothing is published, so the hardware's watchdog holds the arm; in ``float64_multiarray`` one safe command
 first, since a forward command controller applies the last one for ever; leave it with ``~/reset``): no valid
 state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps first advance); residuals
-lagging the states for ``observer_timeout_s`` once the observer was seen; the monitor's liveliness lost.
+lagging the states for ``observer_timeout_s`` once the observer was seen; the monitor's liveliness lost once it
+was seen (``monitor`` in the status: a monitor never heard from cannot be lost).
 """
 
 from __future__ import annotations
@@ -109,8 +110,8 @@ class ReactionControllerNode(ManagedNode):
         self.supervisor = StreamSupervisor(self.states, self.residuals, supervision_config(P))
         #: Inputs other than the states refused, by reason (the states' own are in ``self.states.rejects``).
         self.input_rejects = RejectCounter()
-        self._monitor_seen = False
-        self._monitor_lost = False
+        #: The collision monitor as this node knows it: "never seen" (nothing to lose yet), "alive" or "lost".
+        self.monitor = "never seen"
         self._published_state: ControllerState | None = None
         self._published_reactions = 0
         self._last_command: bytes | None = None
@@ -266,21 +267,18 @@ class ReactionControllerNode(ManagedNode):
             self.supervisor.after_residual(time.monotonic())
 
     def on_collision(self, msg: Bool) -> None:
-        self._monitor_seen = True
+        self.monitor = "alive" if self.monitor == "never seen" else self.monitor
         self.controller.observe_collision(bool(msg.data))
 
     def _on_monitor_liveliness(self, event: Any) -> None:
-        if event.alive_count > 0:
-            self._monitor_seen = True
-            self._monitor_lost = False
-        elif self._monitor_seen:
-            self._monitor_lost = True
+        if event.alive_count > 0 or self.monitor != "never seen":
+            self.monitor = "alive" if event.alive_count > 0 else "lost"
             self._supervise_monitor()
 
     def _supervise_monitor(self) -> None:
         # Judged once the states have started: before that there is nothing to command, and the start-up of
         # a whole suite on a loaded machine can hold a monitor back past its lease for nothing.
-        if self._monitor_lost and self.params["require_monitor"] and self.states.started and self.active:
+        if self.monitor == "lost" and self.params["require_monitor"] and self.states.started and self.active:
             self._fault("collision monitor lost (liveliness)")
 
     def _on_trigger(self, msg: Empty) -> None:
@@ -386,6 +384,7 @@ class ReactionControllerNode(ManagedNode):
                 "commands": self.commands,
                 "cycles": self.cycles,
                 "pending_reaction": controller.pending_cause or "",
+                "monitor": self.monitor,
                 **self.sources.values("state_source"),
                 "rejected": rejects.total,
                 "rejected_by_reason": rejects.summary(),

@@ -178,7 +178,8 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
 ) -> None:
     """SIGKILL of the observer (heartbeat: residual progress) or of the monitor (DDS liveliness) mid-run.
 
-    Pass: the controller enters FAULT within its timeout (observer_timeout_s = 0.5 s; the monitor's
+    Once the controller has heard from the victim (the monitor "alive" in its status, or a residual taken), kill
+    it. Pass: the controller enters FAULT within its timeout (observer_timeout_s = 0.5 s; the monitor's
     liveliness lease, 0.5 s requested) plus FAULT_SLACK_S, judged in the controller's own thread; from
     then on no command is published; lwr_sim, whose commander is then lost (command_timeout_s = 20 ms:
     a FAULT publishes nothing, so only that deadline lets lockstep go on), free-runs and its watchdog
@@ -206,6 +207,15 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         nodes = start_inprocess(ros, params, in_process)
         sim, controller = nodes["lwr_sim"], nodes["reaction_controller"]
         ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
+
+        # The controller can only lose what it has heard from. The probe's samples say nothing of the controller's
+        # own match with the other process: in a CI run on a busy machine the kill came first, and no FAULT.
+        def heard() -> bool:
+            if victim == "collision_monitor":
+                return controller.monitor == "alive"
+            return controller.residuals.last_stamp_ns is not None
+
+        ros.spin_until(heard, 30.0, f"the controller to hear from the {victim}")
         process.proc.kill()
         killed = time.monotonic()
         ros.spin_until(lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
@@ -213,6 +223,7 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         process.wait(10.0)
         print(f"{victim} killed: FAULT after {delay:.3f} s ({controller.controller.fault_reason})")
         assert delay <= 0.5 + FAULT_SLACK_S
+        assert controller.monitor == ("lost" if victim == "collision_monitor" else "alive")
         ros.spin_until(lambda: "FAULT" in probe.controller_states, 10.0, "FAULT on /controller/state")
         fault_stamp = probe.states[-1].stamp_ns
         # The watchdog holds the arm: 5 ms of simulated time without commands, then brakes.
@@ -242,6 +253,7 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
                 "the restarted monitor's latched state",
             )
             ros.spin_for(0.5)
+        ros.spin_until(heard, 30.0, f"the controller to hear from the restarted {victim}")
         assert call_service(ros, "reaction_controller", "reset").success
         reset_stamp = probe.states[-1].stamp_ns
         ros.spin_until(lambda: probe.sim_time >= reset_stamp * 1e-9 + 0.3, 120.0, "0.3 s after the reset")
@@ -295,6 +307,8 @@ def test_a_controller_late_for_every_check_still_faults_on_a_killed_observer(
         nodes = start_inprocess(ros, params, [n for n in SUITE if n != "momentum_observer"])
         controller = nodes["reaction_controller"]
         ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
+        heard = controller.residuals
+        ros.spin_until(lambda: heard.last_stamp_ns is not None, 30.0, "the controller to hear from the observer")
         supervisor = controller.supervisor
         stalls, late = supervisor.self_stalls, supervisor.late_checks
         residuals = len(probe.residuals)
