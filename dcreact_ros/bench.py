@@ -34,7 +34,10 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
   real-time run at the floor rate;
 * ``run_overhead``: ``dcreact run sim_sec4``'s wall time outside the simulation (start-up, closing);
-* ``ratios``: the targets' ratios to the floor;
+* ``cpus``: the CPUs the bench and its runs may use;
+* ``ratios``: the targets' ratios to the floor, and ``suite_cpu_bound_over_trivial_rtf`` (``…_composed``): the
+  largest suite / trivial RTF that ``cpus`` CPUs allow the lockstep suite at its CPU per step, each CPU busy with it
+  all the time (below 0.75, the target cannot be met without cutting that CPU time);
 * ``cpu_latency_limit``: the floors, the trivial pair, the lockstep suite and ``realtime_floor_rate`` again under
   Linux's CPU latency limit (``BenchConfig.cpu_latency_us``, 0 µs: idle CPUs poll; :mod:`dcreact_ros.cpu_latency`),
   the latter with a third run, ``priority_controller_own_core`` (the priority option and ``--placement
@@ -578,6 +581,7 @@ def _floors_and_lockstep(
         "default": realtime_round_trips(rate, config.realtime_s),
         "priority": realtime_round_trips(rate, config.realtime_s, config.realtime_priority),
     }
+    figures["cpus"] = len(os.sched_getaffinity(0))
     progress("lwr_sim in lockstep with a trivial controller ...")
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
@@ -626,11 +630,14 @@ def run_overhead(out: Path, duration_s: float | None) -> dict[str, float]:
 
 def _ratios(result: dict[str, Any]) -> dict[str, float | None]:
     trivial = result["lockstep_trivial_controller_steps_per_s"]
-    composed = result["layouts"]["lockstep"]["composed_two_cores"]["rtf"]
+    composed = result["layouts"]["lockstep"]["composed_two_cores"]
     p99 = result["realtime"]["latency_us"]["p99"]
     return {
         **_step_ratios(result),
-        "suite_over_trivial_rtf_composed": composed / (trivial / 1000.0) if trivial and composed else None,
+        "suite_over_trivial_rtf_composed": _over_trivial(composed["rtf"], trivial),
+        "suite_cpu_bound_over_trivial_rtf_composed": _over_trivial(
+            _cpu_bound_rtf(result["cpus"], composed["cpu_us_per_step"]), trivial
+        ),
         "realtime_p99_over_pingpong_p99": p99 / result["floor"]["pingpong_us"]["p99"] if np.isfinite(p99) else None,
     }
 
@@ -639,11 +646,24 @@ def _step_ratios(result: dict[str, Any]) -> dict[str, float | None]:
     """The ratios of ``result``'s trivial pair, physics' floor and lockstep suite to its own floor."""
     floor = result["floor"]["pingpong_us"]
     trivial = result["lockstep_trivial_controller_steps_per_s"]
+    cpu_bound = _cpu_bound_rtf(result["cpus"], result["lockstep_cpu_us_per_step"]["total"])
     return {
         "trivial_step_over_pingpong": (1e6 / trivial) / floor["median"] if trivial else None,
         "simulated_pingpong_over_pingpong": result["floor"]["simulated_pingpong_us"]["median"] / floor["median"],
-        "suite_over_trivial_rtf": result["lockstep_rtf_default_scheduling"] / (trivial / 1000.0) if trivial else None,
+        "suite_over_trivial_rtf": _over_trivial(result["lockstep_rtf_default_scheduling"], trivial),
+        "suite_cpu_bound_over_trivial_rtf": _over_trivial(cpu_bound, trivial),
     }
+
+
+def _over_trivial(rtf: float | None, trivial_steps_per_s: float) -> float | None:
+    """``rtf`` over the trivial pair's (its steps per second at 1 kHz, a step being 1 ms of simulated time)."""
+    return rtf / (trivial_steps_per_s / 1000.0) if rtf is not None and trivial_steps_per_s else None
+
+
+def _cpu_bound_rtf(cpus: int, cpu_us_per_step: float) -> float | None:
+    """The most simulated seconds per wall second that ``cpus`` CPUs allow a lockstep run at 1 kHz which needs
+    ``cpu_us_per_step`` [µs] of CPU time per 1-ms step: every CPU busy with it all the time, none waiting."""
+    return cpus * 1000.0 / cpu_us_per_step if cpu_us_per_step > 0 else None
 
 
 def _finite(value: Any) -> Any:

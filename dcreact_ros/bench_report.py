@@ -56,6 +56,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             None if composed is None else composed >= 0.75,
         )
     )
+    rows.append(_cpu_bound_row(doc, "the row above", "_composed", two_cores.get("cpu_us_per_step"), ""))
     realtime = doc.get("realtime", {})
     rows.append(
         (
@@ -134,7 +135,25 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
             None if suite is None else suite >= 0.75,
         )
     )
+    cpu = _get(doc, "lockstep_cpu_us_per_step", "total")
+    rows.append(_cpu_bound_row(doc, "the full suite above", "", cpu, suffix))
     return rows
+
+
+def _cpu_bound_row(
+    doc: dict[str, Any], what: str, key_suffix: str, cpu_us_per_step: Any, suffix: str
+) -> tuple[str, str, str, bool | None]:
+    """The largest suite / trivial RTF that ``doc``'s CPUs allow ``what`` at its CPU per step [µs]."""
+    cpus = doc.get("cpus")
+    trivial_rtf = doc["lockstep_trivial_controller_steps_per_s"] / 1000.0
+    needed = None if cpus is None else cpus * 1000.0 / (0.75 * trivial_rtf)
+    return (
+        f"the most the CPUs allow {what}: every CPU busy with it, over the trivial pair's RTF{suffix}",
+        "reported: below 0.75 that target cannot be met at this CPU per step",
+        f"{_fmt(_get(doc, 'ratios', 'suite_cpu_bound_over_trivial_rtf' + key_suffix))} ({_fmt(cpus, 0)} CPUs, "
+        f"{_fmt(cpu_us_per_step, 0)} µs of CPU per 1-ms step; 0.75 needs ≤ {_fmt(needed, 0)} µs)",
+        None,
+    )
 
 
 #: The suite's real-time runs at the floor rate (``realtime_floor_rate``): their key, how a row names them, and

@@ -93,9 +93,19 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         "trivial_step_over_pingpong",
         "simulated_pingpong_over_pingpong",
         "suite_over_trivial_rtf",
+        "suite_cpu_bound_over_trivial_rtf",
         "suite_over_trivial_rtf_composed",
+        "suite_cpu_bound_over_trivial_rtf_composed",
         "realtime_p99_over_pingpong_p99",
     }
+    # The most the CPUs allow: the suite's RTF were every CPU busy with it all the time, over the trivial pair's.
+    assert doc["cpus"] == len(os.sched_getaffinity(0))
+    trivial_rtf = doc["lockstep_trivial_controller_steps_per_s"] / 1000.0
+    for key, cpu in (
+        ("suite_cpu_bound_over_trivial_rtf", doc["lockstep_cpu_us_per_step"]["total"]),
+        ("suite_cpu_bound_over_trivial_rtf_composed", layouts["lockstep"]["composed_two_cores"]["cpu_us_per_step"]),
+    ):
+        assert doc["ratios"][key] == pytest.approx(doc["cpus"] * 1000.0 / cpu / trivial_rtf, rel=1e-12), key
     assert all(v is None or _number(v) for v in doc["ratios"].values())
     simulated = doc["floor"]["simulated_pingpong_us"]["median"]
     assert doc["ratios"]["simulated_pingpong_over_pingpong"] == simulated / doc["floor"]["pingpong_us"]["median"]
@@ -146,6 +156,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
             "trivial_step_over_pingpong",
             "simulated_pingpong_over_pingpong",
             "suite_over_trivial_rtf",
+            "suite_cpu_bound_over_trivial_rtf",
             "floor_rate_p99_over_pingpong_p99",
         }
         p99 = section["realtime_floor_rate"]["priority"]["latency_us"]["p99"]
@@ -163,6 +174,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout
     assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0)
+    assert report.stdout.count("| the most the CPUs allow ") == 2 + (1 if writable else 0)
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout
     # The runs it measured left their bags and logs where asked.
     assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()

@@ -104,6 +104,24 @@ def test_each_target_fails_just_past_its_bound(path: tuple[str, ...], value: flo
     assert len(failed) == 1 and failed[0].startswith(figure_start), failed
 
 
+def test_the_cpu_bound_says_what_cpu_per_step_the_suite_target_needs() -> None:
+    """2 CPUs, a trivial pair at 1e6 / 280 steps/s (RTF 3.57): 0.75 of it leaves a step of 373 µs, so 747 µs of CPU."""
+    doc = copy.deepcopy(_doc())
+    doc["cpus"] = 2
+    doc["lockstep_cpu_us_per_step"] = {"total": 1000.0}
+    doc["ratios"]["suite_cpu_bound_over_trivial_rtf"] = 0.56
+    rows = {figure: (target, measured, met) for figure, target, measured, met in targets(doc)}
+    target, measured, met = rows[
+        "the most the CPUs allow the full suite above: every CPU busy with it, over the trivial pair's RTF"
+    ]
+    assert met is None and target.startswith("reported: below 0.75")
+    assert measured == "0.56 (2 CPUs, 1000 µs of CPU per 1-ms step; 0.75 needs ≤ 747 µs)", measured
+    composed = rows["the most the CPUs allow the row above: every CPU busy with it, over the trivial pair's RTF"]
+    assert composed[1] == "– (2 CPUs, 990 µs of CPU per 1-ms step; 0.75 needs ≤ 747 µs)", composed
+    del doc["cpus"]
+    assert "(– CPUs, 1000 µs of CPU per 1-ms step; 0.75 needs ≤ – µs)" in markdown_report(doc)
+
+
 def test_responsiveness_is_judged_against_default_scheduling_in_the_same_run() -> None:
     doc = copy.deepcopy(_doc())
     doc["realtime_floor_rate"]["default"]["responsiveness"]["wakeup_delay_ms_max"] = 100.0
@@ -186,7 +204,7 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     plain = targets(doc)
     rows = {figure: met for figure, _, _, met in targets({**doc, "cpu_latency_limit": section})}
     suffix = ", CPU latency limit 0 µs (`--cpu-latency-us`)"
-    assert len(rows) == len(plain) + 6
+    assert len(rows) == len(plain) + 7  # the step rows (the CPU bound among them) and the floor-rate rows
     assert rows[f"lwr_sim + trivial controller, per step / pingpong median{suffix}"] is False
     assert rows[f"full suite lockstep RTF (default scheduling) / trivial pair's RTF{suffix}"] is False
     assert rows[f"real time at the floor rate (1000 Hz), default scheduling{suffix}"] is False  # 800 > 250 µs
@@ -204,7 +222,7 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     }
     section["lockstep_cpu_us_per_step"] = {"reaction_controller": 480.0, "total": 1700.0}
     rows = {figure: met for figure, _, _, met in targets({**doc, "cpu_latency_limit": section})}
-    assert len(rows) == len(plain) + 7
+    assert len(rows) == len(plain) + 8
     assert rows[f"{own_core} (`--placement controller-own-core`){suffix}"] is True  # 0.9 % late, 240 ≤ 250 µs
     report = markdown_report({**doc, "cpu_latency_limit": section})
     assert "floor rate, priority option, the controller on a core of its own, CPU latency limit" in report
