@@ -27,12 +27,14 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``lockstep_cpu_us_per_step``: the CPU time (user and system, every thread) each process of the
   default-scheduling lockstep run used per step while it ran, and their ``total``: where the two cores go;
 * ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
-  clock: late fraction, latency of every step (late ones included) with its histogram, and the CPU time
-  per step of each process (``cpu_us_per_step``);
+  clock: late fraction, latency of every step (late ones included) with its histogram, the CPU time
+  per step of each process (``cpu_us_per_step``), and its ``incidents``: the time of a controller FAULT, which
+  ends the run (``controller_fault_s``, null without), lwr_sim's watchdog holds and safety stops, and the
+  observer's re-seeds after gaps between states;
 * ``realtime_floor_rate`` {``default``, ``priority``}: the same at the largest multiple of 100 Hz the
   floor allows (≤ 1e6 / (3 × the pingpong median)), with the priority run's effect on a normal process;
 * ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
-  real-time run at the floor rate;
+  real-time run at the floor rate (with that run's ``incidents`` in ``bag_counts``);
 * ``run_overhead``: ``dcreact run sim_sec4``'s wall time outside the simulation (start-up, closing);
 * ``cpus``: the CPUs the bench and its runs may use;
 * ``ratios``: the targets' ratios to the floor, and ``suite_cpu_bound_over_trivial_rtf`` (``…_composed``): the
@@ -135,6 +137,20 @@ def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
             "over_period_fraction": float(sim.get("latency_over_period_fraction", "nan")),
             "never_fraction": float(sim.get("latency_never_fraction", "nan")),
         },
+        "incidents": incidents(facts),
+    }
+
+
+def incidents(facts: dict[str, Any]) -> dict[str, Any]:
+    """What went wrong in a run besides late steps: the time of a controller FAULT [s of simulated time], which
+    ends the run (``dcreact run`` does so: nothing after it is part of the study; None without), lwr_sim's watchdog
+    holds and safety stops, and the observer's re-seeds after gaps between states (its collision detection blind)."""
+    sim = facts["diagnostics"].get("lwr_sim", {})
+    return {
+        "controller_fault_s": facts.get("controller_fault_s"),
+        "watchdog_trips": _int(sim, "watchdog_trips"),
+        "safety_stops": _int(sim, "safety_stops"),
+        "observer_reseeds": _int(facts["diagnostics"].get("momentum_observer", {}), "reseeds"),
     }
 
 
@@ -498,6 +514,7 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     facts = execute_run(run, progress=lambda line: None, rss_period_s=period)
     result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts, rate)
     result["bag_counts"]["rate_hz"] = rate
+    result["bag_counts"]["incidents"] = incidents(facts)
     growth: dict[str, float] = {}
     for name, samples in facts["rss_mb"].items():
         warm = [mb for t, mb in samples if t >= config.memory_warmup_s]

@@ -64,7 +64,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             "reported",
             f"late {_percent(realtime.get('late_fraction', math.nan))}, latency median "
             f"{_fmt(_get(realtime, 'latency_us', 'median'), 0)} µs, "
-            f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs",
+            f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs{_incidents(realtime)}",
             None,
         )
     )
@@ -77,7 +77,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         (
             f"bag of a {_fmt(_get(doc, 'config', 'memory_s'), 0)} s real-time run at {counts.get('rate_hz')} Hz",
             "0 states and 0 commands lost; memory growth ≤ 10 MB per process",
-            f"{lost[0]} states and {lost[1]} commands lost; largest growth {_fmt(largest, 2)} MB",
+            f"{lost[0]} states and {lost[1]} commands lost; largest growth {_fmt(largest, 2)} MB{_incidents(counts)}",
             None if None in lost or largest is None else lost == (0, 0) and largest <= 10.0,
         )
     )
@@ -192,12 +192,14 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
         late = run.get("late_fraction")
         p99 = _get(run, "latency_us", "p99")
         bound = 2.5 * floor.get("p99", math.nan)
-        met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound
+        incidents = _incidents(run)
+        met = late is not None and p99 is not None and late <= 0.01 and p99 <= bound and not incidents
         rows.append(
             (
                 f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {scheduling}{suffix}",
-                f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs",
-                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps)",
+                f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs; no FAULT, watchdog hold, safety stop "
+                "or re-seed of the observer",
+                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps{incidents})",
                 met,
             )
         )
@@ -219,6 +221,25 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
         )
     )
     return rows
+
+
+def _incidents(run: dict[str, Any]) -> str:
+    """What went wrong in a real-time run besides its late steps, as the end of its figures ('' if nothing did or
+    the document predates ``incidents``)."""
+    incidents = run.get("incidents") or {}
+    words = []
+    if incidents.get("controller_fault_s") is not None:
+        words.append(
+            f"the controller went to FAULT at t = {incidents['controller_fault_s']:.2f} s, which ended the run"
+        )
+    for key, name in (
+        ("watchdog_trips", "watchdog holds"),
+        ("safety_stops", "safety stops"),
+        ("observer_reseeds", "re-seeds of the observer"),
+    ):
+        if incidents.get(key):
+            words.append(f"{incidents[key]} {name}")
+    return "".join(f"; {word}" for word in words)
 
 
 def _histogram(run: dict[str, Any]) -> str:

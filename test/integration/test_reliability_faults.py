@@ -286,6 +286,40 @@ def _spin_late(ros: RosHarness, predicate, timeout_s: float, what: str) -> None:
         ros.executor.spin_once(timeout_sec=0.0)
 
 
+def test_a_monitor_never_heard_from_cannot_be_lost_and_the_status_says_so(
+    ros: RosHarness, model: RobotModel, tmp_path: Path
+) -> None:
+    """The monitor (a process of its own) is stopped with SIGSTOP once it is in the graph, before the suite starts:
+    the controller matches its writer but never hears from it.
+
+    Pass: after 0.3 s of motion the controller's status says ``monitor: never seen`` and it has not faulted; when
+    the monitor goes on (SIGCONT) the status turns to ``alive``; killed then, the monitor is ``lost`` and the
+    controller faults on it. (Killed while never heard from, it faults nothing: there is no liveliness to lose.)
+    """
+    params = {"lwr_sim": _sim_params(command_timeout_s=0.02), "reaction_controller": MOTION}
+    probe = ReliabilityProbe(ros.node("probe"))
+    process = NodeProcess("collision_monitor", ros_args_for({}), log_dir=tmp_path)
+    try:
+        ros.spin_until(lambda: probe.node.count_publishers("/collision/detected") >= 1, 30.0, "the monitor")
+        process.proc.send_signal(signal.SIGSTOP)
+        nodes = start_inprocess(ros, params, [n for n in SUITE if n != "collision_monitor"])
+        controller = nodes["reaction_controller"]
+        ros.spin_until(lambda: probe.sim_time >= 0.3 and len(probe.residuals) > 100, 120.0, "0.3 s of motion")
+        ros.spin_for(1.0)  # twice the lease the controller asks for
+        assert controller._status()[2]["monitor"] == "never seen"
+        assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
+        process.proc.send_signal(signal.SIGCONT)
+        ros.spin_until(lambda: controller._status()[2]["monitor"] == "alive", 30.0, "the monitor alive")
+        process.proc.kill()
+        ros.spin_until(lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
+        assert controller._status()[2]["monitor"] == "lost"
+        assert controller.controller.fault_reason == "collision monitor lost (liveliness)"
+        process.wait(10.0)
+    finally:
+        process.proc.send_signal(signal.SIGCONT)
+        process.stop(signal.SIGINT)
+
+
 def test_a_controller_late_for_every_check_still_faults_on_a_killed_observer(
     ros: RosHarness, model: RobotModel, tmp_path: Path
 ) -> None:

@@ -132,6 +132,13 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         "bag_recorder",
     }
     assert all(_number(v) for v in doc["rss_growth_mb"].values())
+    # What went wrong besides late steps, counted for every real-time run of the suite (how much of it a quick run
+    # has depends on the machine's load, so only the counts' presence and form are asserted here).
+    runs = [doc["realtime"], doc["realtime_default_scheduling"], *doc["realtime_floor_rate"].values()]
+    for incidents in [run["incidents"] for run in runs] + [doc["bag_counts"]["incidents"]]:
+        assert set(incidents) == {"controller_fault_s", "watchdog_trips", "safety_stops", "observer_reseeds"}
+        assert incidents["controller_fault_s"] is None or _number(incidents["controller_fault_s"]), incidents
+        assert all(isinstance(incidents[k], int) and incidents[k] >= 0 for k in incidents if k != "controller_fault_s")
     # Where the cores go: the CPU time of every process per step, lockstep and real time, with their total.
     for cpu in (doc["lockstep_cpu_us_per_step"], doc["realtime"]["cpu_us_per_step"]):
         assert set(cpu) == {*doc["rss_growth_mb"], "total"}, cpu

@@ -122,6 +122,34 @@ def test_the_cpu_bound_says_what_cpu_per_step_the_suite_target_needs() -> None:
     assert "(– CPUs, 1000 µs of CPU per 1-ms step; 0.75 needs ≤ – µs)" in markdown_report(doc)
 
 
+@pytest.mark.parametrize(
+    ("incident", "value", "words"),
+    [
+        ("controller_fault_s", 9.456, "the controller went to FAULT at t = 9.46 s, which ended the run"),
+        ("watchdog_trips", 2, "2 watchdog holds"),
+        ("safety_stops", 1, "1 safety stops"),
+        ("observer_reseeds", 27, "27 re-seeds of the observer"),
+    ],
+)
+def test_a_floor_rate_run_within_its_bounds_fails_on_an_incident(incident: str, value: float, words: str) -> None:
+    """Late 0.5 % and p99 800 µs (within 1 % and 1000 µs), but the run faulted, braked or blinded its observer."""
+    doc = copy.deepcopy(_doc())
+    quiet = {"controller_fault_s": None, "watchdog_trips": 0, "safety_stops": 0, "observer_reseeds": 0}
+    for run in doc["realtime_floor_rate"].values():
+        run["incidents"] = dict(quiet)
+    doc["realtime"]["incidents"] = dict(quiet)
+    figure = "real time at the floor rate (1000 Hz), priority scheduling"
+    rows = {row[0]: row for row in targets(doc)}
+    assert rows[figure][3] is True and rows[figure][2] == "late 0.50 %, p99 800 µs (30000 steps)"
+    doc["realtime_floor_rate"]["priority"]["incidents"][incident] = value
+    doc["realtime"]["incidents"][incident] = value
+    rows = {row[0]: row for row in targets(doc)}
+    assert rows[figure][3] is False
+    assert rows[figure][2] == f"late 0.50 %, p99 800 µs (30000 steps; {words})", rows[figure][2]
+    assert rows["real time at 1 kHz, full suite (priority option)"][2].endswith(f"; {words}")
+    assert rows["real time at the floor rate (1000 Hz), default scheduling"][3] is True
+
+
 def test_responsiveness_is_judged_against_default_scheduling_in_the_same_run() -> None:
     doc = copy.deepcopy(_doc())
     doc["realtime_floor_rate"]["default"]["responsiveness"]["wakeup_delay_ms_max"] = 100.0
