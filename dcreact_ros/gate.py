@@ -24,7 +24,7 @@ interface exclusively).
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -229,7 +229,8 @@ class SupervisionConfig:
     startup_state_timeout_s : float
         The same before the source has started (the larger of the two applies) [s].
     observer_timeout_s : float
-        The residuals lag the states without progress for this long, once seen [s].
+        Once the observer was seen: the residuals lag the states without progress for this long, or a residual
+        comes this long after its state (the stream progresses, but that far behind) [s].
     require_observer : bool
         Whether a lagging observer is a fault.
     self_stall_s : float
@@ -259,7 +260,14 @@ class StreamSupervisor:
     late_checks : int
         Checks judged although they too came after a gap longer than ``self_stall_s`` (the one before was
         skipped).
+    residual_delay_s : float or None
+        Wall time from the newest residual's state to the residual, both as this process took them [s].
+    residual_delay_max_s : float
+        The largest of them since the start or the last :meth:`resume` or :meth:`forget_lag` [s].
     """
+
+    #: States whose residual has not come yet, at most (10 s at 1 kHz): without an observer the oldest go.
+    PENDING_STATES = 10_000
 
     def __init__(self, states: StateGate, residuals: StateGate, config: SupervisionConfig) -> None:
         self.states = states
@@ -271,30 +279,51 @@ class StreamSupervisor:
         self._skipped_last = False
         # Wall time since which the residual stream has lagged the states without progress.
         self._lag_since_s: float | None = None
+        # (stamp [ns], wall time [s]) of the states taken whose residual has not come yet, oldest first.
+        self._pending: deque[tuple[int, float]] = deque(maxlen=self.PENDING_STATES)
+        self.residual_delay_s: float | None = None
+        self.residual_delay_max_s = 0.0
 
     def after_state(self, now_s: float) -> None:
+        state = self.states.last_stamp_ns
+        self._pending.append((state, now_s))
         residual = self.residuals.last_stamp_ns
-        if residual is not None and self._lag_since_s is None and self.states.last_stamp_ns > residual:
+        if residual is not None and self._lag_since_s is None and state > residual:
             self._lag_since_s = now_s
 
     def after_residual(self, now_s: float) -> None:
         # Progress: caught up with the states, or still behind but moving (restart the clock).
         state = self.states.last_stamp_ns
-        caught_up = state is None or self.residuals.last_stamp_ns >= state
+        residual = self.residuals.last_stamp_ns
+        caught_up = state is None or residual >= state
         self._lag_since_s = None if caught_up else now_s
+        pending = self._pending
+        while pending and pending[0][0] < residual:
+            pending.popleft()
+        if pending and pending[0][0] == residual:
+            self.residual_delay_s = now_s - pending.popleft()[1]
+            self.residual_delay_max_s = max(self.residual_delay_max_s, self.residual_delay_s)
 
     def forget_lag(self) -> None:
         """Start judging the residuals afresh (after a reset)."""
         self._lag_since_s = None
+        self._pending.clear()
+        self.residual_delay_s = None
+        self.residual_delay_max_s = 0.0
 
     def resume(self) -> None:
         """Start judging afresh after a pause of the checks (a deactivated controller): no lag, no self-stall."""
-        self._lag_since_s = None
+        self.forget_lag()
         self._last_check_s = None
 
     def counters(self) -> dict[str, int]:
-        """The checks skipped as self-stalls and those judged late, for a status."""
-        return {"self_stalls": self.self_stalls, "late_checks": self.late_checks}
+        """The checks skipped as self-stalls and those judged late, and the residuals' largest delay [ms], for a
+        status."""
+        return {
+            "self_stalls": self.self_stalls,
+            "late_checks": self.late_checks,
+            "residual_delay_max_ms": round(1e3 * self.residual_delay_max_s),
+        }
 
     def check(self, now_s: float) -> str | None:
         """The reason the inputs count as lost at ``now_s`` [s, wall], or None."""
@@ -320,6 +349,9 @@ class StreamSupervisor:
         lag = self._lag_since_s
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
             return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress{late}"
+        delay = self.residual_delay_s
+        if config.require_observer and delay is not None and delay > config.observer_timeout_s:
+            return f"the observer's residuals come {delay:.3f} s after their states{late}"
         return None
 
 

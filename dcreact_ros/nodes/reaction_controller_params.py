@@ -348,8 +348,8 @@ _SUPERVISION = [
     Param(
         "observer_timeout_s",
         0.5,
-        "FAULT when, once the observer was seen, its residuals lag the states without progress for this long "
-        "(wall time)",
+        "FAULT when, once the observer was seen, its residuals lag the states without progress for this long, "
+        "or a residual comes this long after its state (wall time)",
         unit="s",
         min=0.001,
         max=1.0e4,

@@ -16,9 +16,11 @@ load. Killed nodes are installed executables (``NodeProcess``), killed with SIGK
 
 from __future__ import annotations
 
+import collections
 import itertools
 import signal
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +28,16 @@ import pytest
 from helpers.reliability import SUITE, ReliabilityProbe, check_commands
 from helpers.ros import NodeProcess, RosHarness, call_service
 from helpers.suite import ros_args_for, start_inprocess
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
 from dcreact_ros.core.controller import ControllerState
 from dcreact_ros.core.detection import PAPER_THRESHOLDS
 from dcreact_ros.core.model import RobotModel
+from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
+from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos
 from dcreact_ros.scenarios.catalog import HARDWARE_LIKE, Q0_EXP
 from sim_bridge.faults import FaultConfig, FaultInjector, Sample
 
@@ -284,6 +290,59 @@ def _spin_late(ros: RosHarness, predicate, timeout_s: float, what: str) -> None:
         assert time.monotonic() < end, f"timed out after {timeout_s} s waiting for {what}"
         time.sleep(LATE_S)
         ros.executor.spin_once(timeout_sec=0.0)
+
+
+class DelayedObserver:
+    """Stands in for the observer: answers every state with a zero residual of its stamp ``delay_s`` of wall time
+    later, as an observer starved of CPU does whose reader's history stays full: progressing, but behind."""
+
+    def __init__(self, node: Node, joint_names: Sequence[str], delay_s: float) -> None:
+        self.delay_s = delay_s
+        self._writer = JointStateWriter(joint_names)
+        self._due: collections.deque[tuple[float, int]] = collections.deque()
+        self._pub = node.create_publisher(JointState, "/observer/external_torque", heartbeat_qos(CONTROL_QOS))
+        node.create_subscription(JointState, "/joint_states", self._on_state, CONTROL_QOS, raw=True)
+        node.create_timer(0.002, self._publish_due)
+
+    def _on_state(self, data: bytes) -> None:
+        self._due.append((time.monotonic() + self.delay_s, header_stamp_ns(data)))
+
+    def _publish_due(self) -> None:
+        now = time.monotonic()
+        while self._due and self._due[0][0] <= now:
+            self._pub.publish(self._writer.serialize(self._due.popleft()[1], effort=np.zeros(7)))
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.8])
+def test_residuals_that_keep_coming_but_too_late_fault_the_controller(
+    ros: RosHarness, model: RobotModel, delay_s: float
+) -> None:
+    """The residual of every state comes delay_s after it (DelayedObserver): the stream progresses all the time.
+
+    Pass: 0.3 s behind (under observer_timeout_s = 0.5 s) faults nothing for 2 s of wall time, and the
+    controller's status gives the delay (residual_delay_max_ms 300 to 500); 0.8 s behind faults the controller
+    within observer_timeout_s + FAULT_SLACK_S of its first residual, on the residuals' delay. (Judging progress
+    only, the controller never faulted on such a stream: in a real-time run the observer's residuals came 1 s
+    late for 30 s.)
+    """
+    params = {"lwr_sim": _sim_params(), "reaction_controller": MOTION}
+    observer = DelayedObserver(ros.node("delayed_observer"), model.joint_names, delay_s)
+    nodes = start_inprocess(ros, params, [n for n in SUITE if n != "momentum_observer"])
+    controller = nodes["reaction_controller"]
+    supervisor = controller.supervisor
+    ros.spin_until(lambda: supervisor.residual_delay_s is not None, 30.0, "the first delayed residual")
+    first = time.monotonic()
+    assert observer.delay_s == delay_s
+    if delay_s < 0.5:
+        ros.spin_for(2.0)
+        assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
+        delay_ms = controller._status()[2]["residual_delay_max_ms"]
+        assert 300 <= delay_ms < 500, delay_ms
+    else:
+        ros.spin_until(lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
+        assert time.monotonic() - first <= 0.5 + FAULT_SLACK_S
+        reason = controller.controller.fault_reason
+        assert reason.startswith("the observer's residuals come 0.") and "after their states" in reason, reason
 
 
 def test_a_monitor_never_heard_from_cannot_be_lost_and_the_status_says_so(

@@ -95,20 +95,60 @@ def test_a_lagging_observer_faults_once_seen() -> None:
     states.admit(state(1), now_s=0.0)
     supervisor.after_state(0.0)
     assert supervisor.check(0.6) is None  # never seen: not required yet
-    residuals.admit(state(1), now_s=0.7)
+    states.admit(state(2), now_s=0.65)
+    supervisor.after_state(0.65)
+    residuals.admit(state(2), now_s=0.7)  # a late starter's first residual is of a state it got: a recent one
     supervisor.after_residual(0.7)
-    states.admit(state(2), now_s=0.8)
+    states.admit(state(3), now_s=0.8)
     supervisor.after_state(0.8)
     assert supervisor.check(1.2) is None
     assert "lag the states" in supervisor.check(1.31)
-    residuals.admit(state(2), now_s=1.4)
+    residuals.admit(state(3), now_s=1.4)
     supervisor.after_residual(1.4)
-    states.admit(state(3), now_s=1.4)
+    states.admit(state(4), now_s=1.4)
     supervisor.after_state(1.4)
     supervisor.config = SupervisionConfig(
         observer_timeout_s=0.5, state_timeout_s=100.0, require_observer=False, self_stall_s=100.0
     )
     assert supervisor.check(2.5) is None  # not required: no fault
+
+
+def test_residuals_that_progress_too_far_behind_their_states_fault() -> None:
+    """A residual that comes more than observer_timeout_s after its state faults, although the stream progresses
+    (an observer starved of CPU, its reader's history full: every residual a second late); one within it does not.
+    """
+    states, residuals, supervisor = _supervised(observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0)
+    period = 0.001
+    for k in range(1, 2001):  # states at 1 kHz; the residual of each comes `delay` later
+        now = k * period
+        states.admit(state(k), now_s=now)
+        supervisor.after_state(now)
+        delay = 0.45 if k <= 1000 else 0.55
+        if k > delay / period:
+            late = k - round(delay / period)
+            residuals.admit(state(late), now_s=now)
+            supervisor.after_residual(now)
+        if k == 1000:
+            assert supervisor.check(now) is None  # 0.45 s behind: within the bound
+            assert supervisor.residual_delay_s == pytest.approx(0.45)
+    reason = supervisor.check(2.0)
+    assert reason == "the observer's residuals come 0.550 s after their states", reason
+    assert supervisor.counters()["residual_delay_max_ms"] == 550
+    supervisor.forget_lag()  # a reset: judged afresh
+    assert supervisor.check(2.001) is None and supervisor.counters()["residual_delay_max_ms"] == 0
+    supervisor.config = SupervisionConfig(
+        observer_timeout_s=0.5, state_timeout_s=100.0, require_observer=False, self_stall_s=100.0
+    )
+    supervisor.residual_delay_s = 0.9
+    assert supervisor.check(2.002) is None  # not required: no fault
+
+
+def test_states_without_residuals_are_kept_in_bounded_memory() -> None:
+    states, _, supervisor = _supervised()
+    for k in range(1, StreamSupervisor.PENDING_STATES + 500):
+        states.admit(state(k), now_s=k * 1e-3)
+        supervisor.after_state(k * 1e-3)
+    assert len(supervisor._pending) == StreamSupervisor.PENDING_STATES
 
 
 def test_a_self_stall_skips_one_check() -> None:
@@ -137,7 +177,7 @@ def test_a_process_late_for_every_check_judges_every_other_one() -> None:
         supervisor.after_residual(now - 0.005)
         reasons.append(supervisor.check(now))
     assert reasons == [None] * 40
-    assert supervisor.counters() == {"self_stalls": 20, "late_checks": 19}
+    assert supervisor.counters() == {"self_stalls": 20, "late_checks": 19, "residual_delay_max_ms": 5}
     stopped_s = 39 * gap_s - 0.01  # the last state
     now, reason = stopped_s, None
     while reason is None:
