@@ -316,6 +316,11 @@ reaction_controller:
     # FAULT when, once the observer was seen, its residuals lag the states without progress for this long
     # (wall time) [s]
     observer_timeout_s: 0.5
+    # FAULT when a residual comes more than this long after its state, although the residuals progress (wall
+    # time, both as this node took them; 0 = off: with the priority option a normal-priority observer fell 0.5
+    # s behind within the first second of a real-time run on a 2-core machine, and its delay is in the status)
+    # [s]
+    observer_max_delay_s: 0.0
     # FAULT when the observer's residuals stop
     require_observer: true
     # FAULT when the collision monitor's liveliness is lost

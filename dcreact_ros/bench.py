@@ -29,8 +29,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``realtime`` (priority option) and ``realtime_default_scheduling``: the full suite on a 1 kHz wall
   clock: late fraction, latency of every step (late ones included) with its histogram, the CPU time
   per step of each process (``cpu_us_per_step``), and its ``incidents``: the time of a controller FAULT, which
-  ends the run (``controller_fault_s``, null without), lwr_sim's watchdog holds and safety stops, and the
-  observer's re-seeds after gaps between states;
+  ends the run (``controller_fault_s``, null without), lwr_sim's watchdog holds and safety stops, the
+  observer's re-seeds after gaps between states, and the residuals' largest delay at the controller
+  (``residual_delay_max_ms``);
 * ``realtime_floor_rate`` {``default``, ``priority``}: the same at the largest multiple of 100 Hz the
   floor allows (≤ 1e6 / (3 × the pingpong median)), with the priority run's effect on a normal process;
 * ``bag_dropped`` / ``rss_growth_mb``: messages missing from the bag, and memory growth, of a long
@@ -144,13 +145,16 @@ def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
 def incidents(facts: dict[str, Any]) -> dict[str, Any]:
     """What went wrong in a run besides late steps: the time of a controller FAULT [s of simulated time], which
     ends the run (``dcreact run`` does so: nothing after it is part of the study; None without), lwr_sim's watchdog
-    holds and safety stops, and the observer's re-seeds after gaps between states (its collision detection blind)."""
-    sim = facts["diagnostics"].get("lwr_sim", {})
+    holds and safety stops, the observer's re-seeds after gaps between states (its collision detection blind), and
+    the longest a residual came after its state at the controller [ms] (its collision detection that late)."""
+    diagnostics = facts["diagnostics"]
+    sim = diagnostics.get("lwr_sim", {})
     return {
         "controller_fault_s": facts.get("controller_fault_s"),
         "watchdog_trips": _int(sim, "watchdog_trips"),
         "safety_stops": _int(sim, "safety_stops"),
-        "observer_reseeds": _int(facts["diagnostics"].get("momentum_observer", {}), "reseeds"),
+        "observer_reseeds": _int(diagnostics.get("momentum_observer", {}), "reseeds"),
+        "residual_delay_max_ms": _int(diagnostics.get("reaction_controller", {}), "residual_delay_max_ms"),
     }
 
 

@@ -198,7 +198,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
             (
                 f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {scheduling}{suffix}",
                 f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs; no FAULT, watchdog hold, safety stop "
-                "or re-seed of the observer",
+                f"or re-seed of the observer, no residual over {LATE_RESIDUAL_MS} ms late",
                 f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps{incidents})",
                 met,
             )
@@ -223,6 +223,11 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
     return rows
 
 
+#: A residual this late at the controller [ms] counts as an incident: collision detection was that late (the
+#: controller's default observer_timeout_s, which faults on residuals that stop that long).
+LATE_RESIDUAL_MS = 500
+
+
 def _incidents(run: dict[str, Any]) -> str:
     """What went wrong in a real-time run besides its late steps, as the end of its figures ('' if nothing did or
     the document predates ``incidents``)."""
@@ -239,6 +244,8 @@ def _incidents(run: dict[str, Any]) -> str:
     ):
         if incidents.get(key):
             words.append(f"{incidents[key]} {name}")
+    if (incidents.get("residual_delay_max_ms") or 0) > LATE_RESIDUAL_MS:
+        words.append(f"residuals up to {incidents['residual_delay_max_ms']} ms after their states")
     return "".join(f"; {word}" for word in words)
 
 

@@ -229,8 +229,9 @@ class SupervisionConfig:
     startup_state_timeout_s : float
         The same before the source has started (the larger of the two applies) [s].
     observer_timeout_s : float
-        Once the observer was seen: the residuals lag the states without progress for this long, or a residual
-        comes this long after its state (the stream progresses, but that far behind) [s].
+        The residuals lag the states without progress for this long, once seen [s].
+    observer_max_delay_s : float
+        A residual comes this long after its state, although the stream progresses [s]; 0: not judged.
     require_observer : bool
         Whether a lagging observer is a fault.
     self_stall_s : float
@@ -243,6 +244,7 @@ class SupervisionConfig:
     state_timeout_s: float = 0.5
     startup_state_timeout_s: float = 3.0
     observer_timeout_s: float = 0.5
+    observer_max_delay_s: float = 0.0
     require_observer: bool = True
     self_stall_s: float = 0.1
 
@@ -350,7 +352,8 @@ class StreamSupervisor:
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
             return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress{late}"
         delay = self.residual_delay_s
-        if config.require_observer and delay is not None and delay > config.observer_timeout_s:
+        bound = config.observer_max_delay_s
+        if config.require_observer and bound > 0 and delay is not None and delay > bound:
             return f"the observer's residuals come {delay:.3f} s after their states{late}"
         return None
 

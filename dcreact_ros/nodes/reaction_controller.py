@@ -15,9 +15,9 @@ configures and activates at start.
 FAULT (nothing is published, so the hardware's watchdog holds the arm; in ``float64_multiarray`` one safe command
 first, since a forward command controller applies the last one for ever; leave it with ``~/reset``): no valid
 state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps first advance); residuals
-lagging the states for ``observer_timeout_s`` once the observer was seen, or coming that long after their state;
-the monitor's liveliness lost once it was seen (``monitor`` in the status: a monitor never heard from cannot be
-lost).
+lagging the states for ``observer_timeout_s`` once the observer was seen, or (if set) coming more than
+``observer_max_delay_s`` after their state; the monitor's liveliness lost once it was seen (``monitor`` in the
+status: a monitor never heard from cannot be lost).
 """
 
 from __future__ import annotations

@@ -348,10 +348,20 @@ _SUPERVISION = [
     Param(
         "observer_timeout_s",
         0.5,
-        "FAULT when, once the observer was seen, its residuals lag the states without progress for this long, "
-        "or a residual comes this long after its state (wall time)",
+        "FAULT when, once the observer was seen, its residuals lag the states without progress for this long "
+        "(wall time)",
         unit="s",
         min=0.001,
+        max=1.0e4,
+    ),
+    Param(
+        "observer_max_delay_s",
+        0.0,
+        "FAULT when a residual comes more than this long after its state, although the residuals progress (wall "
+        "time, both as this node took them; 0 = off: with the priority option a normal-priority observer fell 0.5 s "
+        "behind within the first second of a real-time run on a 2-core machine, and its delay is in the status)",
+        unit="s",
+        min=0.0,
         max=1.0e4,
     ),
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
@@ -413,6 +423,7 @@ def supervision_config(values: Mapping[str, Any]) -> SupervisionConfig:
         state_timeout_s=values["state_timeout_s"],
         startup_state_timeout_s=values["startup_state_timeout_s"],
         observer_timeout_s=values["observer_timeout_s"],
+        observer_max_delay_s=values["observer_max_delay_s"],
         require_observer=values["require_observer"],
         self_stall_s=5 * SUPERVISION_PERIOD_S,
     )

@@ -313,19 +313,21 @@ class DelayedObserver:
             self._pub.publish(self._writer.serialize(self._due.popleft()[1], effort=np.zeros(7)))
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 0.8])
+@pytest.mark.parametrize(("delay_s", "bound_s"), [(0.2, 1.0), (0.8, 0.5), (0.8, 0.0)])
 def test_residuals_that_keep_coming_but_too_late_fault_the_controller(
-    ros: RosHarness, model: RobotModel, delay_s: float
+    ros: RosHarness, model: RobotModel, delay_s: float, bound_s: float
 ) -> None:
     """The residual of every state comes delay_s after it (DelayedObserver): the stream progresses all the time.
+    The controller's observer_max_delay_s is bound_s (0: off, the default).
 
-    Pass: 0.3 s behind (under observer_timeout_s = 0.5 s) faults nothing for 2 s of wall time, and the
-    controller's status gives the delay (residual_delay_max_ms 300 to 500); 0.8 s behind faults the controller
-    within observer_timeout_s + FAULT_SLACK_S of its first residual, on the residuals' delay. (Judging progress
-    only, the controller never faulted on such a stream: in a real-time run the observer's residuals came 1 s
-    late for 30 s.)
+    Pass: 0.2 s behind a bound of 1 s faults nothing for 2 s of wall time (0.8 s of slack for a loaded machine),
+    and the controller's status gives the delay (residual_delay_max_ms at least 200 less one 50-ms margin: the stand-in
+    may take a state before the controller); 0.8 s behind a bound of 0.5 s faults the controller within the bound +
+    FAULT_SLACK_S of its first residual, on the residuals' delay; 0.8 s behind with the bound off faults nothing
+    (the residuals progress), and the status gives the delay. (Judging progress only, the controller never
+    faulted on such a stream: in a real-time run the observer's residuals came 1 s late for 30 s.)
     """
-    params = {"lwr_sim": _sim_params(), "reaction_controller": MOTION}
+    params = {"lwr_sim": _sim_params(), "reaction_controller": {**MOTION, "observer_max_delay_s": bound_s}}
     observer = DelayedObserver(ros.node("delayed_observer"), model.joint_names, delay_s)
     nodes = start_inprocess(ros, params, [n for n in SUITE if n != "momentum_observer"])
     controller = nodes["reaction_controller"]
@@ -333,14 +335,14 @@ def test_residuals_that_keep_coming_but_too_late_fault_the_controller(
     ros.spin_until(lambda: supervisor.residual_delay_s is not None, 30.0, "the first delayed residual")
     first = time.monotonic()
     assert observer.delay_s == delay_s
-    if delay_s < 0.5:
+    if delay_s < bound_s or bound_s == 0:
         ros.spin_for(2.0)
         assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
         delay_ms = controller._status()[2]["residual_delay_max_ms"]
-        assert 300 <= delay_ms < 500, delay_ms
+        assert delay_ms >= 1000 * delay_s - 50, delay_ms
     else:
         ros.spin_until(lambda: controller.controller.state is ControllerState.FAULT, 10.0, "FAULT")
-        assert time.monotonic() - first <= 0.5 + FAULT_SLACK_S
+        assert time.monotonic() - first <= bound_s + FAULT_SLACK_S
         reason = controller.controller.fault_reason
         assert reason.startswith("the observer's residuals come 0.") and "after their states" in reason, reason
 

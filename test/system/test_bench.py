@@ -124,24 +124,32 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert (
         _number(doc["lockstep_trivial_controller_steps_per_s"]) and doc["lockstep_trivial_controller_steps_per_s"] > 10
     )
-    assert set(doc["rss_growth_mb"]) == {
-        "lwr_sim",
-        "momentum_observer",
-        "collision_monitor",
-        "reaction_controller",
-        "bag_recorder",
-    }
+    processes = {"lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder"}
+    memory_fault_s = doc["bag_counts"]["incidents"]["controller_fault_s"]
+    if memory_fault_s is None:
+        assert set(doc["rss_growth_mb"]) == processes
+    else:
+        # On a loaded machine (make test runs a CPU hog beside it) the observer can fall half a second behind the
+        # real-time loop, and the controller faults, which ends the run: the growth of a run that short may be
+        # unknown, and the report says why (below).
+        assert memory_fault_s > 0 and set(doc["rss_growth_mb"]) <= processes, (memory_fault_s, doc["rss_growth_mb"])
     assert all(_number(v) for v in doc["rss_growth_mb"].values())
     # What went wrong besides late steps, counted for every real-time run of the suite (how much of it a quick run
     # has depends on the machine's load, so only the counts' presence and form are asserted here).
     runs = [doc["realtime"], doc["realtime_default_scheduling"], *doc["realtime_floor_rate"].values()]
     for incidents in [run["incidents"] for run in runs] + [doc["bag_counts"]["incidents"]]:
-        assert set(incidents) == {"controller_fault_s", "watchdog_trips", "safety_stops", "observer_reseeds"}
+        assert set(incidents) == {
+            "controller_fault_s",
+            "watchdog_trips",
+            "safety_stops",
+            "observer_reseeds",
+            "residual_delay_max_ms",
+        }
         assert incidents["controller_fault_s"] is None or _number(incidents["controller_fault_s"]), incidents
         assert all(isinstance(incidents[k], int) and incidents[k] >= 0 for k in incidents if k != "controller_fault_s")
     # Where the cores go: the CPU time of every process per step, lockstep and real time, with their total.
     for cpu in (doc["lockstep_cpu_us_per_step"], doc["realtime"]["cpu_us_per_step"]):
-        assert set(cpu) == {*doc["rss_growth_mb"], "total"}, cpu
+        assert set(cpu) == {*processes, "total"}, cpu
         assert all(_number(v) and v > 0 for v in cpu.values()), cpu
         assert cpu["total"] == pytest.approx(sum(v for name, v in cpu.items() if name != "total"))
     # The section under the CPU latency limit (0 µs): held as root (CI), refused otherwise, with its own floor.
@@ -154,7 +162,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert all(section["floor"][key]["count"] == 200 for key in ("pingpong_us", "simulated_pingpong_us"))
         assert all(run["steps"] > 50 for run in section["floor"]["realtime_pingpong"].values())
         assert _number(section["lockstep_rtf_default_scheduling"]) and section["lockstep_rtf_default_scheduling"] > 0
-        assert set(section["lockstep_cpu_us_per_step"]) == {*doc["rss_growth_mb"], "total"}
+        assert set(section["lockstep_cpu_us_per_step"]) == {*processes, "total"}
         assert set(section["realtime_floor_rate"]) == {"default", "priority", "priority_controller_own_core"}
         for realtime in section["realtime_floor_rate"].values():
             assert realtime["steps"] > 50 and 0.0 <= realtime["late_fraction"] <= 1.0
@@ -182,6 +190,8 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert "Latency of every step, floor rate, priority option" in report.stdout
     assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0)
     assert report.stdout.count("| the most the CPUs allow ") == 2 + (1 if writable else 0)
+    bag_row = next(line for line in report.stdout.splitlines() if line.startswith("| bag of a "))
+    assert ("the controller went to FAULT at t = " in bag_row) == (memory_fault_s is not None), bag_row
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout
     # The runs it measured left their bags and logs where asked.
     assert (tmp_path / "work" / "realtime" / "projected" / "bag" / "metadata.yaml").is_file()

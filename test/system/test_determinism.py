@@ -49,6 +49,7 @@ WALL_DIAGNOSTICS = (
     "refused",
     "commander",
     "state_source",
+    "residual_delay",
 )
 STREAMS = ("/joint_states", "/torque_command")
 #: exp2's runs are cut to this [s]: the arm reaches the box and the monitor starts the reaction at about 0.525 s.

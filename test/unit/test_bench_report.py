@@ -129,12 +129,19 @@ def test_the_cpu_bound_says_what_cpu_per_step_the_suite_target_needs() -> None:
         ("watchdog_trips", 2, "2 watchdog holds"),
         ("safety_stops", 1, "1 safety stops"),
         ("observer_reseeds", 27, "27 re-seeds of the observer"),
+        ("residual_delay_max_ms", 501, "residuals up to 501 ms after their states"),
     ],
 )
 def test_a_floor_rate_run_within_its_bounds_fails_on_an_incident(incident: str, value: float, words: str) -> None:
     """Late 0.5 % and p99 800 µs (within 1 % and 1000 µs), but the run faulted, braked or blinded its observer."""
     doc = copy.deepcopy(_doc())
-    quiet = {"controller_fault_s": None, "watchdog_trips": 0, "safety_stops": 0, "observer_reseeds": 0}
+    quiet = {
+        "controller_fault_s": None,
+        "watchdog_trips": 0,
+        "safety_stops": 0,
+        "observer_reseeds": 0,
+        "residual_delay_max_ms": 500,  # as late as may be
+    }
     for run in doc["realtime_floor_rate"].values():
         run["incidents"] = dict(quiet)
     doc["realtime"]["incidents"] = dict(quiet)

@@ -114,10 +114,13 @@ def test_a_lagging_observer_faults_once_seen() -> None:
 
 
 def test_residuals_that_progress_too_far_behind_their_states_fault() -> None:
-    """A residual that comes more than observer_timeout_s after its state faults, although the stream progresses
-    (an observer starved of CPU, its reader's history full: every residual a second late); one within it does not.
+    """A residual that comes more than observer_max_delay_s after its state faults, although the stream progresses
+    (an observer starved of CPU, its reader's history full: every residual a second late); one within it does not,
+    and with the bound at 0 (the default) none does.
     """
-    states, residuals, supervisor = _supervised(observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0)
+    states, residuals, supervisor = _supervised(
+        observer_max_delay_s=0.5, observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0
+    )
     period = 0.001
     for k in range(1, 2001):  # states at 1 kHz; the residual of each comes `delay` later
         now = k * period
@@ -131,13 +134,22 @@ def test_residuals_that_progress_too_far_behind_their_states_fault() -> None:
         if k == 1000:
             assert supervisor.check(now) is None  # 0.45 s behind: within the bound
             assert supervisor.residual_delay_s == pytest.approx(0.45)
+    supervisor.config = SupervisionConfig(observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0)
+    assert supervisor.check(2.0) is None  # off
+    supervisor.config = SupervisionConfig(
+        observer_max_delay_s=0.5, observer_timeout_s=0.5, state_timeout_s=100.0, self_stall_s=100.0
+    )
     reason = supervisor.check(2.0)
     assert reason == "the observer's residuals come 0.550 s after their states", reason
     assert supervisor.counters()["residual_delay_max_ms"] == 550
     supervisor.forget_lag()  # a reset: judged afresh
     assert supervisor.check(2.001) is None and supervisor.counters()["residual_delay_max_ms"] == 0
     supervisor.config = SupervisionConfig(
-        observer_timeout_s=0.5, state_timeout_s=100.0, require_observer=False, self_stall_s=100.0
+        observer_max_delay_s=0.5,
+        observer_timeout_s=0.5,
+        state_timeout_s=100.0,
+        require_observer=False,
+        self_stall_s=100.0,
     )
     supervisor.residual_delay_s = 0.9
     assert supervisor.check(2.002) is None  # not required: no fault
