@@ -44,6 +44,7 @@ NODE_ONLY = {
     "state_timeout_s",
     "startup_state_timeout_s",
     "observer_timeout_s",
+    "observer_max_delay_s",
     "require_observer",
     "require_monitor",
 }
