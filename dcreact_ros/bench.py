@@ -681,10 +681,11 @@ def _over_trivial(rtf: float | None, trivial_steps_per_s: float) -> float | None
     return rtf / (trivial_steps_per_s / 1000.0) if rtf is not None and trivial_steps_per_s else None
 
 
-def _cpu_bound_rtf(cpus: int, cpu_us_per_step: float) -> float | None:
+def _cpu_bound_rtf(cpus: int, cpu_us_per_step: float | None) -> float | None:
     """The most simulated seconds per wall second that ``cpus`` CPUs allow a lockstep run at 1 kHz which needs
-    ``cpu_us_per_step`` [µs] of CPU time per 1-ms step: every CPU busy with it all the time, none waiting."""
-    return cpus * 1000.0 / cpu_us_per_step if cpu_us_per_step > 0 else None
+    ``cpu_us_per_step`` [µs] of CPU time per 1-ms step: every CPU busy with it all the time, none waiting (None
+    when that CPU time is unknown)."""
+    return cpus * 1000.0 / cpu_us_per_step if cpu_us_per_step and cpu_us_per_step > 0 else None
 
 
 def _finite(value: Any) -> Any:
