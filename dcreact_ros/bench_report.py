@@ -10,12 +10,26 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["RESPONSIVE_WAKEUP_RATIO", "comparison", "markdown_report", "targets"]
+from dcreact_ros.nodes.reaction_controller_params import SCHEMA as CONTROLLER_SCHEMA
+
+__all__ = [
+    "LATE_RESIDUAL_MS",
+    "RESPONSIVE_WAKEUP_RATIO",
+    "SUITE_RTF_TARGET",
+    "comparison",
+    "markdown_report",
+    "targets",
+]
 
 #: The priority option keeps the machine responsive while a normal-priority 10 ms sleep beside it wakes at
 #: worst this many times later than beside the same run under default scheduling (the floor of the same run:
 #: the start-up of five processes alone delays it by up to ~0.1 s on 2 cores, whatever the scheduling).
 RESPONSIVE_WAKEUP_RATIO = 1.5
+#: The lockstep suite's RTF (separate processes, or composed) at least this fraction of the trivial pair's.
+SUITE_RTF_TARGET = 0.75
+#: A residual this late at the controller [ms] counts as an incident: collision detection was that late. The
+#: controller's own default for residuals that stop (``observer_timeout_s``).
+LATE_RESIDUAL_MS = round(1000 * CONTROLLER_SCHEMA["observer_timeout_s"].default)
 
 
 def _get(doc: dict[str, Any], *keys: str) -> Any:
@@ -49,11 +63,11 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     rows.append(
         (
             "the same, observer, monitor and controller in one process (`--layout composed --placement two-cores`)",
-            "≥ 0.75",
+            f"≥ {SUITE_RTF_TARGET:g}",
             f"{_fmt(composed)} ({_fmt(two_cores.get('rtf'))} against "
             f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)}; "
             f"{_fmt(two_cores.get('cpu_us_per_step'), 0)} µs of CPU per step)",
-            None if composed is None else composed >= 0.75,
+            None if composed is None else composed >= SUITE_RTF_TARGET,
         )
     )
     rows.append(_cpu_bound_row(doc, "the row above", "_composed", two_cores.get("cpu_us_per_step"), ""))
@@ -129,10 +143,10 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
     rows.append(
         (
             f"full suite lockstep RTF (default scheduling) / trivial pair's RTF{suffix}",
-            "≥ 0.75",
+            f"≥ {SUITE_RTF_TARGET:g}",
             f"{_fmt(suite)} ({_fmt(doc.get('lockstep_rtf_default_scheduling'))} against "
             f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)})",
-            None if suite is None else suite >= 0.75,
+            None if suite is None else suite >= SUITE_RTF_TARGET,
         )
     )
     cpu = _get(doc, "lockstep_cpu_us_per_step", "total")
@@ -146,12 +160,12 @@ def _cpu_bound_row(
     """The largest suite / trivial RTF that ``doc``'s CPUs allow ``what`` at its CPU per step [µs]."""
     cpus = doc.get("cpus")
     trivial_rtf = doc["lockstep_trivial_controller_steps_per_s"] / 1000.0
-    needed = None if cpus is None else cpus * 1000.0 / (0.75 * trivial_rtf)
+    needed = None if cpus is None else cpus * 1000.0 / (SUITE_RTF_TARGET * trivial_rtf)
     return (
         f"the most the CPUs allow {what}: every CPU busy with it, over the trivial pair's RTF{suffix}",
-        "reported: below 0.75 that target cannot be met at this CPU per step",
+        f"reported: below {SUITE_RTF_TARGET:g} that target cannot be met at this CPU per step",
         f"{_fmt(_get(doc, 'ratios', 'suite_cpu_bound_over_trivial_rtf' + key_suffix))} ({_fmt(cpus, 0)} CPUs, "
-        f"{_fmt(cpu_us_per_step, 0)} µs of CPU per 1-ms step; 0.75 needs ≤ {_fmt(needed, 0)} µs)",
+        f"{_fmt(cpu_us_per_step, 0)} µs of CPU per 1-ms step; {SUITE_RTF_TARGET:g} needs ≤ {_fmt(needed, 0)} µs)",
         None,
     )
 
@@ -221,11 +235,6 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
         )
     )
     return rows
-
-
-#: A residual this late at the controller [ms] counts as an incident: collision detection was that late (the
-#: controller's default observer_timeout_s, which faults on residuals that stop that long).
-LATE_RESIDUAL_MS = 500
 
 
 def _incidents(run: dict[str, Any]) -> str:
@@ -394,7 +403,10 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
             f"({_fmt(_get(d, 'ratios', 'simulated_pingpong_over_pingpong'))})"
         ),
     ),
-    ("suite / trivial RTF (target ≥ 0.75)", lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf"))),
+    (
+        f"suite / trivial RTF (target ≥ {SUITE_RTF_TARGET:g})",
+        lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf")),
+    ),
     ("composed and pinned / trivial RTF", lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf_composed"))),
     ("lockstep CPU per step [µs]", lambda d: _fmt(_get(d, "lockstep_cpu_us_per_step", "total"), 0)),
     (

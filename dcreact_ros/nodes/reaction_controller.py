@@ -268,7 +268,7 @@ class ReactionControllerNode(ManagedNode):
             self.supervisor.after_residual(time.monotonic())
 
     def on_collision(self, msg: Bool) -> None:
-        self.monitor = "alive" if self.monitor == "never seen" else self.monitor
+        self.monitor = "alive" if self.monitor == "never seen" else self.monitor  # only liveliness says "lost"
         self.controller.observe_collision(bool(msg.data))
 
     def _on_monitor_liveliness(self, event: Any) -> None:

@@ -257,20 +257,19 @@ def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
 
     record = LatencyRecord()
     clock = time.monotonic_ns
-    counts = {"pings": 0, "late": 0, "sent": 0}  # the timer's pings and late ticks, the newest stamp sent
+    counts = {"late": 0, "sent": 0}  # late ticks, and the newest stamp sent
 
     with _loop_node("dcreact_pingpong_tick", priority) as (node, executor, loop):
         end = _PingEnd(node, on_answer=lambda stamp: record.arrived(stamp, clock()))
 
         def on_tick() -> None:
-            if counts["pings"]:  # the ping before this tick was the timer's: was it answered in time?
+            if counts["sent"] > handshake:  # the ping before this tick was the timer's: was it answered in time?
                 counts["late"] += end.newest < counts["sent"]
-            counts["pings"] += 1
             counts["sent"] += 1
             record.published(counts["sent"], clock())
             end.send(counts["sent"])
 
-        counts["sent"] = end.connect(executor)  # the handshake's pings are not the loop's
+        handshake = counts["sent"] = end.connect(executor)  # the handshake's pings are not the loop's
         timer = node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         stop = time.monotonic() + duration_s
         with loop.spinning():
@@ -281,7 +280,7 @@ def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
         while end.newest < counts["sent"] and time.monotonic() < stop:
             executor.spin_once(timeout_sec=0.1)
     summary = record.summary(1.0 / rate_hz)
-    steps = max(counts["pings"] - 1, 0)  # ticks that judged the ping before them
+    steps = max(counts["sent"] - handshake - 1, 0)  # ticks that judged the ping before them
     print(
         json.dumps(
             {

@@ -318,3 +318,30 @@ def test_the_command_compares_finished_runs_and_refuses_what_is_not_one(
         for args in (["--compare", str(good), str(bad)], ["--markdown", str(bad)]):
             assert main(["bench", *args]) == 2, (name, args)
             assert message in capsys.readouterr().err, (name, args)
+
+
+def test_the_cpu_bound_ratios_follow_the_cpu_per_step_and_are_unknown_without_it() -> None:
+    """bench's ratios: 2 CPUs at 1000 µs per 1-ms step allow RTF 2.0, over a trivial pair at RTF 2.5 that is 0.8;
+    a run whose CPU time is unknown (a layout run that failed) has no bound, where it used to raise."""
+    from dcreact_ros.bench import _ratios
+
+    result = {
+        "cpus": 2,
+        "floor": {"pingpong_us": {"median": 200.0, "p99": 400.0}, "simulated_pingpong_us": {"median": 300.0}},
+        "lockstep_trivial_controller_steps_per_s": 2500.0,
+        "lockstep_rtf_default_scheduling": 1.0,
+        "lockstep_cpu_us_per_step": {"total": 1000.0},
+        "layouts": {"lockstep": {"composed_two_cores": {"rtf": 1.5, "cpu_us_per_step": 800.0}}},
+        "realtime": {"latency_us": {"p99": 1000.0}},
+    }
+    ratios = _ratios(result)
+    assert ratios["suite_over_trivial_rtf"] == pytest.approx(0.4)
+    assert ratios["suite_cpu_bound_over_trivial_rtf"] == pytest.approx(0.8)
+    assert ratios["suite_over_trivial_rtf_composed"] == pytest.approx(0.6)
+    assert ratios["suite_cpu_bound_over_trivial_rtf_composed"] == pytest.approx(1.0)
+    result["layouts"]["lockstep"]["composed_two_cores"]["cpu_us_per_step"] = None
+    result["lockstep_cpu_us_per_step"]["total"] = 0.0
+    ratios = _ratios(result)
+    assert ratios["suite_cpu_bound_over_trivial_rtf"] is None
+    assert ratios["suite_cpu_bound_over_trivial_rtf_composed"] is None
+    assert ratios["suite_over_trivial_rtf"] == pytest.approx(0.4)  # the measured ratio is not touched
