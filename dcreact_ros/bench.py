@@ -139,7 +139,15 @@ def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
             "never_fraction": float(sim.get("latency_never_fraction", "nan")),
         },
         "incidents": incidents(facts),
+        "residuals": residuals_published(facts),
     }
+
+
+def residuals_published(facts: dict[str, Any]) -> dict[str, int]:
+    """The residuals the observer published, and those it skipped as older ones of a batch of states taken at
+    once (``max_residuals_per_batch``, which ``dcreact run`` sets in real time)."""
+    observer = facts["diagnostics"].get("momentum_observer", {})
+    return {"published": _int(observer, "published"), "skipped": _int(observer, "skipped")}
 
 
 def incidents(facts: dict[str, Any]) -> dict[str, Any]:

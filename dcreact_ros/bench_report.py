@@ -78,7 +78,7 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
             "reported",
             f"late {_percent(realtime.get('late_fraction', math.nan))}, latency median "
             f"{_fmt(_get(realtime, 'latency_us', 'median'), 0)} µs, "
-            f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs{_incidents(realtime)}",
+            f"p99 {_fmt(_get(realtime, 'latency_us', 'p99'), 0)} µs{_incidents(realtime)}{_skipped(realtime)}",
             None,
         )
     )
@@ -213,7 +213,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
                 f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {scheduling}{suffix}",
                 f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs; no FAULT, watchdog hold, safety stop "
                 f"or re-seed of the observer, no residual over {LATE_RESIDUAL_MS} ms late",
-                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps{incidents})",
+                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps{incidents}{_skipped(run)})",
                 met,
             )
         )
@@ -256,6 +256,16 @@ def _incidents(run: dict[str, Any]) -> str:
     if (incidents.get("residual_delay_max_ms") or 0) > LATE_RESIDUAL_MS:
         words.append(f"residuals up to {incidents['residual_delay_max_ms']} ms after their states")
     return "".join(f"; {word}" for word in words)
+
+
+def _skipped(run: dict[str, Any]) -> str:
+    """The residuals the observer skipped to catch up (the older ones of its batches), as the end of a real-time
+    run's figures: no incident ('' if none were skipped)."""
+    residuals = run.get("residuals") or {}
+    if not residuals.get("skipped"):
+        return ""
+    shown = residuals["published"] / (residuals["published"] + residuals["skipped"])
+    return f"; residuals of {_percent(shown, 0)} of the states published"
 
 
 def _histogram(run: dict[str, Any]) -> str:

@@ -20,6 +20,10 @@ Used by the observer, the collision monitor, the reaction controller and lwr_sim
 A :class:`SourceFollower` in front of a gate keeps a stream to **one publisher** (by its GID): the
 controller's states and lwr_sim's commands (FRI accepts one remote; ros2_control claims a command
 interface exclusively).
+
+A :class:`NewestOutputs` holds back what a node computed from a batch of inputs taken at once (the executor
+drains a stream's queue on each wake-up) and lets the newest few of it out at the batch's end: a node that
+fell behind its input then catches up, instead of staying behind by as long as its queue is deep.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from dcreact_ros.joint_state import JointStateReader, RejectCounter
 __all__ = [
     "MAX_REFUSED_SOURCES",
     "Admitted",
+    "NewestOutputs",
     "PlausibleBounds",
     "SourceFollower",
     "StateGate",
@@ -411,3 +416,38 @@ class SourceFollower:
     @property
     def refused_total(self) -> int:
         return sum(self.refused.values())
+
+
+class NewestOutputs:
+    """The outputs of one batch of inputs taken at once, of which only the newest ``limit`` are published.
+
+    A node whose input queue holds several samples when it wakes (it was behind: pre-empted, or slower than its
+    input) must still process every sample (an integrator such as the observer needs them all), but
+    publishing each output costs more than computing it. Publishing only the newest few of a batch lets it
+    catch up within a wake-up or two, so that what it publishes is at most about one batch behind its input
+    instead of its queue's depth (1 s at 1 kHz with a queue of 1000).
+
+    Parameters
+    ----------
+    limit : int
+        The most outputs published per batch (≥ 1); the older ones of a larger batch are dropped and counted
+        in :attr:`skipped`.
+    """
+
+    def __init__(self, limit: int) -> None:
+        if limit < 1:
+            raise ValueError(f"limit must be at least 1, got {limit}")
+        self._held: deque[object] = deque(maxlen=limit)
+        self.skipped = 0
+
+    def add(self, output: object) -> None:
+        """One output, in input order."""
+        if len(self._held) == self._held.maxlen:
+            self.skipped += 1
+        self._held.append(output)
+
+    def take(self) -> list[object]:
+        """At the batch's end: the newest ``limit`` outputs added since the last call, oldest first."""
+        held = list(self._held)
+        self._held.clear()
+        return held

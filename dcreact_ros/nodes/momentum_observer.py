@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from dcreact_ros.core.observer import MomentumObserver
-from dcreact_ros.gate import StateGate
+from dcreact_ros.gate import NewestOutputs, StateGate
 from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec
 from dcreact_ros.nodes.momentum_observer_params import SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
@@ -71,8 +71,11 @@ class MomentumObserverNode(Node):
         self._wrench_codec = WrenchStampedCodec(self.model.base_frame)
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
+        limit = P["max_residuals_per_batch"]
+        self._newest = NewestOutputs(limit) if limit else None
         if subscribe_states:
-            self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
+            states = self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
+            states.dcreact_end_of_batch = self.end_of_batch
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])
         self.get_logger().info(f"observing {self.model.n} joints with K_o = {np.asarray(P['gains']).tolist()} 1/s")
@@ -135,9 +138,22 @@ class MomentumObserverNode(Node):
             return
         if self.observer.reseeds != reseeds:
             log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
-        self._last_residual = self._torque_writer.serialize(sample.stamp_ns, effort=r)
+        if self._newest is None:
+            self._publish(sample.stamp_ns, r, wrench)
+        else:
+            self._newest.add((sample.stamp_ns, r, wrench))
+
+    def end_of_batch(self) -> None:
+        """After the states taken at once (the executor's drain): publish what ``max_residuals_per_batch`` held
+        back."""
+        if self._newest is not None:
+            for stamp_ns, r, wrench in self._newest.take():
+                self._publish(stamp_ns, r, wrench)
+
+    def _publish(self, stamp_ns: int, r: np.ndarray, wrench: np.ndarray) -> None:
+        self._last_residual = self._torque_writer.serialize(stamp_ns, effort=r)
         self._publish_residual(self._last_residual)
-        self._pub_wrench.publish(self._wrench_codec.encode(sample.stamp_ns, wrench[:3], wrench[3:]))
+        self._pub_wrench.publish(self._wrench_codec.encode(stamp_ns, wrench[:3], wrench[3:]))
         self.published += 1
 
     def _publish_residual(self, data: bytes) -> None:
@@ -155,6 +171,7 @@ class MomentumObserverNode(Node):
                 "rejected": self.rejects.total,
                 "rejected_by_reason": self.rejects.summary(),
                 "reseeds": self.observer.reseeds,
+                "skipped": self._newest.skipped if self._newest is not None else 0,
                 "max_abs_residual_nm": float(np.abs(self.observer.residual).max()),
             },
         )

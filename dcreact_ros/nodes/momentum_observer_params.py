@@ -78,6 +78,18 @@ SCHEMA = Schema(
             exclusive_min=True,
             max=1.0,
         ),
+        Param(
+            "max_residuals_per_batch",
+            0,
+            "when the observer takes several states at once (it was behind them), it integrates every one and "
+            "publishes the residuals and wrenches of the newest this many only, counting the others as skipped, so "
+            "that it catches up instead of staying behind by its queue's depth (1 s at 1 kHz); 0 = publish every "
+            "residual (lockstep studies, whose bags must not depend on the machine's load)",
+            unit="states",
+            min=0,
+            max=1000,
+            read_only=True,
+        ),
         *friction_params(),
         *robot_model_params(),
         *robot_description_params(),

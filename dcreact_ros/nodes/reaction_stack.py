@@ -89,6 +89,7 @@ def make_nodes(**kwargs: Any) -> tuple[ReactionControllerNode, CollisionMonitorN
         hand_over = _StateHandOver(observer)
         on_state = with_message_info(hand_over)
         states = observer.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
+        states.dcreact_end_of_batch = observer.end_of_batch
         controller = ReactionControllerNode(state_subscription=states, subscribe_residuals=False, **kwargs)
     except BaseException:
         for node in reversed(built):

@@ -61,6 +61,10 @@ def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: i
     received later. Without it a callback in a loop with its peer (a controller answering lockstep
     states) would keep the drain going on messages that arrive during it, and starve every other
     entity of the executor meanwhile (the readers of the same stream then overflow their queues).
+
+    A subscription with a ``dcreact_end_of_batch`` attribute (a callable without arguments) has it called once
+    after the messages of a drain, if there were any: the observer then publishes what it holds back from the
+    batch (:class:`dcreact_ros.gate.NewestOutputs`).
     """
     # A subscription that follows one publisher takes with the publisher's GID (dcreact_ros.ros.publisher_gid).
     take: Callable[..., Any] = getattr(subscription, "dcreact_take", None) or subscription.handle.take_message
@@ -75,6 +79,9 @@ def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: i
         count += 1
         if received_by_ns is not None and taken[1]["received_timestamp"] > received_by_ns:
             break  # arrived during this drain: the next wake-up takes what follows
+    end_of_batch = getattr(subscription, "dcreact_end_of_batch", None)
+    if count and end_of_batch is not None:
+        end_of_batch()
     return count
 
 

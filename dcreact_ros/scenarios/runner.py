@@ -142,6 +142,9 @@ class RunOptions:
 
 #: CPU numbers by node or by process name.
 CpuSets = dict[str, tuple[int, ...]]
+#: The observer's ``max_residuals_per_batch`` in real-time runs (lockstep runs publish every residual).
+REALTIME_RESIDUALS_PER_BATCH = 1
+
 #: CPUs of the nodes' processes for each ``RunOptions.placement`` (a node not named: wherever the scheduler puts it).
 #: ``controller-own-core`` leaves CPU 1 to the controller alone, so that the other processes' work does not evict
 #: its caches between two states (BENCHMARKS.md: its CPU per step fell by a third in real time).
@@ -380,6 +383,9 @@ def _node_parameters(
     sim["pause_at_s"] = float(scenario.duration_s)
     if options.realtime:
         sim["mode"] = "realtime"
+        # An observer behind its states publishes the newest residual of each batch: detection a batch late,
+        # not a queue's depth (measured: up to 1 s late with the priority option; BENCHMARKS.md).
+        params["momentum_observer"]["max_residuals_per_batch"] = REALTIME_RESIDUALS_PER_BATCH
     if options.rate_hz is not None:
         sim["rate_hz"] = float(options.rate_hz)
         params["momentum_observer"]["nominal_dt_s"] = 1.0 / float(options.rate_hz)

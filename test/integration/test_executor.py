@@ -233,6 +233,26 @@ def test_polled_subscriptions_are_taken_only_by_take_polled(ros: RosHarness) -> 
     assert take_polled(sub) == 0
 
 
+def test_a_subscription_hears_of_the_end_of_each_batch_it_was_given(ros: RosHarness) -> None:
+    """``dcreact_end_of_batch`` runs once after the messages of a drain, after the last of them, and not after an
+    empty one."""
+    node = ros.node("batches")
+    events: list[str] = []
+    sub = node.create_subscription(String, "/batches", lambda m: events.append(m.data), DEPTH)
+    sub.dcreact_end_of_batch = lambda: events.append("end")
+    pub = node.create_publisher(String, "/batches", DEPTH)
+    _matched(ros, pub, 1)
+    ros.spin_for(0.1)
+    for k in range(5):
+        pub.publish(String(data=str(k)))
+    time.sleep(0.2)
+    ros.executor.spin_once(timeout_sec=5.0)
+    assert events == ["0", "1", "2", "3", "4", "end"]
+    assert take_polled(sub) == 0
+    ros.spin_for(0.2)
+    assert events == ["0", "1", "2", "3", "4", "end"]
+
+
 def test_the_wait_set_follows_entities_and_nodes_added_and_removed(ros: RosHarness) -> None:
     """Entities created while spinning are served; destroyed ones are let go of (rclpy can destroy them)
     and no longer served; a node removed from the executor stops running and is let go of at once."""

@@ -54,12 +54,13 @@ def test_recorder_keeps_the_collision_events(ros: RosHarness, tmp_path: Path, si
         }
         start_inprocess(ros, params, SUITE)
         ros.spin_until(lambda: probe.sim_time >= 0.1, 60.0, "the suite to run")
-        started = time.monotonic()
         while True:
             count = len(probe.events)
             probe.push(PUSH_LINK, PUSH)
             ros.spin_until(lambda c=count: len(probe.events) > c, 30.0, f"collision {count + 1}")
-            if time.monotonic() - started > 3.0 and len(probe.events) >= 3:
+            # Two collisions more than 1 s old by now, whatever the machine's pace (three collisions after 3 s
+            # could have the last two within the final second).
+            if sum(wall < time.monotonic() - 1.0 for wall in probe.event_wall) >= 2:
                 break  # the last push stays on: signal the recorder during this collision
             ros.spin_until(lambda: probe.controller_states[-1:] == ["POST_REACTION"], 30.0, "the end of the reaction")
             probe.push(PUSH_LINK, (0.0, 0.0, 0.0))

@@ -157,6 +157,18 @@ def test_a_floor_rate_run_within_its_bounds_fails_on_an_incident(incident: str, 
     assert rows["real time at the floor rate (1000 Hz), default scheduling"][3] is True
 
 
+def test_skipped_residuals_are_named_but_are_no_incident() -> None:
+    """The observer catching up by publishing the newest residual of its batches: reported, not failed."""
+    doc = copy.deepcopy(_doc())
+    figure = "real time at the floor rate (1000 Hz), priority scheduling"
+    doc["realtime_floor_rate"]["priority"]["residuals"] = {"published": 7500, "skipped": 22500}
+    rows = {row[0]: row for row in targets(doc)}
+    assert rows[figure][2] == "late 0.50 %, p99 800 µs (30000 steps; residuals of 25 % of the states published)"
+    assert rows[figure][3] is True
+    doc["realtime_floor_rate"]["priority"]["residuals"] = {"published": 30000, "skipped": 0}
+    assert {row[0]: row for row in targets(doc)}[figure][2] == "late 0.50 %, p99 800 µs (30000 steps)"
+
+
 def test_responsiveness_is_judged_against_default_scheduling_in_the_same_run() -> None:
     doc = copy.deepcopy(_doc())
     doc["realtime_floor_rate"]["default"]["responsiveness"]["wakeup_delay_ms_max"] = 100.0

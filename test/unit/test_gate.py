@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.model import JOINTS
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dcreact_ros.gate import (
     MAX_REFUSED_SOURCES,
+    NewestOutputs,
     PlausibleBounds,
     SourceFollower,
     StateGate,
@@ -238,3 +241,24 @@ def test_the_source_follower_counts_many_other_publishers_in_bounded_memory() ->
         assert not follower.admits(bytes([k]) * 16)
     assert len(follower.refused) == MAX_REFUSED_SOURCES + 1 and follower.refused_total == 100
     assert follower.refused[b""] == 100 - MAX_REFUSED_SOURCES
+
+
+@given(limit=st.integers(1, 8), batches=st.lists(st.integers(0, 20), max_size=10))
+def test_a_batch_lets_out_its_newest_outputs_in_order_and_counts_the_rest(limit: int, batches: list[int]) -> None:
+    outputs = NewestOutputs(limit)
+    produced = 0
+    skipped = 0
+    for size in batches:
+        batch = list(range(produced, produced + size))
+        produced += size
+        for output in batch:
+            outputs.add(output)
+        assert outputs.take() == batch[-limit:]
+        skipped += max(0, size - limit)
+        assert outputs.skipped == skipped
+    assert outputs.take() == []
+
+
+def test_a_batch_limit_below_one_is_refused() -> None:
+    with pytest.raises(ValueError, match="at least 1, got 0"):
+        NewestOutputs(0)

@@ -13,6 +13,7 @@ from dcreact_ros.scenarios.runner import (
     LAYOUTS,
     PAUSED_TRIGGER_RETRY_S,
     PAUSED_TRIGGER_WAIT_S,
+    REALTIME_RESIDUALS_PER_BATCH,
     RESIDUAL_READER_NODES,
     STATE_READER_NODES,
     RunError,
@@ -36,6 +37,15 @@ def test_profile_rate_and_placement_reach_the_nodes(tmp_path: Path) -> None:
     assert run.cpus == {}
     default = plan_runs("sim_sec4", tmp_path / "d", RunOptions(strategies=["projected"]))[0]
     assert default.params["reaction_controller"]["profile"] == "retreat"
+
+
+def test_an_observer_in_real_time_publishes_the_newest_residual_of_each_batch(tmp_path: Path) -> None:
+    """In real time an observer behind its states catches up (``max_residuals_per_batch``); a lockstep run's bag
+    keeps every residual, whatever the machine's load."""
+    (realtime,) = plan_runs("sim_sec4", tmp_path / "r", RunOptions(strategies=["projected"], realtime=True))
+    (lockstep,) = plan_runs("sim_sec4", tmp_path / "l", RunOptions(strategies=["projected"]))
+    assert realtime.params["momentum_observer"]["max_residuals_per_batch"] == REALTIME_RESIDUALS_PER_BATCH == 1
+    assert lockstep.params["momentum_observer"]["max_residuals_per_batch"] == 0
 
 
 def test_the_cpu_latency_limit_reaches_the_loops_nodes_and_keeps_their_processes_apart(tmp_path: Path) -> None:
