@@ -124,10 +124,11 @@ momentum_observer:
     reseed_gap_s: 0.005
     # damping λ of the pseudo-inverse of Jᵀ for the flange wrench [m or rad, as J]
     wrench_damping: 0.01
-    # when the observer takes several states at once (it was behind them), it integrates every one and
-    # publishes the residuals and wrenches of the newest this many only, counting the others as skipped, so
-    # that it catches up instead of staying behind by its queue's depth (1 s at 1 kHz); 0 = publish every
-    # residual (lockstep studies, whose bags must not depend on the machine's load) [states] (read-only)
+    # when the observer takes several states at once (it was behind them), it integrates every one but
+    # publishes the residuals and wrenches of only the newest this many of each run of 20 states, counting the
+    # others as skipped, so that it catches up instead of staying behind by its queue's depth (1 s at 1 kHz);
+    # 0 = publish every residual (lockstep studies, whose bags must not depend on the machine's load) [states]
+    # (read-only)
     max_residuals_per_batch: 0
     # the joint friction for the measured joint speed. Controller: added to the command, for a robot with
     # friction only (on a frictionless arm every compensation is an over-estimate that pushes along the

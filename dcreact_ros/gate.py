@@ -419,35 +419,49 @@ class SourceFollower:
 
 
 class NewestOutputs:
-    """The outputs of one batch of inputs taken at once, of which only the newest ``limit`` are published.
+    """The outputs of one batch of inputs taken at once, of which only the newest ``limit`` of every ``span`` are
+    published.
 
     A node whose input queue holds several samples when it wakes (it was behind: pre-empted, or slower than its
     input) must still process every sample (an integrator such as the observer needs them all), but
     publishing each output costs more than computing it. Publishing only the newest few of a batch lets it
     catch up within a wake-up or two, so that what it publishes is at most about one batch behind its input
-    instead of its queue's depth (1 s at 1 kHz with a queue of 1000).
+    instead of its queue's depth (1 s at 1 kHz with a queue of 1000). A long batch still lets its newest
+    outputs out every ``span`` inputs, so that its readers see the stream progress while it catches up (held
+    to the batch's end, a batch of 1000 states left 0.6 s without a residual on a starved observer, and the
+    controller faulted on the residuals' lag).
 
     Parameters
     ----------
     limit : int
-        The most outputs published per batch (≥ 1); the older ones of a larger batch are dropped and counted
+        The most outputs published per ``span`` inputs of a batch (≥ 1); the older ones are dropped and counted
         in :attr:`skipped`.
+    span : int
+        Inputs after which :meth:`add` lets the held outputs out (≥ ``limit``).
     """
 
-    def __init__(self, limit: int) -> None:
+    def __init__(self, limit: int, span: int) -> None:
         if limit < 1:
             raise ValueError(f"limit must be at least 1, got {limit}")
+        if span < limit:
+            raise ValueError(f"span must be at least the limit {limit}, got {span}")
         self._held: deque[object] = deque(maxlen=limit)
+        self._span = span
+        self._added = 0  # inputs since the held outputs were last let out
         self.skipped = 0
 
-    def add(self, output: object) -> None:
-        """One output, in input order."""
+    def add(self, output: object) -> list[object]:
+        """One output, in input order; returns the outputs to publish now (oldest first; empty until ``span``
+        inputs since the last ones)."""
         if len(self._held) == self._held.maxlen:
             self.skipped += 1
         self._held.append(output)
+        self._added += 1
+        return self.take() if self._added >= self._span else []
 
     def take(self) -> list[object]:
-        """At the batch's end: the newest ``limit`` outputs added since the last call, oldest first."""
+        """At the batch's end: the newest held outputs (at most ``limit``), oldest first."""
         held = list(self._held)
         self._held.clear()
+        self._added = 0
         return held

@@ -40,6 +40,10 @@ from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_
 __all__ = ["NODE_NAME", "MomentumObserverNode", "main"]
 
 NODE_NAME = "momentum_observer"
+#: With ``max_residuals_per_batch``, a long batch publishes its newest residuals every this many states: at 1 kHz an
+#: observer starved to a few per cent of a CPU then still publishes a residual every few tens of ms, well within
+#: the controller's ``observer_timeout_s`` (0.5 s), while it catches up.
+BATCH_SPAN_STATES = 20
 
 
 class MomentumObserverNode(Node):
@@ -72,7 +76,7 @@ class MomentumObserverNode(Node):
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
         limit = P["max_residuals_per_batch"]
-        self._newest = NewestOutputs(limit) if limit else None
+        self._newest = NewestOutputs(limit, max(limit, BATCH_SPAN_STATES)) if limit else None
         if subscribe_states:
             states = self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
             states.dcreact_end_of_batch = self.end_of_batch
@@ -141,7 +145,8 @@ class MomentumObserverNode(Node):
         if self._newest is None:
             self._publish(sample.stamp_ns, r, wrench)
         else:
-            self._newest.add((sample.stamp_ns, r, wrench))
+            for output in self._newest.add((sample.stamp_ns, r, wrench)):
+                self._publish(*output)
 
     def end_of_batch(self) -> None:
         """After the states taken at once (the executor's drain): publish what ``max_residuals_per_batch`` held

@@ -81,10 +81,10 @@ SCHEMA = Schema(
         Param(
             "max_residuals_per_batch",
             0,
-            "when the observer takes several states at once (it was behind them), it integrates every one and "
-            "publishes the residuals and wrenches of the newest this many only, counting the others as skipped, so "
-            "that it catches up instead of staying behind by its queue's depth (1 s at 1 kHz); 0 = publish every "
-            "residual (lockstep studies, whose bags must not depend on the machine's load)",
+            "when the observer takes several states at once (it was behind them), it integrates every one but "
+            "publishes the residuals and wrenches of only the newest this many of each run of 20 states, counting "
+            "the others as skipped, so that it catches up instead of staying behind by its queue's depth (1 s at "
+            "1 kHz); 0 = publish every residual (lockstep studies, whose bags must not depend on the machine's load)",
             unit="states",
             min=0,
             max=1000,

@@ -1,5 +1,5 @@
 """An observer behind its states (``max_residuals_per_batch``): it integrates every state it takes at once and
-publishes the newest residuals only, over real DDS in one process."""
+publishes the newest residuals of each run of ``BATCH_SPAN_STATES`` only, over real DDS in one process."""
 
 from __future__ import annotations
 
@@ -13,11 +13,12 @@ from helpers.ros import RECORD_QOS, RosHarness, add_node
 from sensor_msgs.msg import JointState
 
 from dcreact_ros.core.observer import MomentumObserver
-from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
+from dcreact_ros.nodes.momentum_observer import BATCH_SPAN_STATES, MomentumObserverNode
 from dcreact_ros.nodes.momentum_observer_params import observer_config
 from dcreact_ros.ros.io import CONTROL_QOS
 
-#: States published while the observer does not spin: one batch when it next wakes (within its queue of 1000).
+#: States published while the observer does not spin: one batch when it next wakes (within its queue of 1000), two
+#: runs of BATCH_SPAN_STATES.
 STATES = 40
 MS = 1_000_000
 
@@ -60,14 +61,17 @@ def test_an_observer_given_a_batch_integrates_every_state_and_publishes_the_newe
         states.publish(_message(*sample))
     time.sleep(0.2)  # (delivery within the process is synchronous; this is margin)
     ros.executor.spin_once(timeout_sec=5.0)  # one wake-up: the observer takes the whole batch
-    published = STATES if limit == 0 else limit
+    stamps = [stamp for stamp, *_ in _states()]
+    runs = [stamps[start : start + BATCH_SPAN_STATES] for start in range(0, STATES, BATCH_SPAN_STATES)]
+    newest = stamps if limit == 0 else [stamp for run in runs for stamp in run[-limit:]]
+    published = len(newest)
+    assert STATES > BATCH_SPAN_STATES  # a batch longer than a span: its first run is published before its end
     ros.spin_until(lambda: len(residuals) >= published and len(wrenches) >= published, 10.0, "the residuals")
     ros.spin_for(0.2)
 
     # The same states through the core alone: the residual after each of them.
     core = MomentumObserver(observer.model, observer_config(observer.params.as_dict()))
     expected = {stamp: core.observe(stamp, q, dq, tau).copy() for stamp, q, dq, tau in samples}
-    newest = [stamp for stamp, *_ in samples][-published:]
     assert [_stamp_ns(m) for m in residuals] == newest
     assert [_stamp_ns(m) for m in wrenches] == newest
     for msg in residuals:

@@ -243,22 +243,30 @@ def test_the_source_follower_counts_many_other_publishers_in_bounded_memory() ->
     assert follower.refused[b""] == 100 - MAX_REFUSED_SOURCES
 
 
-@given(limit=st.integers(1, 8), batches=st.lists(st.integers(0, 20), max_size=10))
-def test_a_batch_lets_out_its_newest_outputs_in_order_and_counts_the_rest(limit: int, batches: list[int]) -> None:
-    outputs = NewestOutputs(limit)
+@given(limit=st.integers(1, 8), extra=st.integers(0, 8), batches=st.lists(st.integers(0, 40), max_size=10))
+def test_a_batch_lets_out_the_newest_outputs_of_each_span_in_order_and_counts_the_rest(
+    limit: int, extra: int, batches: list[int]
+) -> None:
+    span = limit + extra
+    outputs = NewestOutputs(limit, span)
     produced = 0
     skipped = 0
     for size in batches:
         batch = list(range(produced, produced + size))
         produced += size
+        published = []
         for output in batch:
-            outputs.add(output)
-        assert outputs.take() == batch[-limit:]
-        skipped += max(0, size - limit)
+            published += outputs.add(output)
+        published += outputs.take()
+        runs = [batch[start : start + span] for start in range(0, size, span)]
+        assert published == [output for run in runs for output in run[-limit:]]
+        skipped += size - len(published)
         assert outputs.skipped == skipped
     assert outputs.take() == []
 
 
-def test_a_batch_limit_below_one_is_refused() -> None:
+def test_a_batch_limit_below_one_or_a_span_below_it_is_refused() -> None:
     with pytest.raises(ValueError, match="at least 1, got 0"):
-        NewestOutputs(0)
+        NewestOutputs(0, 20)
+    with pytest.raises(ValueError, match="at least the limit 3, got 2"):
+        NewestOutputs(3, 2)
