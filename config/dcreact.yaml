@@ -127,8 +127,9 @@ momentum_observer:
     # when the observer takes several states at once (it was behind them), it integrates every one but
     # publishes the residuals and wrenches of only the newest this many of each run of 20 states, counting the
     # others as skipped, so that it catches up instead of staying behind by its queue's depth (1 s at 1 kHz);
-    # 0 = publish every residual (lockstep studies, whose bags must not depend on the machine's load) [states]
-    # (read-only)
+    # only under the suite's own executor (WaitSetExecutor: it tells the observer where a batch ends), with
+    # any other every residual is published; 0 = publish every residual (lockstep studies, whose bags must not
+    # depend on the machine's load) [states] (read-only)
     max_residuals_per_batch: 0
     # the joint friction for the measured joint speed. Controller: added to the command, for a robot with
     # friction only (on a frictionless arm every compensation is an over-estimate that pushes along the

@@ -31,8 +31,9 @@ from std_srvs.srv import Trigger
 from dcreact_ros.core.observer import MomentumObserver
 from dcreact_ros.gate import NewestOutputs, StateGate
 from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec
-from dcreact_ros.nodes.momentum_observer_params import SCHEMA, observer_config
+from dcreact_ros.nodes.momentum_observer_params import BATCH_SPAN_STATES, SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
+from dcreact_ros.ros.executor import WaitSetExecutor
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, log_throttled
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
@@ -40,10 +41,6 @@ from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_
 __all__ = ["NODE_NAME", "MomentumObserverNode", "main"]
 
 NODE_NAME = "momentum_observer"
-#: With ``max_residuals_per_batch``, a long batch publishes its newest residuals every this many states: at 1 kHz an
-#: observer starved to a few per cent of a CPU then still publishes a residual every few tens of ms, well within
-#: the controller's ``observer_timeout_s`` (0.5 s), while it catches up.
-BATCH_SPAN_STATES = 20
 
 
 class MomentumObserverNode(Node):
@@ -76,7 +73,7 @@ class MomentumObserverNode(Node):
         self._pub_torque = self.create_publisher(JointState, "observer/external_torque", heartbeat_qos(CONTROL_QOS))
         self._pub_wrench = self.create_publisher(WrenchStamped, "observer/external_wrench", CONTROL_QOS)
         limit = P["max_residuals_per_batch"]
-        self._newest = NewestOutputs(limit, max(limit, BATCH_SPAN_STATES)) if limit else None
+        self._newest = NewestOutputs(limit, BATCH_SPAN_STATES) if limit else None
         if subscribe_states:
             states = self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
             states.dcreact_end_of_batch = self.end_of_batch
@@ -142,7 +139,8 @@ class MomentumObserverNode(Node):
             return
         if self.observer.reseeds != reseeds:
             log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
-        if self._newest is None:
+        # Only the suite's executor says where a batch ends (take_polled); under any other nothing is held back.
+        if self._newest is None or not isinstance(self.executor, WaitSetExecutor):
             self._publish(sample.stamp_ns, r, wrench)
         else:
             for output in self._newest.add((sample.stamp_ns, r, wrench)):

@@ -16,7 +16,7 @@ from dcreact_ros.schema import (
     robot_model_params,
 )
 
-__all__ = ["SCHEMA", "observer_config"]
+__all__ = ["BATCH_SPAN_STATES", "SCHEMA", "observer_config"]
 
 
 def observer_config(values: Mapping[str, Any]) -> ObserverConfig:
@@ -35,6 +35,11 @@ def _one_gain_per_joint(model: Any, config: ObserverConfig) -> None:
         raise ValueError(f"'gains' must have {model.n} values, one per joint, got {len(config.gains)}")
     friction_length_check(model, config.friction)
 
+
+#: With ``max_residuals_per_batch``, a long batch publishes its newest residuals every this many states: at 1 kHz an
+#: observer starved to a few per cent of a CPU then still publishes a residual every few tens of ms, well within
+#: the controller's ``observer_timeout_s`` (0.5 s), while it catches up.
+BATCH_SPAN_STATES = 20
 
 SCHEMA = Schema(
     "momentum_observer",
@@ -82,12 +87,14 @@ SCHEMA = Schema(
             "max_residuals_per_batch",
             0,
             "when the observer takes several states at once (it was behind them), it integrates every one but "
-            "publishes the residuals and wrenches of only the newest this many of each run of 20 states, counting "
-            "the others as skipped, so that it catches up instead of staying behind by its queue's depth (1 s at "
-            "1 kHz); 0 = publish every residual (lockstep studies, whose bags must not depend on the machine's load)",
+            f"publishes the residuals and wrenches of only the newest this many of each run of {BATCH_SPAN_STATES} "
+            "states, counting the others as skipped, so that it catches up instead of staying behind by its queue's "
+            "depth (1 s at 1 kHz); only under the suite's own executor (WaitSetExecutor: it tells the observer where "
+            "a batch ends), with any other every residual is published; 0 = publish every residual (lockstep "
+            "studies, whose bags must not depend on the machine's load)",
             unit="states",
             min=0,
-            max=1000,
+            max=BATCH_SPAN_STATES - 1,
             read_only=True,
         ),
         *friction_params(),
