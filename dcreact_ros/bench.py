@@ -527,6 +527,7 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     result["bag_dropped"], result["bag_counts"] = _bag_losses(run.bag_dir, facts, rate)
     result["bag_counts"]["rate_hz"] = rate
     result["bag_counts"]["incidents"] = incidents(facts)
+    result["bag_counts"]["residuals"] = residuals_published(facts)
     growth: dict[str, float] = {}
     for name, samples in facts["rss_mb"].items():
         warm = [mb for t, mb in samples if t >= config.memory_warmup_s]

@@ -91,7 +91,8 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         (
             f"bag of a {_fmt(_get(doc, 'config', 'memory_s'), 0)} s real-time run at {counts.get('rate_hz')} Hz",
             "0 states and 0 commands lost; memory growth ≤ 10 MB per process",
-            f"{lost[0]} states and {lost[1]} commands lost; largest growth {_fmt(largest, 2)} MB{_incidents(counts)}",
+            f"{lost[0]} states and {lost[1]} commands lost; largest growth {_fmt(largest, 2)} MB"
+            f"{_incidents(counts)}{_skipped(counts)}",
             None if None in lost or largest is None else lost == (0, 0) and largest <= 10.0,
         )
     )

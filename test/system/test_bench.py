@@ -148,7 +148,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert incidents["controller_fault_s"] is None or _number(incidents["controller_fault_s"]), incidents
         assert all(isinstance(incidents[k], int) and incidents[k] >= 0 for k in incidents if k != "controller_fault_s")
     # The observer's residuals of every real-time run: published, and skipped as the older ones of a batch.
-    for run in runs:
+    for run in [*runs, doc["bag_counts"]]:
         residuals = run["residuals"]
         assert set(residuals) == {"published", "skipped"}, residuals
         assert residuals["published"] > 0 and residuals["skipped"] >= 0, residuals

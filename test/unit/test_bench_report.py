@@ -167,6 +167,9 @@ def test_skipped_residuals_are_named_but_are_no_incident() -> None:
     assert rows[figure][3] is True
     doc["realtime_floor_rate"]["priority"]["residuals"] = {"published": 30000, "skipped": 0}
     assert {row[0]: row for row in targets(doc)}[figure][2] == "late 0.50 %, p99 800 µs (30000 steps)"
+    doc["bag_counts"]["residuals"] = {"published": 60000, "skipped": 240000}
+    bag = next(row for row in targets(doc) if row[0].startswith("bag of a"))
+    assert bag[2].endswith("; residuals of 20 % of the states published"), bag[2]
 
 
 def test_responsiveness_is_judged_against_default_scheduling_in_the_same_run() -> None:
