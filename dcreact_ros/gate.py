@@ -450,14 +450,14 @@ class NewestOutputs:
         self._added = 0  # inputs since the held outputs were last let out
         self.skipped = 0
 
-    def add(self, output: object) -> list[object]:
+    def add(self, output: object) -> Sequence[object]:
         """One output, in input order; returns the outputs to publish now (oldest first; empty until ``span``
         inputs since the last ones)."""
         if len(self._held) == self._held.maxlen:
             self.skipped += 1
         self._held.append(output)
         self._added += 1
-        return self.take() if self._added >= self._span else []
+        return self.take() if self._added >= self._span else ()
 
     def take(self) -> list[object]:
         """At the batch's end: the newest held outputs (at most ``limit``), oldest first."""

@@ -33,7 +33,7 @@ from dcreact_ros.gate import NewestOutputs, StateGate
 from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec
 from dcreact_ros.nodes.momentum_observer_params import BATCH_SPAN_STATES, SCHEMA, observer_config
 from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
-from dcreact_ros.ros.executor import WaitSetExecutor
+from dcreact_ros.ros.executor import BatchCallback
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, heartbeat_qos, log_throttled
 from dcreact_ros.ros.node_runner import run_node
 from dcreact_ros.ros.params import ParameterSet, destroyed_if_init_fails, model_from_parameters
@@ -75,8 +75,8 @@ class MomentumObserverNode(Node):
         limit = P["max_residuals_per_batch"]
         self._newest = NewestOutputs(limit, BATCH_SPAN_STATES) if limit else None
         if subscribe_states:
-            states = self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS, raw=True)
-            states.dcreact_end_of_batch = self.end_of_batch
+            on_states = BatchCallback(self.on_state, self.end_of_batch)
+            self.create_subscription(JointState, "joint_states", on_states, CONTROL_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"])
         self.get_logger().info(f"observing {self.model.n} joints with K_o = {np.asarray(P['gains']).tolist()} 1/s")
@@ -126,38 +126,43 @@ class MomentumObserverNode(Node):
         reseeds = self.observer.reseeds
         try:
             r = self.observer.observe(sample.stamp_ns, q, fields["velocity"], fields["effort"])
-            wrench = self.observer.wrench(self.model.jacobian(q), r)
-            if not np.isfinite(wrench).all():
-                raise ValueError("the wrench is not finite")
         except ValueError as exc:
-            # Finite but absurd values (e.g. |q̇| ~ 1e200 overflows Cᵀq̇): dropped, counted, re-seeded.
-            self.observer.reset()
-            self.rejects["state_not_usable"] += 1
-            log_throttled(
-                self.get_logger(), "warning", "unusable_state", f"dropped an unusable state ({exc}); observer re-seeded"
-            )
+            self._drop_unusable(exc)
             return
         if self.observer.reseeds != reseeds:
             log_throttled(self.get_logger(), "warning", "gap", "a gap between states: observer re-seeded")
-        # Only the suite's executor says where a batch ends (take_polled); under any other nothing is held back.
-        if self._newest is None or not isinstance(self.executor, WaitSetExecutor):
-            self._publish(sample.stamp_ns, r, wrench)
-        else:
-            for output in self._newest.add((sample.stamp_ns, r, wrench)):
-                self._publish(*output)
+        output = (sample.stamp_ns, q, r)
+        # The wrench only of what is published: a skipped state's would cost as much as its integration.
+        self._publish((output,) if self._newest is None else self._newest.add(output))
 
     def end_of_batch(self) -> None:
-        """After the states taken at once (the executor's drain): publish what ``max_residuals_per_batch`` held
-        back."""
+        """After the states taken at once (the executor's drain; after each state under rclpy's executors):
+        publish what ``max_residuals_per_batch`` held back."""
         if self._newest is not None:
-            for stamp_ns, r, wrench in self._newest.take():
-                self._publish(stamp_ns, r, wrench)
+            self._publish(self._newest.take())
 
-    def _publish(self, stamp_ns: int, r: np.ndarray, wrench: np.ndarray) -> None:
-        self._last_residual = self._torque_writer.serialize(stamp_ns, effort=r)
-        self._publish_residual(self._last_residual)
-        self._pub_wrench.publish(self._wrench_codec.encode(stamp_ns, wrench[:3], wrench[3:]))
-        self.published += 1
+    def _publish(self, outputs: Sequence[tuple[int, np.ndarray, np.ndarray]]) -> None:
+        """The residual and the flange wrench of each (stamp [ns], q, r), in order."""
+        for stamp_ns, q, r in outputs:
+            try:
+                wrench = self.observer.wrench(self.model.jacobian(q), r)
+                if not np.isfinite(wrench).all():
+                    raise ValueError("the wrench is not finite")
+            except ValueError as exc:
+                self._drop_unusable(exc)
+                return  # the outputs after it carry the same poisoned integration
+            self._last_residual = self._torque_writer.serialize(stamp_ns, effort=r)
+            self._publish_residual(self._last_residual)
+            self._pub_wrench.publish(self._wrench_codec.encode(stamp_ns, wrench[:3], wrench[3:]))
+            self.published += 1
+
+    def _drop_unusable(self, exc: ValueError) -> None:
+        # Finite but absurd values (e.g. |q̇| ~ 1e200 overflows Cᵀq̇): dropped, counted, re-seeded.
+        self.observer.reset()
+        self.rejects["state_not_usable"] += 1
+        log_throttled(
+            self.get_logger(), "warning", "unusable_state", f"dropped an unusable state ({exc}); observer re-seeded"
+        )
 
     def _publish_residual(self, data: bytes) -> None:
         self._pub_torque.publish(data)

@@ -36,6 +36,7 @@ from dcreact_ros.nodes.collision_monitor import CollisionMonitorNode
 from dcreact_ros.nodes.momentum_observer import MomentumObserverNode
 from dcreact_ros.nodes.reaction_controller import NODE_NAME as CONTROLLER_NAME
 from dcreact_ros.nodes.reaction_controller import ReactionControllerNode
+from dcreact_ros.ros.executor import BatchCallback
 from dcreact_ros.ros.io import CONTROL_QOS, with_message_info
 from dcreact_ros.ros.node_runner import EXIT_BAD_PARAMETER, requested_priority, run_node
 
@@ -87,9 +88,8 @@ def make_nodes(**kwargs: Any) -> tuple[ReactionControllerNode, CollisionMonitorN
         monitor = CollisionMonitorNode(subscribe_residuals=False, **kwargs)
         built.append(monitor)
         hand_over = _StateHandOver(observer)
-        on_state = with_message_info(hand_over)
+        on_state = BatchCallback(with_message_info(hand_over), observer.end_of_batch)
         states = observer.create_subscription(JointState, "joint_states", on_state, CONTROL_QOS, raw=True)
-        states.dcreact_end_of_batch = observer.end_of_batch
         controller = ReactionControllerNode(state_subscription=states, subscribe_residuals=False, **kwargs)
     except BaseException:
         for node in reversed(built):

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
 
-__all__ = ["EVENT_POLL_S", "WaitSetExecutor", "take_polled"]
+__all__ = ["EVENT_POLL_S", "BatchCallback", "WaitSetExecutor", "take_polled"]
 
 #: How often the QoS event handlers (incompatible QoS, liveliness, ...) are polled [s].
 EVENT_POLL_S = 0.05
@@ -50,6 +50,32 @@ def _run(result: Any) -> None:
             pass
 
 
+class BatchCallback:
+    """A subscription's callback that also marks the end of each batch of its messages.
+
+    Any executor calls it once per message: it runs ``per_message``, then ``end_of_batch`` (a message alone is a
+    batch of one). :func:`take_polled`, the suite's executor's drain, runs ``per_message`` on every message of a
+    drain and ``end_of_batch`` once after them, so that a node behind its input may hold back what it computed
+    until then (the observer: :class:`dcreact_ros.gate.NewestOutputs`).
+
+    Parameters
+    ----------
+    per_message : callable
+        The callback proper: ``(message)`` or ``(message, info)``, which rclpy tells apart by its signature.
+    end_of_batch : callable
+        Called without arguments after the messages of a batch.
+    """
+
+    def __init__(self, per_message: Callable[..., Any], end_of_batch: Callable[[], Any]) -> None:
+        self.per_message = per_message
+        self.end_of_batch = end_of_batch
+        self.__signature__ = inspect.signature(per_message)
+
+    def __call__(self, *message: Any) -> None:
+        self.per_message(*message)
+        self.end_of_batch()
+
+
 def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: int | None = None) -> int:
     """Run ``subscription``'s callback on every message already queued on it; returns how many.
 
@@ -62,14 +88,16 @@ def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: i
     states) would keep the drain going on messages that arrive during it, and starve every other
     entity of the executor meanwhile (the readers of the same stream then overflow their queues).
 
-    A subscription with a ``dcreact_end_of_batch`` attribute (a callable without arguments) has it called once
-    after the messages of a drain, if there were any: the observer then publishes what it holds back from the
-    batch (:class:`dcreact_ros.gate.NewestOutputs`).
+    A :class:`BatchCallback` has its ``per_message`` run on each message and its ``end_of_batch`` once after
+    them, if there were any.
     """
     # A subscription that follows one publisher takes with the publisher's GID (dcreact_ros.ros.publisher_gid).
     take: Callable[..., Any] = getattr(subscription, "dcreact_take", None) or subscription.handle.take_message
     message_only = subscription._callback_type is Subscription.CallbackType.MessageOnly
     callback = subscription.callback
+    batch = callback if isinstance(callback, BatchCallback) else None
+    if batch is not None:
+        callback = batch.per_message
     count = 0
     for _ in range(limit):
         taken = take(subscription.msg_type, subscription.raw)
@@ -79,9 +107,8 @@ def take_polled(subscription: Subscription, limit: int = 1000, received_by_ns: i
         count += 1
         if received_by_ns is not None and taken[1]["received_timestamp"] > received_by_ns:
             break  # arrived during this drain: the next wake-up takes what follows
-    end_of_batch = getattr(subscription, "dcreact_end_of_batch", None)
-    if count and end_of_batch is not None:
-        end_of_batch()
+    if count and batch is not None:
+        batch.end_of_batch()
     return count
 
 

@@ -23,10 +23,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import Duration, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from dcreact_ros.ros.executor import WaitSetExecutor, take_polled
+from dcreact_ros.ros.executor import BatchCallback, WaitSetExecutor, take_polled
 
 #: Depth of the test streams: more than the messages queued in one test, so nothing is lost to it.
 DEPTH = 50
@@ -234,12 +235,12 @@ def test_polled_subscriptions_are_taken_only_by_take_polled(ros: RosHarness) -> 
 
 
 def test_a_subscription_hears_of_the_end_of_each_batch_it_was_given(ros: RosHarness) -> None:
-    """``dcreact_end_of_batch`` runs once after the messages of a drain, after the last of them, and not after an
-    empty one."""
+    """A BatchCallback's end of batch runs once after the messages of a drain, after the last of them, and not after
+    an empty one; called by itself (as rclpy's executors do), a message is a batch of one."""
     node = ros.node("batches")
     events: list[str] = []
-    sub = node.create_subscription(String, "/batches", lambda m: events.append(m.data), DEPTH)
-    sub.dcreact_end_of_batch = lambda: events.append("end")
+    on_message = BatchCallback(lambda m: events.append(m.data), lambda: events.append("end"))
+    sub = node.create_subscription(String, "/batches", on_message, DEPTH)
     pub = node.create_publisher(String, "/batches", DEPTH)
     _matched(ros, pub, 1)
     ros.spin_for(0.1)
@@ -251,6 +252,14 @@ def test_a_subscription_hears_of_the_end_of_each_batch_it_was_given(ros: RosHarn
     assert take_polled(sub) == 0
     ros.spin_for(0.2)
     assert events == ["0", "1", "2", "3", "4", "end"]
+    on_message(String(data="5"))
+    assert events[-2:] == ["5", "end"]
+    # rclpy reads the callback's arity from its signature: the per-message callback's, message only here.
+    assert sub._callback_type is Subscription.CallbackType.MessageOnly
+    with_info = BatchCallback(lambda m, info: None, lambda: None)
+    assert node.create_subscription(String, "/batches", with_info, DEPTH)._callback_type is (
+        Subscription.CallbackType.WithMessageInfo
+    )
 
 
 def test_the_wait_set_follows_entities_and_nodes_added_and_removed(ros: RosHarness) -> None:

@@ -128,3 +128,35 @@ def test_under_an_executor_that_cannot_say_where_a_batch_ends_every_residual_is_
         executor.remove_node(observer)
         observer.destroy_node()
         executor.shutdown(timeout_sec=1.0)
+
+
+def test_only_published_states_get_a_wrench_and_an_unusable_one_is_dropped(ros: RosHarness) -> None:
+    """max_residuals_per_batch 3, one batch of 45 states; the observer's 6th wrench (counting only those it
+    computes) comes out non-finite. If the wrench is computed only for what is published, that is the state at 40
+    ms (after 18, 19, 20, 38 and 39 ms); it is dropped, counted, the observer re-seeds, and the runs after it go on.
+    A wrench computed for every state would make the 6th the state at 6 ms instead."""
+    observer = _observer(ros, "separate", 3)
+    wrench = observer.observer.wrench
+    calls = []
+
+    def counted_wrench(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+        calls.append(len(calls) + 1)
+        return np.full(6, np.nan) if len(calls) == 6 else wrench(J, r)
+
+    observer.observer.wrench = counted_wrench
+    probe = ros.node("probe")
+    residuals: list[JointState] = []
+    probe.create_subscription(JointState, "/observer/external_torque", residuals.append, RECORD_QOS)
+    states = probe.create_publisher(JointState, "/joint_states", CONTROL_QOS)
+    ros.spin_until(lambda: states.get_subscription_count() >= 1, 10.0, "the observer's state reader")
+    ros.spin_for(0.1)
+    for sample in _states():
+        states.publish(_message(*sample))
+    time.sleep(0.2)
+    ros.executor.spin_once(timeout_sec=5.0)
+    expected_ms = [18, 19, 20, 38, 39, 43, 44, 45]
+    ros.spin_until(lambda: len(residuals) >= len(expected_ms), 10.0, "the residuals")
+    ros.spin_for(0.2)
+    assert [_stamp_ns(m) // MS for m in residuals] == expected_ms
+    assert observer.rejects["state_not_usable"] == 1
+    assert observer._status()[2]["published"] == len(expected_ms)
