@@ -107,6 +107,11 @@ lwr_sim:
     # machine-wide while held, released when the loop ends; costs power; needs write access to the device
     # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
     cpu_latency_us: -1
+    # while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and
+    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any
+    # other process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one
+    # node of a machine asking is enough (read-only)
+    idle_poll: false
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 1.0
 
@@ -341,6 +346,11 @@ reaction_controller:
     # machine-wide while held, released when the loop ends; costs power; needs write access to the device
     # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
     cpu_latency_us: -1
+    # while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and
+    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any
+    # other process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one
+    # node of a machine asking is enough (read-only)
+    idle_poll: false
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0
 

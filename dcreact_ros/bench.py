@@ -46,6 +46,8 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   the latter with a third run, ``priority_controller_own_core`` (the priority option and ``--placement
   controller-own-core``: every option that helps the real-time loop at once), with their ``ratios`` to the
   section's own floor; without write access to the device only ``limit_us`` and ``held`` (why not);
+* ``idle_poll``: the real-time floor and ``realtime_floor_rate`` again with a SCHED_IDLE busy process on each CPU
+  (``BenchConfig.idle_poll``; :mod:`dcreact_ros.idle_poll`): what the CPU latency limit buys, without root;
 * ``failed``, only in the document of a run that did not finish (:class:`BenchError`): the section that failed or
   was interrupted, the error, and the work directory with its runs' logs; the figures before it are there.
 """
@@ -71,6 +73,7 @@ import numpy as np
 from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.core.model import RobotModel
 from dcreact_ros.cpu_latency import CpuLatencyHold
+from dcreact_ros.idle_poll import IdlePollers
 from dcreact_ros.joint_state import header_stamp_ns
 from dcreact_ros.perf import control_law_costs, observer_cost
 from dcreact_ros.resources import urdf_path
@@ -95,6 +98,8 @@ class BenchConfig:
     realtime_priority: int = 40
     #: The CPU latency limit of the section measured under it (``cpu_latency_limit``) [µs]; -1 = no such section.
     cpu_latency_us: int = 0
+    #: Whether to measure the section with a SCHED_IDLE busy process on each CPU (``idle_poll``).
+    idle_poll: bool = True
     #: Simulated time of each sim_sec4 run of ``run_overhead``; None = the scenario's own (1.5 s).
     sim_sec4_duration_s: float | None = None
     work_dir: Path | None = None
@@ -541,6 +546,55 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     result["ratios"] = _ratios(result)
     if config.cpu_latency_us >= 0:
         result["cpu_latency_limit"] = cpu_latency_section(config, work / "cpu_latency", progress)
+    if config.idle_poll:
+        result["idle_poll"] = idle_poll_section(config, work / "idle_poll", rate, progress)
+
+
+def idle_poll_section(config: BenchConfig, work: Path, rate_hz: int, progress: Callable[[str], None]) -> dict[str, Any]:
+    """The real-time floor and real time at the floor rate again, every CPU kept from halting by a SCHED_IDLE busy
+    process (:mod:`dcreact_ros.idle_poll`): the floors' pollers held by this process, the runs' by the controller
+    (``dcreact run --idle-poll``).
+
+    Parameters
+    ----------
+    config : BenchConfig
+        The lengths of the runs and the priority option's priority.
+    work : Path
+        Where the section's runs leave their bags and logs.
+    rate_hz : int
+        The floor rate of the bench's main section, so that the two set side by side.
+    progress : callable
+        ``progress(line)`` for the user.
+
+    Returns
+    -------
+    dict
+        ``held`` (what the floors' pollers held, or why not), ``rate_hz``, ``floor.realtime_pingpong`` {``default``,
+        ``priority``} and ``realtime_floor_rate`` {``default``, ``priority``}; without pollers only ``held``.
+    """
+    from dcreact_ros.ros.pingpong import realtime_round_trips
+
+    section: dict[str, Any] = {"rate_hz": rate_hz}
+    with IdlePollers() as pollers:
+        section["held"] = pollers.hold()
+        if not pollers.cpus:
+            progress(f"no section with idle polling: {section['held']}")
+            return section
+        progress(f"with idle polling: the real-time floor at {rate_hz} Hz, {config.realtime_s:g} s each ...")
+        section["floor"] = {
+            "realtime_pingpong": {
+                "default": realtime_round_trips(rate_hz, config.realtime_s),
+                "priority": realtime_round_trips(rate_hz, config.realtime_s, config.realtime_priority),
+            }
+        }
+    progress(f"with idle polling: real time at {rate_hz} Hz, {config.realtime_s:g} s, both schedulings ...")
+    section["realtime_floor_rate"] = {
+        "default": _realtime_run("idle_poll_default", work, config.realtime_s, 0, rate_hz, idle_poll=True),
+        "priority": _realtime_run(
+            "idle_poll_priority", work, config.realtime_s, config.realtime_priority, rate_hz, idle_poll=True
+        ),
+    }
+    return section
 
 
 def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str], None]) -> dict[str, Any]:

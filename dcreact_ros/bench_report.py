@@ -113,7 +113,19 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     if "floor" in section:
         suffix = f", CPU latency limit {section['limit_us']} µs (`--cpu-latency-us`)"
         rows += _step_rows(section, suffix) + _floor_rate_rows(section, suffix)
+    idle = doc.get("idle_poll") or {}
+    if "realtime_floor_rate" in idle:
+        # Against the bench's own round-trip floor, and the real-time floor measured with the pollers.
+        view = {
+            "floor": {**doc.get("floor", {}), **idle.get("floor", {})},
+            "realtime_floor_rate": idle["realtime_floor_rate"],
+        }
+        rows += _floor_rate_rows(view, IDLE_POLL_SUFFIX)
     return rows
+
+
+#: How a row of the ``idle_poll`` section names it.
+IDLE_POLL_SUFFIX = ", idle CPUs kept busy (`--idle-poll`)"
 
 
 def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bool | None]]:
@@ -295,6 +307,8 @@ def markdown_report(doc: dict[str, Any]) -> str:
             "floor rate, priority option, the controller on a core of its own, CPU latency limit",
             ("cpu_latency_limit", "realtime_floor_rate", "priority_controller_own_core"),
         ),
+        ("floor rate, default scheduling, idle CPUs kept busy", ("idle_poll", "realtime_floor_rate", "default")),
+        ("floor rate, priority option, idle CPUs kept busy", ("idle_poll", "realtime_floor_rate", "priority")),
     ):
         run = _get(doc, *keys)
         if run:
@@ -349,6 +363,10 @@ def _cpu_table(doc: dict[str, Any]) -> str:
             (
                 "the same, the controller on a core of its own",
                 ("cpu_latency_limit", "realtime_floor_rate", "priority_controller_own_core", "cpu_us_per_step"),
+            ),
+            (
+                "real time, priority option, idle CPUs kept busy",
+                ("idle_poll", "realtime_floor_rate", "priority", "cpu_us_per_step"),
             ),
         )
     ]
@@ -466,6 +484,13 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
     (
         "CPU latency limit: the real-time floor, priority / default: late",
         lambda d: _realtime_floor_lates(d, "cpu_latency_limit"),
+    ),
+    (
+        "idle CPUs kept busy: floor-rate late, priority / default",
+        lambda d: " / ".join(
+            _percent(_get(d, "idle_poll", "realtime_floor_rate", kind, "late_fraction"), 2)
+            for kind in ("priority", "default")
+        ),
     ),
     (
         "bag of the memory run: states, commands lost; largest memory growth [MB]",

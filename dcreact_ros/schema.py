@@ -36,6 +36,7 @@ __all__ = [
     "cpu_latency_param",
     "defaults_yaml",
     "ee_frame_param",
+    "idle_poll_param",
     "realtime_priority_param",
     "robot_description_params",
     "robot_model_params",
@@ -394,6 +395,19 @@ def cpu_latency_param() -> Param:
         unit="µs",
         min=-1,
         max=NO_LIMIT_US,
+        read_only=True,
+    )
+
+
+def idle_poll_param() -> Param:
+    """The ``idle_poll`` parameter of the nodes of the 1 kHz loop (lwr_sim, reaction_controller)."""
+    return Param(
+        "idle_poll",
+        False,
+        "while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and "
+        "every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any other "
+        "process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one node of a "
+        "machine asking is enough",
         read_only=True,
     )
 

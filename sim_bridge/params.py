@@ -14,6 +14,7 @@ from dcreact_ros.schema import (
     Schema,
     cpu_latency_param,
     diagnostics_rate_param,
+    idle_poll_param,
     realtime_priority_param,
     robot_model_params,
 )
@@ -309,6 +310,7 @@ SCHEMA = Schema(
         ),
         realtime_priority_param(),
         cpu_latency_param(),
+        idle_poll_param(),
         diagnostics_rate_param(1.0),
     ],
     _check,

@@ -28,6 +28,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "poll; held machine-wide for the section, needs root); -1 = no such section",
     )
     parser.add_argument(
+        "--no-idle-poll",
+        action="store_true",
+        help="leave out the section measured with a SCHED_IDLE busy process on each CPU (idle_poll)",
+    )
+    parser.add_argument(
         "--markdown",
         type=Path,
         default=None,
@@ -107,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
         if not valid_limit_us(args.cpu_latency_us):
             raise CliError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {args.cpu_latency_us}")
         config.cpu_latency_us = args.cpu_latency_us
+    if args.no_idle_poll:
+        config.idle_poll = False
     try:
         result = run_bench(config, progress=print)
     except BenchError as failed:

@@ -55,6 +55,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "-1 = leave it (the default)",
     )
     parser.add_argument(
+        "--idle-poll",
+        action="store_true",
+        help="while the loop runs, keep a SCHED_IDLE busy process on each CPU, so that idle CPUs never halt "
+        "(no root needed; every CPU shows 100 %% busy while held)",
+    )
+    parser.add_argument(
         "--profile",
         choices=PROFILES,
         default=None,
@@ -135,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         realtime_priority=args.rt_priority,
         cpu_latency_us=args.cpu_latency_us,
+        idle_poll=args.idle_poll,
         seed=args.seed,
         placement=args.placement,
         layout=args.layout,

@@ -20,6 +20,7 @@ from dcreact_ros.schema import (
     built_config_check,
     cpu_latency_param,
     diagnostics_rate_param,
+    idle_poll_param,
     realtime_priority_param,
     robot_description_params,
     robot_model_params,
@@ -368,6 +369,7 @@ _SUPERVISION = [
     Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
     realtime_priority_param(),
     cpu_latency_param(),
+    idle_poll_param(),
     diagnostics_rate_param(2.0),
 ]
 

@@ -26,6 +26,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold, valid_limit_us
+from dcreact_ros.idle_poll import IdlePollers
 from dcreact_ros.ros.domains import SUITE_CONTROL_VARIABLE
 from dcreact_ros.ros.io import EXECUTOR_VARIABLE
 from dcreact_ros.ros.params import ParameterError
@@ -261,13 +262,15 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
         profiler = _profiler()
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
-            with loop.spinning(), CpuLatencyHold() as latency:
+            with loop.spinning(), CpuLatencyHold() as latency, IdlePollers() as pollers:
                 _hold_latency(nodes, latency)
+                _hold_idle_poll(nodes, pollers)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
                     if control is not None and control.pending():
                         nodes = control.serve(nodes, factory, name, loop.description)
                         _hold_latency(nodes, latency)
+                        _hold_idle_poll(nodes, pollers)
                     if control is not None and control.runner_gone:
                         break
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -325,6 +328,29 @@ def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
     held = latency.limit_us is not None
     for node in asking:
         (node.get_logger().info if held else node.get_logger().warning)(f"cpu latency: {text}")
+
+
+def _hold_idle_poll(nodes: tuple[Node, ...], pollers: IdlePollers) -> None:
+    """Hold the idle pollers while any of the process's nodes has ``idle_poll`` true; none: release.
+
+    A value that is not a bool (a node of one's own may declare the name without the schema) is ignored with a
+    warning: it must not end the loop.
+    """
+    asking: list[Node] = []
+    for node in nodes:
+        if not node.has_parameter("idle_poll"):
+            continue
+        value = node.get_parameter("idle_poll").value
+        if not isinstance(value, bool):
+            node.get_logger().warning(f"idle poll: idle_poll must be a bool, got {value!r}")
+        elif value:
+            asking.append(node)
+    if not asking:
+        pollers.release()
+        return
+    text = pollers.hold()
+    for node in asking:
+        (node.get_logger().info if pollers.cpus else node.get_logger().warning)(f"idle poll: {text}")
 
 
 def _close(node: Node) -> None:

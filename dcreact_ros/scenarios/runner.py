@@ -109,6 +109,8 @@ class RunOptions:
     #: lwr_sim's and the controller's ``cpu_latency_us``: the CPU latency limit held while the loop runs [µs];
     #: -1 = leave it.
     cpu_latency_us: int = -1
+    #: The controller's ``idle_poll``: a SCHED_IDLE busy process on each CPU while the loop runs (no root needed).
+    idle_poll: bool = False
     seed: int | None = None
     #: Simulation (and control) rate [Hz]; None = lwr_sim's default, 1 kHz.
     rate_hz: float | None = None
@@ -397,6 +399,9 @@ def _node_parameters(
         # Held by the loop's processes (machine-wide: any one would do; the lowest asked for holds).
         sim["cpu_latency_us"] = options.cpu_latency_us
         params["reaction_controller"]["cpu_latency_us"] = options.cpu_latency_us
+    if options.idle_poll:
+        # One holder polls every CPU of the machine; the controller is the process a real robot has too.
+        params["reaction_controller"]["idle_poll"] = True
     for key, value in {**scenario.sim, **spec.sim}.items():
         sim[key] = yaml.safe_dump(value, default_flow_style=True).strip() if key == "obstacles" else value
     if options.seed is not None and "seed" in {**scenario.sim, **spec.sim}:
@@ -657,9 +662,11 @@ STOP_GROUPS = (
 
 def _process_options(run: PlannedRun) -> dict[str, Any]:
     """What must be equal for a run to reuse a process: its scheduling (set before rclpy.init, for the process's
-    life) and, so that no limit changes under a study's reused processes, its CPU latency limit."""
+    life) and, so that nothing machine-wide changes under a study's reused processes, its CPU latency limit and its
+    idle polling."""
     return {
-        name: (block.get("realtime_priority", 0), block.get("cpu_latency_us", -1)) for name, block in run.params.items()
+        name: (block.get("realtime_priority", 0), block.get("cpu_latency_us", -1), block.get("idle_poll", False))
+        for name, block in run.params.items()
     }
 
 

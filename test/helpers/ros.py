@@ -146,6 +146,11 @@ def call_service(
         node.destroy_client(client)
 
 
+#: The executables that run the 1 kHz loop's nodes, with the prefix their ``-p`` overrides of the loop's options
+#: need (reaction_stack hosts the controller beside other nodes: the option is the controller's).
+LOOP_EXECUTABLES = (("lwr_sim", ""), ("reaction_controller", ""), ("reaction_stack", "reaction_controller:"))
+
+
 class LoggedProcess:
     """A subprocess whose output goes to a log file; stopped by a signal, then SIGKILL."""
 

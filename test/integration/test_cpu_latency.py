@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers.ros import NodeProcess
+from helpers.ros import LOOP_EXECUTABLES, NodeProcess
 
 from dcreact_ros.cpu_latency import DEVICE, current_limit_us
 from dcreact_ros.ros.domains import claim_domain
@@ -99,12 +99,7 @@ def test_minus_one_leaves_the_limit_alone() -> None:
 
 
 @pytest.mark.parametrize(
-    ("executable", "parameter"),
-    [
-        ("lwr_sim", "cpu_latency_us:=0"),
-        ("reaction_controller", "cpu_latency_us:=0"),
-        ("reaction_stack", "reaction_controller:cpu_latency_us:=0"),  # the controller's, in the composed process
-    ],
+    ("executable", "parameter"), [(executable, f"{prefix}cpu_latency_us:=0") for executable, prefix in LOOP_EXECUTABLES]
 )
 def test_the_loops_executables_hold_the_limit_they_are_given(tmp_path: Path, executable: str, parameter: str) -> None:
     """``-p cpu_latency_us:=0`` on the installed executable, as ``ros2 run`` starts it: while it runs, the process

@@ -185,15 +185,30 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     else:
         assert "refused" in section["held"] and "floor" not in section, section
     assert current_limit_us() == limit_before, "the bench's process has ended: its limit with it"
+    # The section with a SCHED_IDLE busy process on each CPU (no root needed): at the main section's floor rate.
+    idle = doc["idle_poll"]
+    assert idle["held"].startswith("idle polling held on CPU"), idle["held"]
+    assert idle["rate_hz"] == floor_rate(doc["floor"]["pingpong_us"]["median"])
+    assert all(run["steps"] > 50 for run in idle["floor"]["realtime_pingpong"].values())
+    assert set(idle["realtime_floor_rate"]) == {"default", "priority"}
+    for realtime in idle["realtime_floor_rate"].values():
+        assert (
+            realtime["steps"] > 50
+            and 0.0 <= realtime["late_fraction"] <= 1.0
+            and realtime["rate_hz"] == idle["rate_hz"]
+        )
     report = subprocess.run(
         [str(BIN / "dcreact"), "bench", "--markdown", str(out)], capture_output=True, text=True, timeout=60
     )
     assert report.returncode == 0, report.stderr
-    judged = 8 + (6 if writable else 0)  # the physics' and the real-time floors are reported, not judged
+    # The physics' and the real-time floors are reported, not judged; idle polling adds its floor-rate runs and the
+    # priority option's row.
+    judged = 8 + (6 if writable else 0) + 3
     assert report.stdout.count("| met |") + report.stdout.count("| **not met** |") == judged
     assert "| composed, pinned apart from lwr_sim (two-cores) |" in report.stdout
     assert "Latency of every step, floor rate, priority option" in report.stdout
-    assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0)
+    assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0) + 2
+    assert "Latency of every step, floor rate, priority option, idle CPUs kept busy" in report.stdout
     assert report.stdout.count("| the most the CPUs allow ") == 2 + (1 if writable else 0)
     bag_row = next(line for line in report.stdout.splitlines() if line.startswith("| bag of a "))
     assert ("the controller went to FAULT at t = " in bag_row) == (memory_fault_s is not None), bag_row

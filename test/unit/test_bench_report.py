@@ -282,6 +282,42 @@ def test_the_cpu_latency_section_is_judged_against_its_own_floor() -> None:
     assert len(targets({**doc, "cpu_latency_limit": refused})) == len(plain)
 
 
+def test_the_idle_poll_section_is_judged_against_the_runs_round_trip_floor_and_its_own_realtime_floor() -> None:
+    """Idle polling's floor-rate runs get rows of their own, judged against the main run's round-trip floor (2.5 ×
+    400 µs), each beside the real-time floor measured with the pollers; histograms, a CPU column and a compared
+    row come with them. Without pollers (refused) the section adds nothing."""
+    doc = _doc()
+    plain = targets(doc)
+    section = {
+        "held": "idle polling held on CPU 0, 1 (a SCHED_IDLE busy process on each)",
+        "rate_hz": 1000,
+        "floor": {
+            "realtime_pingpong": {"default": _run(0.002, 450.0, 29990, 0.0), "priority": _run(0.001, 350.0, 29995, 0.0)}
+        },
+        "realtime_floor_rate": {
+            "default": _run(0.004, 1100.0, 30000, 10.0),  # p99 over 2.5 × 400 µs: not met
+            "priority": {**_run(0.007, 900.0, 30000, 12.0), "cpu_us_per_step": {"lwr_sim": 612.0, "total": 1500.0}},
+        },
+    }
+    full = {**doc, "idle_poll": section}
+    rows = targets(full)
+    verdicts = {figure: met for figure, _, _, met in rows}
+    suffix = ", idle CPUs kept busy (`--idle-poll`)"
+    assert len(rows) == len(plain) + 5  # two real-time floors, two floor-rate runs, the priority option's row
+    assert verdicts[f"real time at the floor rate (1000 Hz), default scheduling{suffix}"] is False
+    assert verdicts[f"real time at the floor rate (1000 Hz), priority scheduling{suffix}"] is True
+    assert verdicts[f"the priority option: steps against default scheduling, responsiveness{suffix}"] is True
+    floor_row = next(row for row in rows if row[0].startswith("the real-time floor") and row[0].endswith(suffix))
+    assert floor_row[2:] == ("late 0.20 %, p99 450 µs (29990 steps)", None)
+    report = markdown_report(full)
+    assert "Latency of every step, floor rate, priority option, idle CPUs kept busy (1000 Hz" in report
+    assert "| real time, priority option, idle CPUs kept busy |" in report and "| 612 |" in report
+    compared = _rows(comparison([("with", full), ("without", doc)]))
+    assert compared["idle CPUs kept busy: floor-rate late, priority / default"] == ["0.70 % / 0.40 %", "– / –"]
+    refused = {"held": "idle polling refused (CPU 0: Invalid argument); idle CPUs as they were", "rate_hz": 1000}
+    assert targets({**doc, "idle_poll": refused}) == plain
+
+
 def _rows(table: str) -> dict[str, list[str]]:
     lines = table.strip().split("\n")
     assert lines[1].count("---") == len(lines[0].split("|")) - 2  # a Markdown table: its rule under its header

@@ -21,6 +21,7 @@ ROS_FREE_MODULES = [
     "dcreact_ros.commands",
     "dcreact_ros.gate",
     "dcreact_ros.cpu_latency",
+    "dcreact_ros.idle_poll",
     "dcreact_ros.schema",
     "dcreact_ros.resources",
     "dcreact_ros.robot_models",

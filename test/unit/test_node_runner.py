@@ -1,5 +1,5 @@
 """What a node's process does around its loop: the scheduling it is asked for, read from its command line before
-ROS starts, and the CPU latency limit its nodes ask for."""
+ROS starts, and the CPU latency limit and the idle polling its nodes ask for."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 from dcreact_ros.bench import floor_rate
 from dcreact_ros.cpu_latency import NO_LIMIT_US, CpuLatencyHold
-from dcreact_ros.ros.node_runner import _hold_latency, requested_priority
+from dcreact_ros.ros.node_runner import _hold_idle_poll, _hold_latency, requested_priority
 
 
 def test_priority_from_a_parameter_on_the_command_line() -> None:
@@ -51,13 +51,14 @@ class _Logger:
 
 
 class _Node:
-    """What _hold_latency asks of a node: its ``cpu_latency_us`` (if declared) and its logger."""
+    """What _hold_latency (_hold_idle_poll) asks of a node: its ``cpu_latency_us`` (``idle_poll``) if declared, and
+    its logger."""
 
-    def __init__(self, value: object = None) -> None:
-        self.value, self.logger = value, _Logger()
+    def __init__(self, value: object = None, parameter: str = "cpu_latency_us") -> None:
+        self.value, self.parameter, self.logger = value, parameter, _Logger()
 
     def has_parameter(self, name: str) -> bool:
-        return name == "cpu_latency_us" and self.value is not None
+        return name == self.parameter and self.value is not None
 
     def get_parameter(self, name: str) -> SimpleNamespace:
         return SimpleNamespace(value=self.value)
@@ -81,3 +82,43 @@ def test_the_process_holds_the_lowest_limit_its_nodes_ask_for_and_ignores_a_malf
         )
     _hold_latency((), latency)  # the runner's stop: no nodes, nothing held
     assert latency.limit_us is None
+
+
+class _Pollers:
+    """What _hold_idle_poll asks of IdlePollers, without starting processes."""
+
+    def __init__(self, refuse: bool = False) -> None:
+        self.cpus: tuple[int, ...] = ()
+        self.calls: list[str] = []
+        self.refuse = refuse
+
+    def hold(self) -> str:
+        self.calls.append("hold")
+        if self.refuse:
+            return "idle polling refused (CPU 0: Invalid argument); idle CPUs as they were"
+        self.cpus = (0, 1)
+        return "idle polling held on CPU 0, 1"
+
+    def release(self) -> None:
+        self.calls.append("release")
+        self.cpus = ()
+
+
+def test_the_process_polls_while_any_node_asks_and_ignores_a_malformed_value() -> None:
+    pollers = _Pollers()
+    asking, quiet, text, absent = (
+        _Node(True, "idle_poll"),
+        _Node(False, "idle_poll"),
+        _Node("true", "idle_poll"),
+        _Node(None, "idle_poll"),
+    )
+    _hold_idle_poll((quiet, asking, text, absent), pollers)  # type: ignore[arg-type]
+    assert pollers.calls == ["hold"] and pollers.cpus == (0, 1)
+    assert asking.logger.lines == [("info", "idle poll: idle polling held on CPU 0, 1")]
+    assert quiet.logger.lines == absent.logger.lines == []
+    assert text.logger.lines and text.logger.lines[0][0] == "warning" and "must be a bool" in text.logger.lines[0][1]
+    _hold_idle_poll((quiet, absent), pollers)  # type: ignore[arg-type]  # nobody asks any more: released
+    assert pollers.calls == ["hold", "release"] and pollers.cpus == ()
+    refused, node = _Pollers(refuse=True), _Node(True, "idle_poll")
+    _hold_idle_poll((node,), refused)  # type: ignore[arg-type]
+    assert node.logger.lines == [("warning", "idle poll: " + refused.hold())], node.logger.lines

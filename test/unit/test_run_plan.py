@@ -63,6 +63,17 @@ def test_the_cpu_latency_limit_reaches_the_loops_nodes_and_keeps_their_processes
     assert _shareable(plain, plain) and not _shareable(plain, held) and not _shareable(held, plain)
 
 
+def test_idle_polling_is_the_controllers_alone_and_keeps_its_processes_apart(tmp_path: Path) -> None:
+    """``--idle-poll``: the controller's ``idle_poll`` only (one holder polls every CPU of the machine); no node's
+    otherwise. Runs with and without it do not share processes."""
+    (polled,) = plan_runs("sim_sec4", tmp_path / "i", RunOptions(strategies=["projected"], idle_poll=True))
+    (plain,) = plan_runs("sim_sec4", tmp_path / "p", RunOptions(strategies=["projected"]))
+    assert polled.params["reaction_controller"]["idle_poll"] is True
+    assert [node for node, block in polled.params.items() if block.get("idle_poll", False)] == ["reaction_controller"]
+    assert not any(block.get("idle_poll", False) for block in plain.params.values())
+    assert _shareable(polled, polled) and not _shareable(plain, polled) and not _shareable(polled, plain)
+
+
 def test_a_lockstep_manual_trigger_holds_lwr_sim_at_the_state_before_the_trigger_time(tmp_path: Path) -> None:
     """exp1's trigger at 0.1 s: held at 0.099 s at 1 kHz and at the last step before 0.1 s at other rates (one step
     before it where 0.1 s is a step); no hold in real time, without a manual trigger, or in a run that ends first."""

@@ -1,0 +1,83 @@
+"""The ``idle_poll`` option of the loop's executables: a SCHED_IDLE busy process on each CPU while the node runs."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+from helpers.ros import LOOP_EXECUTABLES, NodeProcess, RosHarness, call_service
+from rcl_interfaces.srv import GetParameters
+
+from dcreact_ros.ros.domains import claim_domain
+
+
+def _pollers(pid: int) -> list[int]:
+    """The process's children under SCHED_IDLE."""
+    children: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        children += [int(child) for child in (task / "children").read_text().split()]
+    idle = []
+    for child in children:
+        try:
+            if os.sched_getscheduler(child) == os.SCHED_IDLE:
+                idle.append(child)
+        except ProcessLookupError:
+            pass
+    return idle
+
+
+def _idle_poll_answered(domain: int, node_name: str) -> bool:
+    """The node's ``idle_poll``, as its parameter service answers it: the answer comes from its spin loop, inside
+    which the pollers are held."""
+    ros = RosHarness(domain)
+    try:
+        request = GetParameters.Request(names=["idle_poll"])
+        (value,) = call_service(ros, node_name, "get_parameters", GetParameters, request, timeout_s=60.0).values
+        return value.bool_value
+    finally:
+        ros.shutdown()
+
+
+def _ended(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.parametrize(
+    ("executable", "parameter"), [(executable, f"{prefix}idle_poll:=true") for executable, prefix in LOOP_EXECUTABLES]
+)
+def test_the_loops_executables_poll_every_cpu_while_they_run(tmp_path: Path, executable: str, parameter: str) -> None:
+    """``-p idle_poll:=true`` on the installed executable, as ``ros2 run`` starts it: once its log says so, the
+    process has one SCHED_IDLE child on each CPU of the machine, each pinned to its CPU; SIGINT ends the node
+    cleanly and its pollers with it."""
+    cpus = os.cpu_count() or 1
+    with claim_domain():
+        node = NodeProcess(executable, ros_args=["-p", parameter], log_dir=tmp_path)
+        try:
+            deadline = time.monotonic() + 60.0
+            while "idle poll: idle polling held" not in node.log() and node.alive() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert "idle poll: idle polling held on CPU" in node.log(), node.log()[-3000:]
+            pollers = _pollers(node.proc.pid)
+            assert sorted(next(iter(os.sched_getaffinity(pid))) for pid in pollers) == list(range(cpus)), pollers
+        finally:
+            code = node.stop()
+    assert code == 0, node.log()[-3000:]
+    assert all(_ended(pid) for pid in pollers), "pollers outlived their node"
+
+
+def test_without_the_option_a_node_starts_no_poller(tmp_path: Path) -> None:
+    """The default, false: no SCHED_IDLE child while the node spins, nothing logged about it."""
+    with claim_domain() as domain:
+        node = NodeProcess("reaction_controller", log_dir=tmp_path)
+        try:
+            assert _idle_poll_answered(domain, "reaction_controller") is False
+            assert _pollers(node.proc.pid) == []
+        finally:
+            code = node.stop()
+    assert code == 0, node.log()[-3000:]
+    assert "idle poll" not in node.log()
