@@ -108,9 +108,10 @@ lwr_sim:
     # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
     cpu_latency_us: -1
     # while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and
-    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any
-    # other process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one
-    # node of a machine asking is enough (read-only)
+    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); a
+    # poller gets a CPU only when nothing else wants it (a share of weight 3 against 1024) and a waking
+    # process pre-empts it; every CPU shows 100 % busy and costs power while held; one node of a machine
+    # asking is enough (read-only)
     idle_poll: false
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 1.0
@@ -347,9 +348,10 @@ reaction_controller:
     # (root), else refused with a log line; -1 = leave the limit alone [µs] (read-only)
     cpu_latency_us: -1
     # while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and
-    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any
-    # other process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one
-    # node of a machine asking is enough (read-only)
+    # every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); a
+    # poller gets a CPU only when nothing else wants it (a share of weight 3 against 1024) and a waking
+    # process pre-empts it; every CPU shows 100 % busy and costs power while held; one node of a machine
+    # asking is enough (read-only)
     idle_poll: false
     # rate of the /diagnostics status (wall time) [Hz] (read-only)
     diagnostics_rate_hz: 2.0

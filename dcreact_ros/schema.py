@@ -405,9 +405,9 @@ def idle_poll_param() -> Param:
         "idle_poll",
         False,
         "while the node spins, keep a busy process under SCHED_IDLE on each CPU, so that idle CPUs never halt and "
-        "every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); any other "
-        "process pre-empts a poller at once; every CPU shows 100 % busy and costs power while held; one node of a "
-        "machine asking is enough",
+        "every wake-up of the loop runs on a warm CPU, without root (what cpu_latency_us 0 does with it); a poller "
+        "gets a CPU only when nothing else wants it (a share of weight 3 against 1024) and a waking process "
+        "pre-empts it; every CPU shows 100 % busy and costs power while held; one node of a machine asking is enough",
         read_only=True,
     )
 

@@ -264,13 +264,15 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
             with loop.spinning(), CpuLatencyHold() as latency, IdlePollers() as pollers:
                 _hold_latency(nodes, latency)
-                _hold_idle_poll(nodes, pollers)
+                with loop.paused():  # the pollers start under the default scheduling, not the loop's
+                    _hold_idle_poll(nodes, pollers)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
                     if control is not None and control.pending():
                         nodes = control.serve(nodes, factory, name, loop.description)
                         _hold_latency(nodes, latency)
-                        _hold_idle_poll(nodes, pollers)
+                        with loop.paused():
+                            _hold_idle_poll(nodes, pollers)
                     if control is not None and control.runner_gone:
                         break
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -331,11 +333,15 @@ def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
 
 
 def _hold_idle_poll(nodes: tuple[Node, ...], pollers: IdlePollers) -> None:
-    """Hold the idle pollers while any of the process's nodes has ``idle_poll`` true; none: release.
+    """Hold the idle pollers while any of the process's nodes has ``idle_poll`` true; release them when the nodes
+    built ask for none. Between a reused suite's runs (no nodes) they stay as they are: the runner reuses a process
+    only for runs with the same ``idle_poll``.
 
     A value that is not a bool (a node of one's own may declare the name without the schema) is ignored with a
     warning: it must not end the loop.
     """
+    if not nodes:
+        return
     asking: list[Node] = []
     for node in nodes:
         if not node.has_parameter("idle_poll"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import time
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 from helpers.ros import LOOP_EXECUTABLES, NodeProcess, RosHarness, call_service
 from rcl_interfaces.srv import GetParameters
 
+from dcreact_ros.idle_poll import machine_cpus
 from dcreact_ros.ros.domains import claim_domain
 
 
@@ -52,18 +54,20 @@ def _ended(pid: int) -> bool:
 )
 def test_the_loops_executables_poll_every_cpu_while_they_run(tmp_path: Path, executable: str, parameter: str) -> None:
     """``-p idle_poll:=true`` on the installed executable, as ``ros2 run`` starts it: once its log says so, the
-    process has one SCHED_IDLE child on each CPU of the machine, each pinned to its CPU; SIGINT ends the node
-    cleanly and its pollers with it."""
-    cpus = os.cpu_count() or 1
+    process has one SCHED_IDLE child on each CPU its log names (every online CPU the machine allows), each pinned
+    to its CPU; SIGINT ends the node cleanly and its pollers with it."""
     with claim_domain():
         node = NodeProcess(executable, ros_args=["-p", parameter], log_dir=tmp_path)
         try:
             deadline = time.monotonic() + 60.0
             while "idle poll: idle polling held" not in node.log() and node.alive() and time.monotonic() < deadline:
                 time.sleep(0.05)
-            assert "idle poll: idle polling held on CPU" in node.log(), node.log()[-3000:]
+            held = re.search(r"idle poll: idle polling held on CPU ([0-9, ]+) ", node.log())
+            assert held, node.log()[-3000:]
+            cpus = sorted(int(cpu) for cpu in held.group(1).split(","))
+            assert cpus == list(machine_cpus()) or "not on CPU" in node.log(), node.log()[-3000:]
             pollers = _pollers(node.proc.pid)
-            assert sorted(next(iter(os.sched_getaffinity(pid))) for pid in pollers) == list(range(cpus)), pollers
+            assert sorted(next(iter(os.sched_getaffinity(pid))) for pid in pollers) == cpus, pollers
         finally:
             code = node.stop()
     assert code == 0, node.log()[-3000:]

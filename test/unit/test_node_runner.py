@@ -117,6 +117,8 @@ def test_the_process_polls_while_any_node_asks_and_ignores_a_malformed_value() -
     assert asking.logger.lines == [("info", "idle poll: idle polling held on CPU 0, 1")]
     assert quiet.logger.lines == absent.logger.lines == []
     assert text.logger.lines and text.logger.lines[0][0] == "warning" and "must be a bool" in text.logger.lines[0][1]
+    _hold_idle_poll((), pollers)  # between a reused suite's runs: kept
+    assert pollers.calls == ["hold"] and pollers.cpus == (0, 1)
     _hold_idle_poll((quiet, absent), pollers)  # type: ignore[arg-type]  # nobody asks any more: released
     assert pollers.calls == ["hold", "release"] and pollers.cpus == ()
     refused, node = _Pollers(refuse=True), _Node(True, "idle_poll")

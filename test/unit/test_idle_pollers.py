@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from dcreact_ros.idle_poll import IdlePollers
+from dcreact_ros.idle_poll import IdlePollers, machine_cpus
 
 #: Long enough for a poller to see its parent gone on a saturated machine: under SCHED_IDLE it still gets about
 #: 0.3 % of a CPU there (weight 3 against 1024), and it checks its parent every millisecond or so of its own run.
@@ -70,19 +70,31 @@ def test_a_killed_holder_leaves_no_poller_behind(tmp_path: Path) -> None:
     """The holder dies by SIGKILL, with no chance to release: each poller sees its parent gone and ends."""
     script = (
         "import json, os, sys, time\n"
-        "from dcreact_ros.idle_poll import IdlePollers\n"
+        "from dcreact_ros.idle_poll import IdlePollers, machine_cpus\n"
         "pollers = IdlePollers()\n"
         "pollers.hold()\n"
-        "print(json.dumps([p.pid for p in pollers._processes]), flush=True)\n"
+        "print(json.dumps([pollers.cpus, [p.pid for p in pollers._processes]]), flush=True)\n"
         "time.sleep(600)\n"
     )
     holder = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout is not None
-        pids = json.loads(holder.stdout.readline())
-        assert len(pids) == len(range(os.cpu_count() or 1))
+        cpus, pids = json.loads(holder.stdout.readline())
+        assert cpus and len(pids) == len(cpus)
         assert not any(_gone(pid) for pid in pids)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
     assert _wait_gone(pids) == [], "pollers outlived their holder"
+
+
+def test_the_machines_cpus_are_its_online_list(tmp_path: Path) -> None:
+    """Every online CPU, gaps included, whatever this process's affinity; the CPU count if the list is unreadable."""
+    online = tmp_path / "online"
+    online.write_text("0-1\n")
+    assert machine_cpus(online) == (0, 1)
+    online.write_text("0,2-4,7\n")
+    assert machine_cpus(online) == (0, 2, 3, 4, 7)
+    online.write_text("garbage\n")
+    assert machine_cpus(online) == tuple(range(os.cpu_count() or 1))
+    assert machine_cpus(tmp_path / "missing") == tuple(range(os.cpu_count() or 1))
