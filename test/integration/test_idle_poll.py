@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -28,6 +31,66 @@ def _pollers(pid: int) -> list[int]:
         except ProcessLookupError:
             pass
     return idle
+
+
+# A node that declares ``idle_poll`` as the loop's nodes do, lists its process's SCHED_IDLE children while it is
+# built and at its first tick, then stops itself (SIGINT); the process, still alive, lists them once more after
+# run_node has returned.
+SCRIPT = """
+import json, os, signal, sys
+from pathlib import Path
+from rclpy.node import Node
+from dcreact_ros.ros import node_runner
+
+seen = {}
+
+
+def pollers():
+    children = []
+    for task in Path("/proc/self/task").iterdir():
+        children += [int(child) for child in (task / "children").read_text().split()]
+    idle = []
+    for child in children:
+        try:
+            state = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            if state not in ("Z", "X") and os.sched_getscheduler(child) == os.SCHED_IDLE:
+                idle.append(child)
+        except (FileNotFoundError, ProcessLookupError):
+            pass
+    return idle
+
+
+class Probe(Node):
+    def __init__(self, **kwargs):
+        super().__init__("idle_probe", **kwargs)
+        self.declare_parameter("idle_poll", False)
+        seen["build"] = pollers()
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        if "spin" not in seen:
+            seen["spin"] = pollers()
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+argv = ["idle_probe", "--ros-args", "-p", f"idle_poll:={sys.argv[1]}"]
+code = node_runner.run_node(Probe, "idle_probe", argv)
+seen["after"] = pollers()
+print(json.dumps(seen), flush=True)
+sys.exit(code)
+"""
+
+
+def test_the_pollers_run_while_the_loop_spins_and_end_with_it() -> None:
+    """While the node is built: none; while it spins: one per CPU; once run_node has returned, in the same live
+    process: none (its release, not the pollers' own check of their parent, ended them). False: none at all."""
+    for value, spinning in (("true", len(machine_cpus())), ("false", 0)):
+        with claim_domain():
+            result = subprocess.run([sys.executable, "-c", SCRIPT, value], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stdout + result.stderr
+        seen = json.loads(result.stdout.strip().splitlines()[-1])
+        assert seen["build"] == [] and seen["after"] == [], seen
+        assert len(seen["spin"]) == spinning or "not on CPU" in result.stderr, (seen, result.stderr[-2000:])
 
 
 def _idle_poll_answered(domain: int, node_name: str) -> bool:
