@@ -572,8 +572,6 @@ def idle_poll_section(config: BenchConfig, work: Path, rate_hz: int, progress: C
         ``held`` (what the floors' pollers held, or why not), ``rate_hz``, ``floor.realtime_pingpong`` {``default``,
         ``priority``} and ``realtime_floor_rate`` {``default``, ``priority``}; without pollers only ``held``.
     """
-    from dcreact_ros.ros.pingpong import realtime_round_trips
-
     section: dict[str, Any] = {"rate_hz": rate_hz}
     with IdlePollers() as pollers:
         section["held"] = pollers.hold()
@@ -581,19 +579,9 @@ def idle_poll_section(config: BenchConfig, work: Path, rate_hz: int, progress: C
             progress(f"no section with idle polling: {section['held']}")
             return section
         progress(f"with idle polling: the real-time floor at {rate_hz} Hz, {config.realtime_s:g} s each ...")
-        section["floor"] = {
-            "realtime_pingpong": {
-                "default": realtime_round_trips(rate_hz, config.realtime_s),
-                "priority": realtime_round_trips(rate_hz, config.realtime_s, config.realtime_priority),
-            }
-        }
+        section["floor"] = {"realtime_pingpong": _realtime_floors(config, rate_hz)}
     progress(f"with idle polling: real time at {rate_hz} Hz, {config.realtime_s:g} s, both schedulings ...")
-    section["realtime_floor_rate"] = {
-        "default": _realtime_run("idle_poll_default", work, config.realtime_s, 0, rate_hz, idle_poll=True),
-        "priority": _realtime_run(
-            "idle_poll_priority", work, config.realtime_s, config.realtime_priority, rate_hz, idle_poll=True
-        ),
-    }
+    section["realtime_floor_rate"] = _floor_rate_runs(config, work, rate_hz, idle_poll=True)
     return section
 
 
@@ -650,7 +638,7 @@ def _floors_and_lockstep(
     """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``, ``realtime_pingpong``}), the trivial pair
     and the full suite in lockstep under default scheduling (its RTF and CPU per step): the figures, and that run's
     facts."""
-    from dcreact_ros.ros.pingpong import realtime_round_trips, round_trips
+    from dcreact_ros.ros.pingpong import round_trips
 
     progress("the floor: JointState round trips between two processes ...")
     figures: dict[str, Any] = {
@@ -661,10 +649,7 @@ def _floors_and_lockstep(
     }
     rate = floor_rate(figures["floor"]["pingpong_us"]["median"])
     progress(f"the real-time floor: the round trip on a wall clock at {rate} Hz, {config.realtime_s:g} s each ...")
-    figures["floor"]["realtime_pingpong"] = {
-        "default": realtime_round_trips(rate, config.realtime_s),
-        "priority": realtime_round_trips(rate, config.realtime_s, config.realtime_priority),
-    }
+    figures["floor"]["realtime_pingpong"] = _realtime_floors(config, rate)
     figures["cpus"] = len(os.sched_getaffinity(0))
     progress("lwr_sim in lockstep with a trivial controller ...")
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
@@ -675,11 +660,24 @@ def _floors_and_lockstep(
     return figures, lockstep
 
 
-def _floor_rate_runs(config: BenchConfig, work: Path, rate_hz: int) -> dict[str, Any]:
-    """The full suite in real time at ``rate_hz``, with default scheduling and with the priority option."""
+def _realtime_floors(config: BenchConfig, rate_hz: int) -> dict[str, Any]:
+    """The bare round trip on a wall clock at ``rate_hz``, with default scheduling and with the priority option."""
+    from dcreact_ros.ros.pingpong import realtime_round_trips
+
     return {
-        "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate_hz),
-        "priority": _realtime_run("floor_priority", work, config.realtime_s, config.realtime_priority, rate_hz),
+        "default": realtime_round_trips(rate_hz, config.realtime_s),
+        "priority": realtime_round_trips(rate_hz, config.realtime_s, config.realtime_priority),
+    }
+
+
+def _floor_rate_runs(config: BenchConfig, work: Path, rate_hz: int, **options: Any) -> dict[str, Any]:
+    """The full suite in real time at ``rate_hz``, with default scheduling and with the priority option, with these
+    further :class:`RunOptions`."""
+    return {
+        "default": _realtime_run("floor_default", work, config.realtime_s, 0, rate_hz, **options),
+        "priority": _realtime_run(
+            "floor_priority", work, config.realtime_s, config.realtime_priority, rate_hz, **options
+        ),
     }
 
 

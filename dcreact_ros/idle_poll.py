@@ -113,6 +113,11 @@ class IdlePollers:
         self.cpus = tuple(polled)
         return self.describe() + (f"; not on {'; '.join(refused)}" if refused else "")
 
+    @property
+    def pids(self) -> tuple[int, ...]:
+        """The pollers' process ids, in the order of :attr:`cpus`."""
+        return tuple(process.pid for process in self._processes)
+
     def describe(self) -> str:
         """What is held now, for the log."""
         if not self.cpus:

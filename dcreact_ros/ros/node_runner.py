@@ -309,54 +309,59 @@ def _log_scheduling(nodes: tuple[Node, ...], scheduling: str) -> None:
             node.get_logger().info(f"scheduling: {scheduling}")
 
 
-def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
-    """Hold the lowest ``cpu_latency_us`` (≥ 0) the process's nodes ask for while the loop spins; none: release.
+def _asking(
+    nodes: tuple[Node, ...], name: str, valid: Callable[[Any], bool], expected: str, topic: str
+) -> list[tuple[Node, Any]]:
+    """The nodes that declare the loop option ``name``, with its value, where that value is ``valid``.
 
-    A value outside the schema's (an int in -1..NO_LIMIT_US; a node of one's own may declare the name without
-    it) is ignored with a warning: it must not end the loop.
+    A value that is not (a node of one's own may declare the name without the schema) is ignored with a warning
+    naming ``expected``: it must not end the loop.
     """
-    wanted: list[int] = []
-    asking: list[Node] = []
+    asking: list[tuple[Node, Any]] = []
     for node in nodes:
-        if not node.has_parameter("cpu_latency_us"):
+        if not node.has_parameter(name):
             continue
-        value = node.get_parameter("cpu_latency_us").value
-        if not valid_limit_us(value):
-            node.get_logger().warning(f"cpu latency: cpu_latency_us must be an int in -1..{NO_LIMIT_US}, got {value!r}")
-        elif value >= 0:
-            wanted.append(value)
-            asking.append(node)
-    text = latency.hold(min(wanted) if wanted else -1)
-    held = latency.limit_us is not None
-    for node in asking:
-        (node.get_logger().info if held else node.get_logger().warning)(f"cpu latency: {text}")
+        value = node.get_parameter(name).value
+        if valid(value):
+            asking.append((node, value))
+        else:
+            node.get_logger().warning(f"{topic}: {name} must be {expected}, got {value!r}")
+    return asking
+
+
+def _report_hold(nodes: list[Node], topic: str, text: str, held: bool) -> None:
+    for node in nodes:
+        (node.get_logger().info if held else node.get_logger().warning)(f"{topic}: {text}")
+
+
+def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:
+    """Hold the lowest ``cpu_latency_us`` (≥ 0) the process's nodes ask for while the loop spins; none: release."""
+    wanted = [
+        (node, value)
+        for node, value in _asking(
+            nodes, "cpu_latency_us", valid_limit_us, f"an int in -1..{NO_LIMIT_US}", "cpu latency"
+        )
+        if value >= 0
+    ]
+    text = latency.hold(min(value for _, value in wanted) if wanted else -1)
+    _report_hold([node for node, _ in wanted], "cpu latency", text, latency.limit_us is not None)
 
 
 def _hold_idle_poll(nodes: tuple[Node, ...], pollers: IdlePollers) -> None:
     """Hold the idle pollers while any of the process's nodes has ``idle_poll`` true; release them when the nodes
     built ask for none. Between a reused suite's runs (no nodes) they stay as they are: the runner reuses a process
-    only for runs with the same ``idle_poll``.
-
-    A value that is not a bool (a node of one's own may declare the name without the schema) is ignored with a
-    warning: it must not end the loop.
-    """
+    only for runs with the same ``idle_poll``."""
     if not nodes:
         return
-    asking: list[Node] = []
-    for node in nodes:
-        if not node.has_parameter("idle_poll"):
-            continue
-        value = node.get_parameter("idle_poll").value
-        if not isinstance(value, bool):
-            node.get_logger().warning(f"idle poll: idle_poll must be a bool, got {value!r}")
-        elif value:
-            asking.append(node)
+    asking = [node for node, value in _asking(nodes, "idle_poll", _is_bool, "a bool", "idle poll") if value]
     if not asking:
         pollers.release()
         return
-    text = pollers.hold()
-    for node in asking:
-        (node.get_logger().info if pollers.cpus else node.get_logger().warning)(f"idle poll: {text}")
+    _report_hold(asking, "idle poll", pollers.hold(), bool(pollers.cpus))
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, bool)
 
 
 def _close(node: Node) -> None:

@@ -11,26 +11,15 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.processes import idle_children, still_running
 from helpers.ros import LOOP_EXECUTABLES, NodeProcess, RosHarness, call_service
 from rcl_interfaces.srv import GetParameters
 
 from dcreact_ros.idle_poll import machine_cpus
 from dcreact_ros.ros.domains import claim_domain
 
-
-def _pollers(pid: int) -> list[int]:
-    """The process's children under SCHED_IDLE."""
-    children: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        children += [int(child) for child in (task / "children").read_text().split()]
-    idle = []
-    for child in children:
-        try:
-            if os.sched_getscheduler(child) == os.SCHED_IDLE:
-                idle.append(child)
-        except ProcessLookupError:
-            pass
-    return idle
+#: The test tree (``test/``), whose helpers the probe script imports.
+TEST_TREE = Path(__file__).resolve().parents[1]
 
 
 # A node that declares ``idle_poll`` as the loop's nodes do, lists its process's SCHED_IDLE children while it is
@@ -38,7 +27,8 @@ def _pollers(pid: int) -> list[int]:
 # run_node has returned.
 SCRIPT = """
 import json, os, signal, sys
-from pathlib import Path
+sys.path.insert(0, sys.argv[2])  # the test tree, for its helpers
+from helpers.processes import idle_children, still_running
 from rclpy.node import Node
 from dcreact_ros.ros import node_runner
 
@@ -46,18 +36,7 @@ seen = {}
 
 
 def pollers():
-    children = []
-    for task in Path("/proc/self/task").iterdir():
-        children += [int(child) for child in (task / "children").read_text().split()]
-    idle = []
-    for child in children:
-        try:
-            state = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()[0]
-            if state not in ("Z", "X") and os.sched_getscheduler(child) == os.SCHED_IDLE:
-                idle.append(child)
-        except (FileNotFoundError, ProcessLookupError):
-            pass
-    return idle
+    return idle_children(os.getpid())
 
 
 class Probe(Node):
@@ -75,7 +54,9 @@ class Probe(Node):
 
 argv = ["idle_probe", "--ros-args", "-p", f"idle_poll:={sys.argv[1]}"]
 code = node_runner.run_node(Probe, "idle_probe", argv)
-seen["after"] = pollers()
+# Waited for: a killed poller without root ends only once it is scheduled. This process lives on, so the pollers'
+# own check of their parent cannot end them: only the loop's release can.
+seen["after"] = still_running(seen.get("spin", [])) + [pid for pid in pollers() if pid not in seen.get("spin", [])]
 print(json.dumps(seen), flush=True)
 sys.exit(code)
 """
@@ -86,7 +67,9 @@ def test_the_pollers_run_while_the_loop_spins_and_end_with_it() -> None:
     process: none (its release, not the pollers' own check of their parent, ended them). False: none at all."""
     for value, spinning in (("true", len(machine_cpus())), ("false", 0)):
         with claim_domain():
-            result = subprocess.run([sys.executable, "-c", SCRIPT, value], capture_output=True, text=True, timeout=60)
+            result = subprocess.run(
+                [sys.executable, "-c", SCRIPT, value, str(TEST_TREE)], capture_output=True, text=True, timeout=120
+            )
         assert result.returncode == 0, result.stdout + result.stderr
         seen = json.loads(result.stdout.strip().splitlines()[-1])
         assert seen["build"] == [] and seen["after"] == [], seen
@@ -103,13 +86,6 @@ def _idle_poll_answered(domain: int, node_name: str) -> bool:
         return value.bool_value
     finally:
         ros.shutdown()
-
-
-def _ended(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
-    except FileNotFoundError:
-        return True
 
 
 @pytest.mark.parametrize(
@@ -129,12 +105,12 @@ def test_the_loops_executables_poll_every_cpu_while_they_run(tmp_path: Path, exe
             assert held, node.log()[-3000:]
             cpus = sorted(int(cpu) for cpu in held.group(1).split(","))
             assert cpus == list(machine_cpus()) or "not on CPU" in node.log(), node.log()[-3000:]
-            pollers = _pollers(node.proc.pid)
+            pollers = idle_children(node.proc.pid)
             assert sorted(next(iter(os.sched_getaffinity(pid))) for pid in pollers) == cpus, pollers
         finally:
             code = node.stop()
     assert code == 0, node.log()[-3000:]
-    assert all(_ended(pid) for pid in pollers), "pollers outlived their node"
+    assert still_running(pollers) == [], "pollers outlived their node"
 
 
 def test_without_the_option_a_node_starts_no_poller(tmp_path: Path) -> None:
@@ -143,7 +119,7 @@ def test_without_the_option_a_node_starts_no_poller(tmp_path: Path) -> None:
         node = NodeProcess("reaction_controller", log_dir=tmp_path)
         try:
             assert _idle_poll_answered(domain, "reaction_controller") is False
-            assert _pollers(node.proc.pid) == []
+            assert idle_children(node.proc.pid) == []
         finally:
             code = node.stop()
     assert code == 0, node.log()[-3000:]

@@ -197,7 +197,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
             and 0.0 <= realtime["late_fraction"] <= 1.0
             and realtime["rate_hz"] == idle["rate_hz"]
         )
-    for label in ("idle_poll_default", "idle_poll_priority"):  # the runs' pollers are the controller's
+    for label in ("floor_default", "floor_priority"):  # the runs' pollers are the controller's
         log = (tmp_path / "work" / "idle_poll" / label / "projected" / "logs" / "reaction_controller.log").read_text()
         assert "idle poll: idle polling held on CPU" in log, log[-2000:]
     report = subprocess.run(

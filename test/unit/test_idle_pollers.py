@@ -7,30 +7,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+from helpers.processes import ended, still_running
+
 from dcreact_ros.idle_poll import IdlePollers, machine_cpus
-
-#: Long enough for a poller to see its parent gone on a saturated machine: under SCHED_IDLE it still gets about
-#: 0.3 % of a CPU there (weight 3 against 1024), and it checks its parent every millisecond or so of its own run.
-GONE_WITHIN_S = 30.0
-
-
-def _gone(pid: int) -> bool:
-    """The process has ended (reaped, or a zombie waiting for its new parent to reap it)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, ProcessLookupError):
-        return True
-    return state in ("Z", "X")
-
-
-def _wait_gone(pids: list[int]) -> list[int]:
-    deadline = time.monotonic() + GONE_WITHIN_S
-    while time.monotonic() < deadline and not all(_gone(pid) for pid in pids):
-        time.sleep(0.02)
-    return [pid for pid in pids if not _gone(pid)]
 
 
 def test_a_poller_runs_under_sched_idle_on_each_cpu_while_held_and_ends_on_release() -> None:
@@ -39,16 +20,16 @@ def test_a_poller_runs_under_sched_idle_on_each_cpu_while_held_and_ends_on_relea
         text = pollers.hold()
         assert pollers.cpus == cpus, text
         assert text.startswith("idle polling held on CPU"), text
-        pids = [process.pid for process in pollers._processes]
+        pids = list(pollers.pids)
         assert len(pids) == len(cpus)
         for pid, cpu in zip(pids, cpus, strict=True):
             assert os.sched_getscheduler(pid) == os.SCHED_IDLE
             assert os.sched_getaffinity(pid) == {cpu}
-            assert not _gone(pid)
+            assert not ended(pid)
         # Held already: the same pollers, not a second set.
-        assert pollers.hold() == text and [process.pid for process in pollers._processes] == pids
+        assert pollers.hold() == text and list(pollers.pids) == pids
     assert pollers.cpus == () and pollers.describe() == "no idle polling held"
-    assert _wait_gone(pids) == []
+    assert still_running(pids) == []
     pollers.release()  # idempotent
 
 
@@ -59,10 +40,10 @@ def test_a_cpu_it_may_not_use_is_left_out_and_with_none_nothing_is_held() -> Non
         text = pollers.hold()
         assert pollers.cpus == (usable,), text
         assert f"not on CPU {missing}" in text, text
-        assert len(pollers._processes) == 1
+        assert len(pollers.pids) == 1
     only_missing = IdlePollers((missing,))
     text = only_missing.hold()
-    assert only_missing.cpus == () and only_missing._processes == [], text
+    assert only_missing.cpus == () and only_missing.pids == (), text
     assert text.startswith("idle polling refused") and f"CPU {missing}" in text, text
 
 
@@ -70,10 +51,10 @@ def test_a_killed_holder_leaves_no_poller_behind(tmp_path: Path) -> None:
     """The holder dies by SIGKILL, with no chance to release: each poller sees its parent gone and ends."""
     script = (
         "import json, os, sys, time\n"
-        "from dcreact_ros.idle_poll import IdlePollers, machine_cpus\n"
+        "from dcreact_ros.idle_poll import IdlePollers\n"
         "pollers = IdlePollers()\n"
         "pollers.hold()\n"
-        "print(json.dumps([pollers.cpus, [p.pid for p in pollers._processes]]), flush=True)\n"
+        "print(json.dumps([pollers.cpus, list(pollers.pids)]), flush=True)\n"
         "time.sleep(600)\n"
     )
     holder = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
@@ -81,11 +62,11 @@ def test_a_killed_holder_leaves_no_poller_behind(tmp_path: Path) -> None:
         assert holder.stdout is not None
         cpus, pids = json.loads(holder.stdout.readline())
         assert cpus and len(pids) == len(cpus)
-        assert not any(_gone(pid) for pid in pids)
+        assert not any(ended(pid) for pid in pids)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert _wait_gone(pids) == [], "pollers outlived their holder"
+    assert still_running(pids) == [], "pollers outlived their holder"
 
 
 def test_the_machines_cpus_are_its_online_list(tmp_path: Path) -> None:
