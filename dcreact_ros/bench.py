@@ -13,6 +13,10 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   ``floor.realtime_pingpong`` {``default``, ``priority``} the same round trip on a wall clock at the floor rate
   (below), both ends processes under either scheduling, with the figures of a real-time run: the least late
   fraction and latency that two processes doing nothing else reach at that rate;
+  ``floor.graph``: the suite's message graph in lockstep with every node's own work taken out
+  (:mod:`dcreact_ros.ros.graph_floor`: five stand-ins that send and take what the suite's processes do, the
+  simulator's with its physics), with its ``steps_per_s``, ``rtf`` and ``cpu_us_per_step`` per process: the most
+  any code of the nodes could reach with these processes and messages;
 * ``lockstep_trivial_controller_steps_per_s``: lwr_sim answered by a bare zero-torque node;
 * ``lockstep_rtf_default_scheduling`` and ``lockstep_rtf`` (with the priority option): simulated
   seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
@@ -40,7 +44,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
 * ``cpus``: the CPUs the bench and its runs may use;
 * ``ratios``: the targets' ratios to the floor, and ``suite_cpu_bound_over_trivial_rtf`` (``…_composed``): the
   largest suite / trivial RTF that ``cpus`` CPUs allow the lockstep suite at its CPU per step, each CPU busy with it
-  all the time (below 0.75, the target cannot be met without cutting that CPU time);
+  all the time (below 0.75, the target cannot be met without cutting that CPU time), and
+  ``graph_floor_over_trivial_rtf``: ``floor.graph``'s RTF over the trivial pair's (below 0.75 no code of the
+  nodes could meet that target in these processes; above it, the nodes' own work is what misses it);
 * ``cpu_latency_limit``: the floors, the trivial pair, the lockstep suite and ``realtime_floor_rate`` again under
   Linux's CPU latency limit (``BenchConfig.cpu_latency_us``, 0 µs: idle CPUs poll; :mod:`dcreact_ros.cpu_latency`),
   the latter with a third run, ``priority_controller_own_core`` (the priority option and ``--placement
@@ -635,9 +641,10 @@ def cpu_latency_section(config: BenchConfig, work: Path, progress: Callable[[str
 def _floors_and_lockstep(
     config: BenchConfig, work: Path, progress: Callable[[str], None]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``, ``realtime_pingpong``}), the trivial pair
-    and the full suite in lockstep under default scheduling (its RTF and CPU per step): the figures, and that run's
-    facts."""
+    """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``, ``realtime_pingpong``, ``graph``}), the
+    trivial pair and the full suite in lockstep under default scheduling (its RTF and CPU per step): the figures, and
+    that run's facts."""
+    from dcreact_ros.ros.graph_floor import graph_round
     from dcreact_ros.ros.pingpong import round_trips
 
     progress("the floor: JointState round trips between two processes ...")
@@ -653,6 +660,8 @@ def _floors_and_lockstep(
     figures["cpus"] = len(os.sched_getaffinity(0))
     progress("lwr_sim in lockstep with a trivial controller ...")
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
+    progress("the message graph's floor: the suite's processes in lockstep, their nodes' work taken out ...")
+    figures["floor"]["graph"] = graph_round(min(config.lockstep_s, 5.0) + 1.0)
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
     _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
     figures["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
@@ -734,6 +743,7 @@ def _step_ratios(result: dict[str, Any]) -> dict[str, float | None]:
         "simulated_pingpong_over_pingpong": result["floor"]["simulated_pingpong_us"]["median"] / floor["median"],
         "suite_over_trivial_rtf": _over_trivial(result["lockstep_rtf_default_scheduling"], trivial),
         "suite_cpu_bound_over_trivial_rtf": _over_trivial(cpu_bound, trivial),
+        "graph_floor_over_trivial_rtf": _over_trivial((result["floor"].get("graph") or {}).get("rtf"), trivial),
     }
 
 

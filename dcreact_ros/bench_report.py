@@ -164,6 +164,21 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
     )
     cpu = _get(doc, "lockstep_cpu_us_per_step", "total")
     rows.append(_cpu_bound_row(doc, "the full suite above", "", cpu, suffix))
+    if "graph_floor_over_trivial_rtf" in ratios:  # since the graph floor was measured
+        graph = _get(doc, "floor", "graph") or {}
+        rows.append(
+            (
+                "the message graph's floor: the suite's five processes in lockstep with their nodes' work taken out "
+                f"(stand-ins that send and take the same messages; the simulator's steps the physics), over the "
+                f"trivial pair's RTF{suffix}",
+                f"reported: below {SUITE_RTF_TARGET:g} no code of the nodes could meet the suite's target in these "
+                "processes",
+                f"{_fmt(ratios['graph_floor_over_trivial_rtf'])} ({_fmt(graph.get('rtf'))} against "
+                f"{_fmt(doc['lockstep_trivial_controller_steps_per_s'] / 1000.0)}; "
+                f"{_fmt(_get(graph, 'cpu_us_per_step', 'total'), 0)} µs of CPU per step, the suite {_fmt(cpu, 0)})",
+                None,
+            )
+        )
     return rows
 
 
@@ -353,6 +368,7 @@ def _cpu_table(doc: dict[str, Any]) -> str:
         (title, _get(doc, *keys))
         for title, keys in (
             ("lockstep, default scheduling", ("lockstep_cpu_us_per_step",)),
+            ("the message graph's floor, lockstep (stand-ins)", ("floor", "graph", "cpu_us_per_step")),
             ("real time 1 kHz, priority option", ("realtime", "cpu_us_per_step")),
             ("real time 1 kHz, default scheduling", ("realtime_default_scheduling", "cpu_us_per_step")),
             ("lockstep, CPU latency limit", ("cpu_latency_limit", "lockstep_cpu_us_per_step")),
@@ -438,6 +454,13 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
     ),
     ("composed and pinned / trivial RTF", lambda d: _fmt(_get(d, "ratios", "suite_over_trivial_rtf_composed"))),
     ("lockstep CPU per step [µs]", lambda d: _fmt(_get(d, "lockstep_cpu_us_per_step", "total"), 0)),
+    (
+        "the message graph's floor / trivial RTF; its CPU per step [µs]",
+        lambda d: (
+            f"{_fmt(_get(d, 'ratios', 'graph_floor_over_trivial_rtf'))}; "
+            f"{_fmt(_get(d, 'floor', 'graph', 'cpu_us_per_step', 'total'), 0)}"
+        ),
+    ),
     (
         "1 kHz, priority option: late, p99 [µs]",
         lambda d: (

@@ -97,7 +97,7 @@ def first_answer(
 
 
 @contextlib.contextmanager
-def _loop_node(name: str, priority: int) -> Iterator[tuple[Any, Any, Any]]:
+def loop_node(name: str, priority: int) -> Iterator[tuple[Any, Any, Any]]:
     """This process's node and executor (node, executor, :class:`LoopThreads`), its loop's threads as the suite's
     nodes have them under the priority option; torn down at the block's end."""
     import rclpy
@@ -194,7 +194,7 @@ def _echo() -> int:
     priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
     simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
     # As the suite's nodes do: DDS's threads and the spin loop under SCHED_FIFO with the option.
-    with _loop_node("dcreact_pingpong_echo", priority) as (node, executor, loop):
+    with loop_node("dcreact_pingpong_echo", priority) as (node, executor, loop):
         publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
         answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
         node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
@@ -259,7 +259,7 @@ def _tick(rate_hz: float, duration_s: float, priority: int) -> int:
     clock = time.monotonic_ns
     counts = {"late": 0, "sent": 0}  # late ticks, and the newest stamp sent
 
-    with _loop_node("dcreact_pingpong_tick", priority) as (node, executor, loop):
+    with loop_node("dcreact_pingpong_tick", priority) as (node, executor, loop):
         end = _PingEnd(node, on_answer=lambda stamp: record.arrived(stamp, clock()))
 
         def on_tick() -> None:

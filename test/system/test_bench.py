@@ -92,6 +92,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert set(doc["ratios"]) == {
         "trivial_step_over_pingpong",
         "simulated_pingpong_over_pingpong",
+        "graph_floor_over_trivial_rtf",
         "suite_over_trivial_rtf",
         "suite_cpu_bound_over_trivial_rtf",
         "suite_over_trivial_rtf_composed",
@@ -109,6 +110,14 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert all(v is None or _number(v) for v in doc["ratios"].values())
     simulated = doc["floor"]["simulated_pingpong_us"]["median"]
     assert doc["ratios"]["simulated_pingpong_over_pingpong"] == simulated / doc["floor"]["pingpong_us"]["median"]
+    # The message graph's floor: the five stand-ins in lockstep, the simulator's with the physics.
+    graph = doc["floor"]["graph"]
+    assert (
+        graph["simulate"] is True
+        and graph["steps"] > 50
+        and set(graph["cpu_us_per_step"]) == {*doc["lockstep_cpu_us_per_step"]}
+    ), graph
+    assert doc["ratios"]["graph_floor_over_trivial_rtf"] == pytest.approx(graph["rtf"] / trivial_rtf, rel=1e-12)
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
     counts = doc["bag_counts"]
     assert counts["states"] > 100 and counts["commands"] > 100, counts
@@ -175,6 +184,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         assert set(section["ratios"]) == {
             "trivial_step_over_pingpong",
             "simulated_pingpong_over_pingpong",
+            "graph_floor_over_trivial_rtf",
             "suite_over_trivial_rtf",
             "suite_cpu_bound_over_trivial_rtf",
             "floor_rate_p99_over_pingpong_p99",
@@ -213,6 +223,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert report.stdout.count("| the real-time floor: ") == 2 + (2 if writable else 0) + 2
     assert "Latency of every step, floor rate, priority option, idle CPUs kept busy" in report.stdout
     assert report.stdout.count("| the most the CPUs allow ") == 2 + (1 if writable else 0)
+    assert report.stdout.count("| the message graph's floor: ") == 1 + (1 if writable else 0)
     bag_row = next(line for line in report.stdout.splitlines() if line.startswith("| bag of a "))
     assert ("the controller went to FAULT at t = " in bag_row) == (memory_fault_s is not None), bag_row
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout

@@ -396,3 +396,44 @@ def test_the_cpu_bound_ratios_follow_the_cpu_per_step_and_are_unknown_without_it
     assert ratios["suite_cpu_bound_over_trivial_rtf"] is None
     assert ratios["suite_cpu_bound_over_trivial_rtf_composed"] is None
     assert ratios["suite_over_trivial_rtf"] == pytest.approx(0.4)  # the measured ratio is not touched
+
+
+def test_the_message_graphs_floor_is_reported_beside_the_suite_and_judged_by_nobody() -> None:
+    """A document with the graph's floor gets one reported row after the suite's CPU bound, a column of the CPU table
+    and a cell of the comparison; the judged rows keep their verdicts, and a document without it has none of them."""
+    plain = _doc()
+    doc = copy.deepcopy(plain)
+    doc["ratios"]["graph_floor_over_trivial_rtf"] = 0.9
+    cpu = {"lwr_sim": 300.0, "momentum_observer": 200.0, "total": 500.0}
+    doc["floor"]["graph"] = {"rtf": 3.21, "cpu_us_per_step": cpu}
+    doc["lockstep_cpu_us_per_step"] = {"lwr_sim": 400.0, "momentum_observer": 350.0, "total": 750.0}
+    rows = targets(doc)
+    figures = [figure for figure, _, _, _ in rows]
+    graph = next(i for i, figure in enumerate(figures) if figure.startswith("the message graph's floor: "))
+    assert figures[graph - 1].startswith("the most the CPUs allow the full suite above")
+    _, target, measured, met = rows[graph]
+    assert met is None and target.startswith("reported: below 0.75")
+    assert measured == "0.90 (3.21 against 3.57; 500 µs of CPU per step, the suite 750)"
+    assert [(f, m) for f, _, _, m in rows if not f.startswith("the message graph's")] == [
+        (f, m) for f, _, _, m in targets({**plain, "lockstep_cpu_us_per_step": doc["lockstep_cpu_us_per_step"]})
+    ]
+    assert not any(f.startswith("the message graph's") for f, _, _, _ in targets(plain))
+    table = _rows(markdown_report(doc).split("CPU time per step of each process")[1].split("\n\n")[1])
+    assert table["lwr_sim"][:2] == ["400", "300"] and table["total"][:2] == ["750", "500"]
+    compared = _rows(comparison([("a", doc), ("b", plain)]))
+    assert compared["the message graph's floor / trivial RTF; its CPU per step [µs]"] == ["0.90; 500", "–; –"]
+
+
+def test_the_graph_floor_ratio_is_its_rtf_over_the_trivial_pairs_and_unknown_without_it() -> None:
+    from dcreact_ros.bench import _step_ratios
+
+    result = {
+        "cpus": 2,
+        "floor": {"pingpong_us": {"median": 200.0}, "simulated_pingpong_us": {"median": 300.0}},
+        "lockstep_trivial_controller_steps_per_s": 2500.0,
+        "lockstep_rtf_default_scheduling": 1.0,
+        "lockstep_cpu_us_per_step": {"total": 1000.0},
+    }
+    assert _step_ratios(result)["graph_floor_over_trivial_rtf"] is None
+    result["floor"]["graph"] = {"rtf": 2.0}
+    assert _step_ratios(result)["graph_floor_over_trivial_rtf"] == pytest.approx(0.8)

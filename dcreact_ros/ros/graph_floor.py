@@ -1,0 +1,317 @@
+"""The floor of the suite's message graph: its five processes in lockstep with every node's own work taken out.
+
+Each process of the suite is replaced by a stand-in that sends and takes what its node sends and takes at each
+step, and does nothing else: the same topics, message types and sizes (raw CDR from
+:mod:`dcreact_ros.joint_state`), QoS, executor (:class:`~dcreact_ros.ros.executor.WaitSetExecutor`) and ways
+of taking (the controller reads the residuals once per state, the recorder takes what is queued every
+``TAKE_PERIOD_S``):
+
+============  ==========================================================================================
+stand-in      per step
+============  ==========================================================================================
+sim           on the command for its state: one step of lwr_sim's physics (``LwrWorld.step``, zero
+              torque), then the next state on ``joint_states`` and ``/clock``, ``sim/external_torque``,
+              ``sim/contact_force``
+observer      on each state: a residual on ``observer/external_torque``, a wrench on
+              ``observer/external_wrench``
+monitor       takes each residual
+controller    on each state: takes the residuals queued, answers with a command on ``torque_command``
+recorder      every ``TAKE_PERIOD_S``: takes what is queued on all seven streams
+============  ==========================================================================================
+
+What this graph reaches in lockstep (:func:`graph_round`) is the most any code of the suite's nodes could reach
+with these processes and these messages on this machine, so a lockstep target above it cannot be met by the
+nodes' code alone (``dcreact bench``: ``floor.graph``, ``ratios.graph_floor_over_trivial_rtf``).
+``python -m dcreact_ros.ros.graph_floor ROLE`` runs one stand-in; :func:`graph_round` runs all of them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PROCESSES", "ROLES", "graph_round"]
+
+#: The stand-ins, in the order of the suite's nodes; ``sim`` is the one that measures.
+ROLES = ("sim", "observer", "monitor", "controller", "recorder")
+#: The suite's process that each stand-in stands for.
+PROCESSES = {
+    "sim": "lwr_sim",
+    "observer": "momentum_observer",
+    "monitor": "collision_monitor",
+    "controller": "reaction_controller",
+    "recorder": "bag_recorder",
+}
+#: This module as a process.
+_MODULE = (sys.executable, "-m", "dcreact_ros.ros.graph_floor")
+#: The recorder's period of taking what is queued (bag_recorder's ``take_period_s`` default) [s].
+TAKE_PERIOD_S = 0.005
+#: Simulated time per lockstep step [ns] (1 kHz).
+STEP_NS = 1_000_000
+#: How long the sim stand-in waits for the graph, and then for any one command [s].
+GRAPH_TIMEOUT_S = 60.0
+ANSWER_TIMEOUT_S = 5.0
+#: The sim stand-in's line on stdout when the measured window starts.
+WINDOW = "window"
+
+STATES, COMMANDS = "joint_states", "torque_command"
+RESIDUALS, WRENCH = "observer/external_torque", "observer/external_wrench"
+CLOCK, SIM_TORQUE, SIM_FORCE = "/clock", "sim/external_torque", "sim/contact_force"
+#: Readers of each stream in the graph (the suite's: the recorder reads every stream).
+READERS = {STATES: 3, COMMANDS: 2, RESIDUALS: 3, WRENCH: 1, CLOCK: 1, SIM_TORQUE: 1, SIM_FORCE: 1}
+
+
+def _types() -> dict[str, Any]:
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    return {
+        STATES: JointState,
+        COMMANDS: JointState,
+        RESIDUALS: JointState,
+        WRENCH: WrenchStamped,
+        CLOCK: Clock,
+        SIM_TORQUE: JointState,
+        SIM_FORCE: WrenchStamped,
+    }
+
+
+def _qos(topic: str) -> Any:
+    from dcreact_ros.ros.io import CONTROL_QOS, heartbeat_qos
+
+    # The observer's residuals carry a liveliness lease, as in the suite.
+    return heartbeat_qos(CONTROL_QOS) if topic == RESIDUALS else CONTROL_QOS
+
+
+class _Encoders:
+    """The suite's messages at a stamp [ns]: a 7-joint state, a 7-joint effort vector, a wrench, a clock."""
+
+    def __init__(self) -> None:
+        from dcreact_ros.joint_state import JointStateCodec, WrenchStampedCodec
+
+        self._joints = JointStateCodec([f"lwr_joint_{i}" for i in range(1, 8)])
+        self._wrench = WrenchStampedCodec("lwr_flange")
+        self._values = np.linspace(-1.0, 1.0, 7)
+        self._zero3 = (0.0, 0.0, 0.0)
+
+    def state(self, stamp_ns: int) -> bytes:
+        return self._joints.encode(stamp_ns, self._values, self._values, self._values)
+
+    def efforts(self, stamp_ns: int) -> bytes:
+        return self._joints.encode(stamp_ns, effort=self._values)
+
+    def wrench(self, stamp_ns: int) -> bytes:
+        return self._wrench.encode(stamp_ns, self._zero3, self._zero3)
+
+
+def _serve(executor: Any, loop: Any, parent: int) -> None:
+    """Spin until SIGINT, SIGTERM or the end of the process that started this one."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        with loop.spinning():
+            while rclpy.ok() and os.getppid() == parent:
+                executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def _stand_in(role: str, parent: int) -> int:
+    """One stand-in other than ``sim``, serving until its parent ends."""
+    from dcreact_ros.joint_state import header_stamp_ns
+    from dcreact_ros.ros.executor import take_polled
+    from dcreact_ros.ros.pingpong import loop_node
+
+    types, encode = _types(), _Encoders()
+    with loop_node(f"dcreact_graph_{role}", 0) as (node, executor, loop):
+
+        def publisher(topic: str) -> Any:
+            return node.create_publisher(types[topic], topic, _qos(topic))
+
+        def subscription(topic: str, callback: Callable[[bytes], None], polled: bool = False) -> Any:
+            sub = node.create_subscription(types[topic], topic, callback, _qos(topic), raw=True)
+            sub.dcreact_polled = polled
+            return sub
+
+        if role == "observer":
+            residuals, wrench = publisher(RESIDUALS), publisher(WRENCH)
+
+            def on_state(data: bytes) -> None:
+                stamp = header_stamp_ns(data) or 0
+                residuals.publish(encode.efforts(stamp))
+                wrench.publish(encode.wrench(stamp))
+
+            subscription(STATES, on_state)
+        elif role == "monitor":
+            subscription(RESIDUALS, header_stamp_ns)
+        elif role == "controller":
+            queued = subscription(RESIDUALS, header_stamp_ns, polled=True)
+            commands = publisher(COMMANDS)
+
+            def on_command_state(data: bytes) -> None:
+                take_polled(queued)
+                commands.publish(encode.efforts(header_stamp_ns(data) or 0))
+
+            subscription(STATES, on_command_state)
+        elif role == "recorder":
+            taken = [subscription(topic, len, polled=True) for topic in READERS]
+
+            def take_queued() -> None:
+                for sub in taken:
+                    take_polled(sub)
+
+            node.create_timer(TAKE_PERIOD_S, take_queued)
+        else:
+            raise ValueError(f"unknown stand-in {role!r}; one of {ROLES}")
+        _serve(executor, loop, parent)
+    return 0
+
+
+def _sim(duration_s: float, warmup_steps: int, simulate: bool) -> int:
+    """The sim stand-in: lockstep for ``warmup_steps`` and then ``duration_s`` [s]; prints WINDOW, then JSON."""
+    from dcreact_ros.joint_state import encode_clock, header_stamp_ns
+    from dcreact_ros.ros.pingpong import first_answer, loop_node
+
+    types, encode = _types(), _Encoders()
+    if simulate:
+        from sim_bridge.world import LwrWorld, SimConfig
+
+        world = LwrWorld(SimConfig())
+        zeros = np.zeros(world.n)
+
+        def physics() -> None:
+            world.step(zeros)
+    else:
+
+        def physics() -> None:
+            pass
+
+    counts = {"newest": 0, "answered": 0, "state": 0}
+    with loop_node("dcreact_graph_sim", 0) as (node, executor, loop):
+        streams = (STATES, CLOCK, SIM_TORQUE, SIM_FORCE)
+        out = {topic: node.create_publisher(types[topic], topic, _qos(topic)) for topic in streams}
+
+        def publish(step: int) -> None:
+            stamp = step * STEP_NS
+            counts["state"] = step
+            out[STATES].publish(encode.state(stamp))  # first: it is what the controller waits for
+            out[CLOCK].publish(encode_clock(stamp))
+            out[SIM_TORQUE].publish(encode.efforts(stamp))
+            out[SIM_FORCE].publish(encode.wrench(stamp))
+
+        def on_command(data: bytes) -> None:
+            stamp = header_stamp_ns(data) or 0
+            counts["newest"] = max(counts["newest"], stamp // STEP_NS)
+            if stamp == counts["state"] * STEP_NS and counts["answered"]:
+                physics()
+                publish(counts["state"] + 1)
+
+        node.create_subscription(types[COMMANDS], COMMANDS, on_command, _qos(COMMANDS), raw=True)
+        deadline = time.monotonic() + GRAPH_TIMEOUT_S
+        while not all(node.count_subscribers(topic) >= n for topic, n in READERS.items()) or not all(
+            node.count_publishers(topic) for topic in READERS
+        ):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the stand-ins did not come up within {GRAPH_TIMEOUT_S:g} s")
+            executor.spin_once(timeout_sec=0.05)
+        spin = executor.spin_once
+        first = first_answer(publish, lambda t: spin(timeout_sec=t), lambda: counts["newest"], deadline)
+        counts["answered"] = 1
+        physics()
+        publish(first + 1)
+
+        def run_until(step: int | None, until: float) -> None:
+            last, last_at = counts["state"], time.monotonic()
+            while (step is None or counts["state"] < step) and time.monotonic() < until:
+                executor.spin_once(timeout_sec=0.1)
+                if counts["state"] != last:
+                    last, last_at = counts["state"], time.monotonic()
+                elif time.monotonic() - last_at > ANSWER_TIMEOUT_S:
+                    raise RuntimeError(f"no command for state {last} within {ANSWER_TIMEOUT_S:g} s")
+
+        with loop.spinning():
+            run_until(counts["state"] + warmup_steps, time.monotonic() + GRAPH_TIMEOUT_S)
+            print(WINDOW, flush=True)
+            start_step, start = counts["state"], time.monotonic()
+            run_until(None, start + duration_s)
+            steps, wall_s = counts["state"] - start_step, time.monotonic() - start
+            # Before the teardown: the window's CPU time is read when this line comes.
+            print(json.dumps({"steps": steps, "wall_s": wall_s, "steps_per_s": steps / wall_s}), flush=True)
+    return 0
+
+
+def graph_round(duration_s: float = 10.0, simulate: bool = True, warmup_steps: int = 1000) -> dict[str, Any]:
+    """The suite's message graph in lockstep for ``duration_s`` [s] of wall time, in stand-ins of its own.
+
+    ``simulate``: the sim stand-in steps lwr_sim's physics once per step (as the physics' floor does). Returns
+    ``steps``, ``steps_per_s``, ``rtf`` (simulated seconds per wall second, at 1 ms per step) and
+    ``cpu_us_per_step`` {process: µs, ``total``}: each stand-in's CPU time (all its threads, from /proc) over the
+    measured window, per step, under the name of the suite's process it stands for (:data:`PROCESSES`).
+
+    Raises
+    ------
+    RuntimeError
+        When a stand-in fails or the sim stand-in gives no figures.
+    """
+    from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.scenarios.runner import cpu_seconds
+
+    with claim_domain():
+        processes = {
+            role: subprocess.Popen([*_MODULE, role], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for role in ROLES[1:]
+        }
+        sim_args = [*_MODULE, "sim", repr(float(duration_s)), str(int(warmup_steps)), str(int(simulate))]
+        processes["sim"] = sim = subprocess.Popen(sim_args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert sim.stdout is not None
+            lines, before, after = [], {}, {}
+            for line in sim.stdout:
+                if line.strip() == WINDOW:
+                    before = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+                else:
+                    after = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+                    lines.append(line)
+            sim.wait(timeout=30)
+            if sim.returncode != 0 or not lines or not before:
+                error = sim.stderr.read() if sim.stderr else ""
+                raise RuntimeError(f"the sim stand-in failed (exit code {sim.returncode}): {error.strip()[-2000:]}")
+        finally:
+            for process in processes.values():
+                if process.poll() is None:
+                    process.terminate()
+            for process in processes.values():
+                try:
+                    process.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+    figures = json.loads(lines[-1])
+    steps = max(int(figures["steps"]), 1)
+    cpu = {
+        PROCESSES[role]: (after[role] - before[role]) * 1e6 / steps
+        for role in ROLES
+        if before.get(role) is not None and after.get(role) is not None
+    }
+    cpu["total"] = sum(cpu.values())
+    figures.update(rtf=figures["steps_per_s"] * STEP_NS * 1e-9, cpu_us_per_step=cpu, simulate=bool(simulate))
+    return figures
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] == "sim":
+        return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])))
+    parent = os.getppid()  # before the imports: the process that started this one may end meanwhile
+    return _stand_in(argv[0] if argv else "", parent)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

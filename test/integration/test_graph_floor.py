@@ -1,0 +1,43 @@
+"""The message graph's floor (``dcreact bench``'s ``floor.graph``): the suite's five processes as stand-ins that only
+send and take the suite's messages, in lockstep over real DDS."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from helpers.processes import still_running
+
+from dcreact_ros.ros import graph_floor
+
+
+def _stand_ins_of(pid: int) -> list[int]:
+    """Processes running this module whose parent is ``pid``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+            parent = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == pid and b"dcreact_ros.ros.graph_floor" in cmdline:
+            found.append(int(proc.name))
+    return found
+
+
+def test_the_stand_ins_step_in_lockstep_each_at_a_cost_and_are_gone_after() -> None:
+    figures = graph_floor.graph_round(1.5, simulate=False, warmup_steps=200)
+    # Even at half speed a step of bare messages takes well under 10 ms: 1.5 s holds more than 150 of them.
+    assert figures["steps"] > 150, figures
+    assert figures["steps_per_s"] == pytest.approx(figures["steps"] / figures["wall_s"], rel=1e-12)
+    assert figures["rtf"] == pytest.approx(figures["steps_per_s"] / 1000.0, rel=1e-12)
+    cpu = figures["cpu_us_per_step"]
+    assert set(cpu) == {*graph_floor.PROCESSES.values(), "total"}, cpu
+    # Every stand-in works at every step (the recorder at least takes what is queued): none costs nothing.
+    assert all(cpu[name] > 0 for name in graph_floor.PROCESSES.values()), cpu
+    assert cpu["total"] == pytest.approx(sum(v for k, v in cpu.items() if k != "total"), rel=1e-12)
+    assert figures["simulate"] is False
+    assert still_running(_stand_ins_of(os.getpid()), within_s=10.0) == []
