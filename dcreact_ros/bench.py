@@ -16,7 +16,9 @@ Figures (all measured on the machine the command runs on, in one run; see BENCHM
   ``floor.graph``: the suite's message graph in lockstep with every node's own work taken out
   (:mod:`dcreact_ros.ros.graph_floor`: five stand-ins that send and take what the suite's processes do, the
   simulator's with its physics), with its ``steps_per_s``, ``rtf`` and ``cpu_us_per_step`` per process: the most
-  any code of the nodes could reach with these processes and messages;
+  any code of the nodes could reach with these processes and messages; ``floor.realtime_graph`` {``default``,
+  ``priority``} the same graph on a wall clock at the floor rate, the sim's and the controller's loops under either
+  scheduling, with the figures of a real-time run (main section only);
 * ``lockstep_trivial_controller_steps_per_s``: lwr_sim answered by a bare zero-torque node;
 * ``lockstep_rtf_default_scheduling`` and ``lockstep_rtf`` (with the priority option): simulated
   seconds per wall second of the full suite (lwr_sim, observer, monitor, controller, recorder as
@@ -498,6 +500,7 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
 
 def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: Callable[[str], None]) -> None:
     """Every section of the bench in turn, each adding its figures to ``result`` as it ends."""
+    from dcreact_ros.ros.graph_floor import graph_round
     from dcreact_ros.ros.pingpong import round_trips
 
     progress("control laws and observer ...")
@@ -508,6 +511,12 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     priority = config.realtime_priority
     figures, separate_lockstep = _floors_and_lockstep(config, work, progress)
     result.update(figures)
+    rate = floor_rate(result["floor"]["pingpong_us"]["median"])
+    progress(f"the message graph's floor in real time at {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
+    result["floor"]["realtime_graph"] = {
+        "default": graph_round(config.realtime_s, rate_hz=rate),
+        "priority": graph_round(config.realtime_s, rate_hz=rate, priority=priority),
+    }
     result["floor"]["pingpong_priority_us"] = _stats(round_trips(config.pingpong_count, priority=priority))
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
     result["lockstep_rtf"] = facts["rtf"]
@@ -525,7 +534,6 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     progress(f"full suite in real time at 1 kHz, {config.realtime_s:g} s ...")
     result["realtime"] = _realtime_run("realtime", work, config.realtime_s, priority)
     result["realtime_default_scheduling"] = _realtime_run("realtime_default", work, config.realtime_s, 0)
-    rate = floor_rate(result["floor"]["pingpong_us"]["median"])
     progress(f"full suite in real time at the floor rate, {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
     result["realtime_floor_rate"] = _floor_rate_runs(config, work, rate)
 

@@ -115,9 +115,11 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         rows += _step_rows(section, suffix) + _floor_rate_rows(section, suffix)
     idle = doc.get("idle_poll") or {}
     if "realtime_floor_rate" in idle:
-        # Against the bench's own round-trip floor, and the real-time floor measured with the pollers.
+        # Against the bench's own round-trip floor, and the real-time floor measured with the pollers (the graph's
+        # real-time floor was measured without them).
+        main_floor = {k: v for k, v in doc.get("floor", {}).items() if k != "realtime_graph"}
         view = {
-            "floor": {**doc.get("floor", {}), **idle.get("floor", {})},
+            "floor": {**main_floor, **idle.get("floor", {})},
             "realtime_floor_rate": idle["realtime_floor_rate"],
         }
         rows += _floor_rate_rows(view, IDLE_POLL_SUFFIX)
@@ -169,7 +171,7 @@ def _step_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, str, bo
         rows.append(
             (
                 "the message graph's floor: the suite's five processes in lockstep with their nodes' work taken out "
-                f"(stand-ins that send and take the same messages; the simulator's steps the physics), over the "
+                f"(stand-ins that send and take the same messages, the simulator's stepping the physics), over the "
                 f"trivial pair's RTF{suffix}",
                 f"reported: below {SUITE_RTF_TARGET:g} no code of the nodes could meet the suite's target in these "
                 "processes",
@@ -227,6 +229,19 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
                     "reported: the least the row below can reach",
                     f"late {_percent(bare.get('late_fraction'), 2)}, p99 {_fmt(_get(bare, 'latency_us', 'p99'), 0)} µs "
                     f"({bare.get('steps')} steps)",
+                    None,
+                )
+            )
+        graph = _get(doc, "floor", "realtime_graph", kind)
+        if graph:  # since the message graph's floor was measured in real time
+            rows.append(
+                (
+                    f"the message graph's real-time floor: the suite's five processes as stand-ins that only send and "
+                    f"take its messages, at {_fmt(graph.get('rate_hz'), 0)} Hz, {scheduling}{suffix}",
+                    "reported: the least any code of the nodes can reach in these processes",
+                    f"late {_percent(graph.get('late_fraction'), 2)}, p99 {_fmt(_get(graph, 'latency_us', 'p99'), 0)} "
+                    f"µs ({graph.get('steps')} steps; {_fmt(_get(graph, 'cpu_us_per_step', 'total'), 0)} µs of CPU "
+                    "per step)",
                     None,
                 )
             )
@@ -476,6 +491,12 @@ _COMPARED: tuple[tuple[str, Any], ...] = (
         ),
     ),
     ("the real-time floor at the floor rate, priority / default: late", lambda d: _realtime_floor_lates(d)),
+    (
+        "the message graph's real-time floor at the floor rate, priority / default: late",
+        lambda d: " / ".join(
+            _percent(_get(d, "floor", "realtime_graph", kind, "late_fraction"), 2) for kind in ("priority", "default")
+        ),
+    ),
     (
         "floor rate, default scheduling: late, p99 [µs]",
         lambda d: (

@@ -28,6 +28,7 @@ nodes' code alone (``dcreact bench``: ``floor.graph``, ``ratios.graph_floor_over
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -125,14 +126,15 @@ def _serve(executor: Any, loop: Any, parent: int) -> None:
         pass
 
 
-def _stand_in(role: str, parent: int) -> int:
-    """One stand-in other than ``sim``, serving until its parent ends."""
+def _stand_in(role: str, parent: int, priority: int) -> int:
+    """One stand-in other than ``sim``, serving until its parent ends; the controller's loop under SCHED_FIFO at
+    ``priority`` (0 = default scheduling), as the suite's is under the priority option."""
     from dcreact_ros.joint_state import header_stamp_ns
     from dcreact_ros.ros.executor import take_polled
     from dcreact_ros.ros.pingpong import loop_node
 
     types, encode = _types(), _Encoders()
-    with loop_node(f"dcreact_graph_{role}", 0) as (node, executor, loop):
+    with loop_node(f"dcreact_graph_{role}", priority if role == "controller" else 0) as (node, executor, loop):
 
         def publisher(topic: str) -> Any:
             return node.create_publisher(types[topic], topic, _qos(topic))
@@ -176,10 +178,18 @@ def _stand_in(role: str, parent: int) -> int:
     return 0
 
 
-def _sim(duration_s: float, warmup_steps: int, simulate: bool) -> int:
-    """The sim stand-in: lockstep for ``warmup_steps`` and then ``duration_s`` [s]; prints WINDOW, then JSON."""
+def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, priority: int) -> int:
+    """The sim stand-in: ``warmup_steps``, then ``duration_s`` [s] measured; prints WINDOW, then its figures (JSON).
+
+    In lockstep (``rate_hz`` 0) each command for its state makes the next one; in real time a wall-clock timer at
+    ``rate_hz`` [Hz] makes each state, and a tick that comes before the command for the state before it is late, as
+    lwr_sim counts a step without its command. The loop runs under SCHED_FIFO at ``priority`` (0 = default).
+    """
+    from rclpy.clock import Clock, ClockType
+
     from dcreact_ros.joint_state import encode_clock, header_stamp_ns
     from dcreact_ros.ros.pingpong import first_answer, loop_node
+    from sim_bridge.stepper import LatencyRecord
 
     types, encode = _types(), _Encoders()
     if simulate:
@@ -195,8 +205,10 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool) -> int:
         def physics() -> None:
             pass
 
-    counts = {"newest": 0, "answered": 0, "state": 0}
-    with loop_node("dcreact_graph_sim", 0) as (node, executor, loop):
+    realtime = rate_hz > 0
+    record, clock = LatencyRecord(), time.monotonic_ns
+    counts = {"newest": 0, "answered": 0, "state": 0, "late": 0, "judged": 0}
+    with loop_node("dcreact_graph_sim", priority) as (node, executor, loop):
         streams = (STATES, CLOCK, SIM_TORQUE, SIM_FORCE)
         out = {topic: node.create_publisher(types[topic], topic, _qos(topic)) for topic in streams}
 
@@ -204,16 +216,29 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool) -> int:
             stamp = step * STEP_NS
             counts["state"] = step
             out[STATES].publish(encode.state(stamp))  # first: it is what the controller waits for
+            if counts["answered"]:
+                record.published(step, clock())
             out[CLOCK].publish(encode_clock(stamp))
             out[SIM_TORQUE].publish(encode.efforts(stamp))
             out[SIM_FORCE].publish(encode.wrench(stamp))
 
         def on_command(data: bytes) -> None:
-            stamp = header_stamp_ns(data) or 0
-            counts["newest"] = max(counts["newest"], stamp // STEP_NS)
-            if stamp == counts["state"] * STEP_NS and counts["answered"]:
+            step = (header_stamp_ns(data) or 0) // STEP_NS
+            counts["newest"] = max(counts["newest"], step)
+            if not counts["answered"]:
+                return
+            record.arrived(step, clock())
+            if not realtime and step == counts["state"]:
                 physics()
-                publish(counts["state"] + 1)
+                publish(step + 1)
+
+        def on_tick() -> None:
+            if not counts["answered"]:
+                return
+            counts["judged"] += 1
+            counts["late"] += counts["newest"] < counts["state"]
+            physics()
+            publish(counts["state"] + 1)
 
         node.create_subscription(types[COMMANDS], COMMANDS, on_command, _qos(COMMANDS), raw=True)
         deadline = time.monotonic() + GRAPH_TIMEOUT_S
@@ -226,36 +251,68 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool) -> int:
         spin = executor.spin_once
         first = first_answer(publish, lambda t: spin(timeout_sec=t), lambda: counts["newest"], deadline)
         counts["answered"] = 1
-        physics()
-        publish(first + 1)
+        if realtime:
+            node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            physics()
+            publish(first + 1)
 
         def run_until(step: int | None, until: float) -> None:
-            last, last_at = counts["state"], time.monotonic()
+            last, last_at = counts["newest"], time.monotonic()
             while (step is None or counts["state"] < step) and time.monotonic() < until:
                 executor.spin_once(timeout_sec=0.1)
-                if counts["state"] != last:
-                    last, last_at = counts["state"], time.monotonic()
+                if counts["newest"] != last:
+                    last, last_at = counts["newest"], time.monotonic()
                 elif time.monotonic() - last_at > ANSWER_TIMEOUT_S:
-                    raise RuntimeError(f"no command for state {last} within {ANSWER_TIMEOUT_S:g} s")
+                    raise RuntimeError(f"no command after the one for state {last} within {ANSWER_TIMEOUT_S:g} s")
 
         with loop.spinning():
             run_until(counts["state"] + warmup_steps, time.monotonic() + GRAPH_TIMEOUT_S)
             print(WINDOW, flush=True)
-            start_step, start = counts["state"], time.monotonic()
+            record = LatencyRecord()  # the window's steps only
+            start_step, start, counts["late"], counts["judged"] = counts["state"], time.monotonic(), 0, 0
             run_until(None, start + duration_s)
             steps, wall_s = counts["state"] - start_step, time.monotonic() - start
+            figures: dict[str, Any] = {"steps": steps, "wall_s": wall_s, "steps_per_s": steps / wall_s}
+            if realtime:
+                summary = record.summary(1.0 / rate_hz)
+                figures.update(
+                    rate_hz=rate_hz,
+                    realtime_priority=loop.priority,
+                    scheduling=loop.description,
+                    late_fraction=counts["late"] / max(counts["judged"], 1),
+                    latency_us={
+                        "median": summary.get("median_us", math.nan),
+                        "p99": summary.get("p99_us", math.nan),
+                        "samples": summary["samples"],
+                        "never_fraction": summary.get("never_fraction", math.nan),
+                    },
+                    latency_histogram_us=summary.get("histogram_us", {}),
+                )
             # Before the teardown: the window's CPU time is read when this line comes.
-            print(json.dumps({"steps": steps, "wall_s": wall_s, "steps_per_s": steps / wall_s}), flush=True)
+            print(json.dumps(figures), flush=True)
     return 0
 
 
-def graph_round(duration_s: float = 10.0, simulate: bool = True, warmup_steps: int = 1000) -> dict[str, Any]:
-    """The suite's message graph in lockstep for ``duration_s`` [s] of wall time, in stand-ins of its own.
+def graph_round(
+    duration_s: float = 10.0,
+    simulate: bool = True,
+    warmup_steps: int = 1000,
+    rate_hz: float = 0.0,
+    priority: int = 0,
+) -> dict[str, Any]:
+    """The suite's message graph for ``duration_s`` [s] of wall time, in stand-ins of its own.
 
-    ``simulate``: the sim stand-in steps lwr_sim's physics once per step (as the physics' floor does). Returns
+    ``simulate``: the sim stand-in steps lwr_sim's physics once per step (as the physics' floor does). ``rate_hz``:
+    0 for lockstep, else real time on a wall clock at that rate, with the sim's and the controller's loops under
+    SCHED_FIFO at ``priority`` (0 = default scheduling), as lwr_sim's and the controller's under the priority
+    option. Returns
     ``steps``, ``steps_per_s``, ``rtf`` (simulated seconds per wall second, at 1 ms per step) and
     ``cpu_us_per_step`` {process: µs, ``total``}: each stand-in's CPU time (all its threads, from /proc) over the
-    measured window, per step, under the name of the suite's process it stands for (:data:`PROCESSES`).
+    measured window, per step, under the name of the suite's process it stands for (:data:`PROCESSES`); in real
+    time also those of a real-time run of the suite: ``rate_hz``, ``realtime_priority``, ``scheduling``,
+    ``late_fraction``, ``latency_us`` {``median``, ``p99``, ``samples``, ``never_fraction``} of every state in the
+    window, and ``latency_histogram_us``.
 
     Raises
     ------
@@ -267,10 +324,13 @@ def graph_round(duration_s: float = 10.0, simulate: bool = True, warmup_steps: i
 
     with claim_domain():
         processes = {
-            role: subprocess.Popen([*_MODULE, role], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            role: subprocess.Popen(
+                [*_MODULE, role, str(int(priority))], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            )
             for role in ROLES[1:]
         }
         sim_args = [*_MODULE, "sim", repr(float(duration_s)), str(int(warmup_steps)), str(int(simulate))]
+        sim_args += [repr(float(rate_hz)), str(int(priority))]
         processes["sim"] = sim = subprocess.Popen(sim_args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             assert sim.stdout is not None
@@ -308,9 +368,9 @@ def graph_round(duration_s: float = 10.0, simulate: bool = True, warmup_steps: i
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] == "sim":
-        return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])))
+        return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])), float(argv[4]), int(argv[5]))
     parent = os.getppid()  # before the imports: the process that started this one may end meanwhile
-    return _stand_in(argv[0] if argv else "", parent)
+    return _stand_in(argv[0] if argv else "", parent, int(argv[1]) if len(argv) > 1 else 0)
 
 
 if __name__ == "__main__":

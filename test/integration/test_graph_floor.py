@@ -41,3 +41,22 @@ def test_the_stand_ins_step_in_lockstep_each_at_a_cost_and_are_gone_after() -> N
     assert cpu["total"] == pytest.approx(sum(v for k, v in cpu.items() if k != "total"), rel=1e-12)
     assert figures["simulate"] is False
     assert still_running(_stand_ins_of(os.getpid()), within_s=10.0) == []
+
+
+@pytest.mark.parametrize("priority", [0, 40])
+def test_in_real_time_the_stand_ins_tick_at_the_rate_and_every_state_has_its_latency(priority: int) -> None:
+    """On a 200 Hz wall clock for 1.5 s: about 300 states, never more than the clock gives; each state's latency
+    recorded (a command that never comes counts as more than a period); SCHED_FIFO where permitted (root)."""
+    figures = graph_floor.graph_round(1.5, simulate=False, warmup_steps=50, rate_hz=200.0, priority=priority)
+    assert figures["rate_hz"] == 200.0
+    # A 5-ms timer ticks on even at half speed; the window cannot hold more ticks than its clock gives.
+    assert 150 < figures["steps"] <= 1.5 * 200 + 2, figures
+    assert 0.0 <= figures["late_fraction"] <= 1.0
+    assert figures["latency_us"]["samples"] >= figures["steps"] - 2, figures
+    assert 0 < figures["latency_us"]["median"] <= figures["latency_us"]["p99"]
+    assert sum(figures["latency_histogram_us"].values()) == figures["latency_us"]["samples"]
+    expected = priority if os.geteuid() == 0 else 0
+    assert figures["realtime_priority"] == expected, figures["scheduling"]
+    assert ("SCHED_FIFO" in figures["scheduling"]) == bool(expected), figures["scheduling"]
+    assert all(figures["cpu_us_per_step"][name] > 0 for name in graph_floor.PROCESSES.values())
+    assert still_running(_stand_ins_of(os.getpid()), within_s=10.0) == []

@@ -118,6 +118,12 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
         and set(graph["cpu_us_per_step"]) == {*doc["lockstep_cpu_us_per_step"]}
     ), graph
     assert doc["ratios"]["graph_floor_over_trivial_rtf"] == pytest.approx(graph["rtf"] / trivial_rtf, rel=1e-12)
+    # ... and on a wall clock at the floor rate, under either scheduling.
+    realtime_graph = doc["floor"]["realtime_graph"]
+    assert set(realtime_graph) == {"default", "priority"}
+    for kind, run in realtime_graph.items():
+        assert run["rate_hz"] == rate and run["steps"] > 50 and 0.0 <= run["late_fraction"] <= 1.0, (kind, run)
+    assert realtime_graph["priority"]["realtime_priority"] == (40 if os.geteuid() == 0 else 0)
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
     counts = doc["bag_counts"]
     assert counts["states"] > 100 and counts["commands"] > 100, counts
@@ -224,6 +230,7 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     assert "Latency of every step, floor rate, priority option, idle CPUs kept busy" in report.stdout
     assert report.stdout.count("| the most the CPUs allow ") == 2 + (1 if writable else 0)
     assert report.stdout.count("| the message graph's floor: ") == 1 + (1 if writable else 0)
+    assert report.stdout.count("| the message graph's real-time floor: ") == 2
     bag_row = next(line for line in report.stdout.splitlines() if line.startswith("| bag of a "))
     assert ("the controller went to FAULT at t = " in bag_row) == (memory_fault_s is not None), bag_row
     assert "CPU time per step of each process" in report.stdout and "| bag_recorder |" in report.stdout

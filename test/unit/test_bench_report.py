@@ -437,3 +437,44 @@ def test_the_graph_floor_ratio_is_its_rtf_over_the_trivial_pairs_and_unknown_wit
     assert _step_ratios(result)["graph_floor_over_trivial_rtf"] is None
     result["floor"]["graph"] = {"rtf": 2.0}
     assert _step_ratios(result)["graph_floor_over_trivial_rtf"] == pytest.approx(0.8)
+
+
+def test_the_message_graphs_realtime_floor_is_reported_after_the_bare_one_and_judged_by_nobody() -> None:
+    doc = copy.deepcopy(_doc())
+    for kind in ("default", "priority"):
+        doc["floor"].setdefault("realtime_pingpong", {})[kind] = {**_run(0.001, 600.0, 30000, 5.0)}
+    doc["floor"]["realtime_graph"] = {
+        "default": {**_run(0.25, 4000.0, 29000, 5.0), "cpu_us_per_step": {"total": 1700.0}},
+        "priority": {**_run(0.04, 1500.0, 30000, 5.0), "cpu_us_per_step": {"total": 1600.0}},
+    }
+    rows = targets(doc)
+    figures = [figure for figure, _, _, _ in rows]
+    for scheduling, measured in (
+        ("default scheduling", "late 25.00 %, p99 4000 µs (29000 steps; 1700 µs of CPU per step)"),
+        ("priority scheduling", "late 4.00 %, p99 1500 µs (30000 steps; 1600 µs of CPU per step)"),
+    ):
+        i = next(i for i, f in enumerate(figures) if f.startswith("the message graph's real-time") and scheduling in f)
+        assert figures[i - 1].startswith("the real-time floor: ") and scheduling in figures[i - 1]
+        assert figures[i + 1].startswith("real time at the floor rate") and scheduling in figures[i + 1]
+        assert rows[i][2] == measured and rows[i][3] is None
+    assert [(f, m) for f, _, _, m in rows if not f.startswith("the message graph's")] == [
+        (f, m)
+        for f, _, _, m in targets({**doc, "floor": {k: v for k, v in doc["floor"].items() if k != "realtime_graph"}})
+    ]
+    compared = _rows(comparison([("a", doc), ("b", _doc())]))
+    assert compared["the message graph's real-time floor at the floor rate, priority / default: late"] == [
+        "4.00 % / 25.00 %",
+        "– / –",
+    ]
+
+
+def test_the_idle_poll_rows_do_not_repeat_the_graphs_realtime_floor_measured_without_the_pollers() -> None:
+    doc = copy.deepcopy(_doc())
+    doc["floor"]["realtime_graph"] = {
+        kind: {**_run(0.04, 1500.0, 30000, 5.0), "cpu_us_per_step": {"total": 1600.0}}
+        for kind in ("default", "priority")
+    }
+    doc["idle_poll"] = {"realtime_floor_rate": copy.deepcopy(doc["realtime_floor_rate"])}
+    figures = [figure for figure, _, _, _ in targets(doc)]
+    assert sum(f.startswith("the message graph's real-time floor") for f in figures) == 2
+    assert sum(f.endswith("idle CPUs kept busy (`--idle-poll`)") for f in figures) == 3
