@@ -33,7 +33,7 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -93,7 +93,7 @@ def _qos(topic: str) -> Any:
 
 
 class _Encoders:
-    """The suite's messages at a stamp [ns]: a 7-joint state, a 7-joint effort vector, a wrench, a clock."""
+    """The suite's messages at a stamp [ns]: a 7-joint state, a 7-joint effort vector, a wrench."""
 
     def __init__(self) -> None:
         from dcreact_ros.joint_state import JointStateCodec, WrenchStampedCodec
@@ -126,12 +126,16 @@ def _serve(executor: Any, loop: Any, parent: int) -> None:
         pass
 
 
-def _stand_in(role: str, parent: int, priority: int) -> int:
-    """One stand-in other than ``sim``, serving until its parent ends; the controller's loop under SCHED_FIFO at
-    ``priority`` (0 = default scheduling), as the suite's is under the priority option."""
+def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
+    """One stand-in other than ``sim``, serving until its parent ends, for a ``realtime`` run or a lockstep one; the
+    controller's loop under SCHED_FIFO at ``priority`` (0 = default scheduling), as the suite's is under the
+    priority option."""
+    from dcreact_ros.gate import NewestOutputs
     from dcreact_ros.joint_state import header_stamp_ns
-    from dcreact_ros.ros.executor import take_polled
+    from dcreact_ros.nodes.momentum_observer_params import BATCH_SPAN_STATES
+    from dcreact_ros.ros.executor import BatchCallback, take_polled
     from dcreact_ros.ros.pingpong import loop_node
+    from dcreact_ros.scenarios.runner import REALTIME_RESIDUALS_PER_BATCH
 
     types, encode = _types(), _Encoders()
     with loop_node(f"dcreact_graph_{role}", priority if role == "controller" else 0) as (node, executor, loop):
@@ -146,24 +150,34 @@ def _stand_in(role: str, parent: int, priority: int) -> int:
 
         if role == "observer":
             residuals, wrench = publisher(RESIDUALS), publisher(WRENCH)
+            # In real time the suite's observer publishes only the newest residual of each batch it takes at once.
+            newest = NewestOutputs(REALTIME_RESIDUALS_PER_BATCH, BATCH_SPAN_STATES) if realtime else None
+
+            def publish(stamps: Sequence[int]) -> None:
+                for stamp in stamps:
+                    residuals.publish(encode.efforts(stamp))
+                    wrench.publish(encode.wrench(stamp))
 
             def on_state(data: bytes) -> None:
                 stamp = header_stamp_ns(data) or 0
-                residuals.publish(encode.efforts(stamp))
-                wrench.publish(encode.wrench(stamp))
+                publish((stamp,) if newest is None else newest.add(stamp))
 
-            subscription(STATES, on_state)
+            def end_of_batch() -> None:
+                if newest is not None:
+                    publish(newest.take())
+
+            subscription(STATES, BatchCallback(on_state, end_of_batch))
         elif role == "monitor":
             subscription(RESIDUALS, header_stamp_ns)
         elif role == "controller":
             queued = subscription(RESIDUALS, header_stamp_ns, polled=True)
             commands = publisher(COMMANDS)
 
-            def on_command_state(data: bytes) -> None:
+            def answer(data: bytes) -> None:
                 take_polled(queued)
                 commands.publish(encode.efforts(header_stamp_ns(data) or 0))
 
-            subscription(STATES, on_command_state)
+            subscription(STATES, answer)
         elif role == "recorder":
             taken = [subscription(topic, len, polled=True) for topic in READERS]
 
@@ -325,7 +339,9 @@ def graph_round(
     with claim_domain():
         processes = {
             role: subprocess.Popen(
-                [*_MODULE, role, str(int(priority))], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+                [*_MODULE, role, str(int(rate_hz > 0)), str(int(priority))],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
             )
             for role in ROLES[1:]
         }
@@ -370,7 +386,9 @@ def main(argv: list[str]) -> int:
     if argv and argv[0] == "sim":
         return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])), float(argv[4]), int(argv[5]))
     parent = os.getppid()  # before the imports: the process that started this one may end meanwhile
-    return _stand_in(argv[0] if argv else "", parent, int(argv[1]) if len(argv) > 1 else 0)
+    if len(argv) != 3:
+        raise SystemExit(f"usage: python -m dcreact_ros.ros.graph_floor ROLE REALTIME PRIORITY (ROLE one of {ROLES})")
+    return _stand_in(argv[0], parent, bool(int(argv[1])), int(argv[2]))
 
 
 if __name__ == "__main__":
