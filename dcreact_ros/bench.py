@@ -513,9 +513,10 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     result.update(figures)
     rate = floor_rate(result["floor"]["pingpong_us"]["median"])
     progress(f"the message graph's floor in real time at {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
+    warmup = _graph_warmup_steps(rate, config.realtime_s)
     result["floor"]["realtime_graph"] = {
-        "default": graph_round(config.realtime_s, rate_hz=rate),
-        "priority": graph_round(config.realtime_s, rate_hz=rate, priority=priority),
+        "default": graph_round(config.realtime_s, warmup_steps=warmup, rate_hz=rate),
+        "priority": graph_round(config.realtime_s, warmup_steps=warmup, rate_hz=rate, priority=priority),
     }
     result["floor"]["pingpong_priority_us"] = _stats(round_trips(config.pingpong_count, priority=priority))
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
@@ -669,7 +670,8 @@ def _floors_and_lockstep(
     progress("lwr_sim in lockstep with a trivial controller ...")
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
     progress("the message graph's floor: the suite's processes in lockstep, their nodes' work taken out ...")
-    figures["floor"]["graph"] = graph_round(min(config.lockstep_s, 5.0) + 1.0)
+    duration = min(config.lockstep_s, 5.0) + 1.0
+    figures["floor"]["graph"] = graph_round(duration, warmup_steps=_graph_warmup_steps(1000.0, duration))
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
     _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
     figures["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
@@ -696,6 +698,12 @@ def _floor_rate_runs(config: BenchConfig, work: Path, rate_hz: int, **options: A
             "floor_priority", work, config.realtime_s, config.realtime_priority, rate_hz, **options
         ),
     }
+
+
+def _graph_warmup_steps(rate_hz: float, duration_s: float) -> int:
+    """The message graph's floor's warm-up before a run of ``duration_s`` [s] at about ``rate_hz`` [Hz]: 1000 steps,
+    or a fifth of the run if shorter (the smoke bench's, beside the other tests of ``make test``)."""
+    return int(min(1000, round(rate_hz * duration_s / 5)))
 
 
 def _stats(samples: np.ndarray) -> dict[str, float]:

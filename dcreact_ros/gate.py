@@ -239,6 +239,13 @@ class SupervisionConfig:
         A residual comes this long after its state, although the stream progresses [s]; 0: not judged.
     require_observer : bool
         Whether a lagging observer is a fault.
+    require_monitor : bool
+        Whether a collision monitor whose liveliness is lost is a fault.
+    monitor_grace_s : float
+        The monitor's liveliness is judged lost once it has been lost at judged checks (not skipped as self-stalls)
+        for this long [s]. A process that stalled may find the lease run out for nothing: the monitor's assertions
+        were held back too (in one process they run on the same executor), and that it is alive again reaches
+        the executor only at its next poll of the QoS events (``EVENT_POLL_S``, 50 ms).
     self_stall_s : float
         A gap this long between two checks means this process itself was not running: that check
         is skipped, since inputs may be waiting in its queues [s]. The check after a skipped one is
@@ -251,6 +258,8 @@ class SupervisionConfig:
     observer_timeout_s: float = 0.5
     observer_max_delay_s: float = 0.0
     require_observer: bool = True
+    require_monitor: bool = True
+    monitor_grace_s: float = 0.1
     self_stall_s: float = 0.1
 
 
@@ -284,6 +293,8 @@ class StreamSupervisor:
         self.late_checks = 0
         self._last_check_s: float | None = None
         self._skipped_last = False
+        # Wall time of the first judged check that found the monitor's liveliness lost, while it stays lost.
+        self._monitor_lost_since_s: float | None = None
         # Wall time since which the residual stream has lagged the states without progress.
         self._lag_since_s: float | None = None
         # (stamp [ns], wall time [s]) of the states taken whose residual has not come yet, oldest first.
@@ -322,6 +333,7 @@ class StreamSupervisor:
         """Start judging afresh after a pause of the checks (a deactivated controller): no lag, no self-stall."""
         self.forget_lag()
         self._last_check_s = None
+        self._monitor_lost_since_s = None
 
     def counters(self) -> dict[str, int]:
         """The checks skipped as self-stalls and those judged late, and the residuals' largest delay [ms], for a
@@ -332,10 +344,15 @@ class StreamSupervisor:
             "residual_delay_max_ms": round(1e3 * self.residual_delay_max_s),
         }
 
-    def check(self, now_s: float) -> str | None:
-        """The reason the inputs count as lost at ``now_s`` [s, wall], or None."""
+    def check(self, now_s: float, monitor_lost: bool = False) -> str | None:
+        """The reason the inputs count as lost at ``now_s`` [s, wall], or None.
+
+        ``monitor_lost``: the collision monitor's liveliness is lost now (it had been seen alive before).
+        """
         last, self._last_check_s = self._last_check_s, now_s
         stalled = last is not None and now_s - last > self.config.self_stall_s
+        if not (monitor_lost and self.config.require_monitor and self.states.started):
+            self._monitor_lost_since_s = None  # judged once the states have started: nothing to command before
         if stalled and not self._skipped_last:
             self.self_stalls += 1
             self._skipped_last = True
@@ -353,6 +370,10 @@ class StreamSupervisor:
         if age is not None and age > timeout:
             started = "" if self.states.started else " (the source had not started)"
             return f"no valid joint state for {age:.3f} s{started}{late}"
+        if monitor_lost and config.require_monitor and self.states.started:
+            since = self._monitor_lost_since_s = self._monitor_lost_since_s or now_s
+            if now_s - since >= config.monitor_grace_s:
+                return f"collision monitor lost (liveliness){late}"
         lag = self._lag_since_s
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:
             return f"the observer's residuals lag the states by {now_s - lag:.3f} s without progress{late}"

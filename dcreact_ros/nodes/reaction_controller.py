@@ -272,15 +272,10 @@ class ReactionControllerNode(ManagedNode):
         self.controller.observe_collision(bool(msg.data))
 
     def _on_monitor_liveliness(self, event: Any) -> None:
+        # Judged by the supervision checks (StreamSupervisor.check): a lease that ran out while this process
+        # itself stalled is not the monitor's loss.
         if event.alive_count > 0 or self.monitor != "never seen":
             self.monitor = "alive" if event.alive_count > 0 else "lost"
-            self._supervise_monitor()
-
-    def _supervise_monitor(self) -> None:
-        # Judged once the states have started: before that there is nothing to command, and the start-up of
-        # a whole suite on a loaded machine can hold a monitor back past its lease for nothing.
-        if self.monitor == "lost" and self.params["require_monitor"] and self.states.started and self.active:
-            self._fault("collision monitor lost (liveliness)")
 
     def _on_trigger(self, msg: Empty) -> None:
         if not self.controller.request_reaction("trigger"):
@@ -336,10 +331,9 @@ class ReactionControllerNode(ManagedNode):
     def _supervise(self) -> None:
         if not self.active:
             return  # nothing is commanded, so nothing to fault; activate starts judging afresh
-        reason = self.supervisor.check(time.monotonic())
+        reason = self.supervisor.check(time.monotonic(), monitor_lost=self.monitor == "lost")
         if reason is not None:
             self._fault(reason)
-        self._supervise_monitor()
 
     def _publish_state(self) -> None:
         state = self.controller.state

@@ -366,7 +366,12 @@ _SUPERVISION = [
         max=1.0e4,
     ),
     Param("require_observer", True, "FAULT when the observer's residuals stop"),
-    Param("require_monitor", True, "FAULT when the collision monitor's liveliness is lost"),
+    Param(
+        "require_monitor",
+        True,
+        "FAULT when the collision monitor's liveliness is lost, at supervision checks 0.1 s apart that were not "
+        "stalls of this process",
+    ),
     realtime_priority_param(),
     cpu_latency_param(),
     idle_poll_param(),
@@ -427,6 +432,7 @@ def supervision_config(values: Mapping[str, Any]) -> SupervisionConfig:
         observer_timeout_s=values["observer_timeout_s"],
         observer_max_delay_s=values["observer_max_delay_s"],
         require_observer=values["require_observer"],
+        require_monitor=values["require_monitor"],
         self_stall_s=5 * SUPERVISION_PERIOD_S,
     )
 

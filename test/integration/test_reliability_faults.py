@@ -467,3 +467,38 @@ def test_simulator_stall_of_200_ms(ros: RosHarness, model: RobotModel, tmp_path:
     assert probe.residual_ratio(PAPER_THRESHOLDS, after_ns=after) < RESIDUAL_MARGIN
     assert not probe.events and "FAULT" not in probe.controller_states
     check_commands(probe.commands, model)
+
+
+#: The executor's stall: longer than the lease the controller asks of the monitor (0.5 s). A stall of 0.4 s was not
+#: reported as a loss at all (tried).
+STALL_S = 0.8
+
+
+def test_a_lease_that_runs_out_in_a_stall_of_the_controllers_own_process_faults_nothing(
+    ros: RosHarness, model: RobotModel
+) -> None:
+    """The whole suite in the test process, in lockstep; its executor stalls STALL_S = 0.8 s, as a process starved of
+    CPU on a loaded machine does (a CI run's in-process test once faulted so, beside the smoke bench's SCHED_FIFO
+    runs). The monitor's assertions stall with it, so DDS reports its liveliness lost, then regained once the
+    executor runs again.
+
+    Pass: the controller saw the monitor lost after the stall (so the test made the condition it is for), then
+    alive, and did not fault; it counted the stall as its own. (Faulting at the lost event, as it did before the
+    supervision judged the monitor, it went to FAULT on the first rounds after the stall.)
+    """
+    params = {"lwr_sim": _sim_params(), "reaction_controller": MOTION}
+    probe = ReliabilityProbe(ros.node("probe"))
+    nodes = start_inprocess(ros, params, SUITE)
+    controller = nodes["reaction_controller"]
+    ros.spin_until(lambda: probe.sim_time >= 0.3 and controller.monitor == "alive", 120.0, "0.3 s of motion")
+    stalls = controller.supervisor.self_stalls
+    time.sleep(STALL_S)
+    seen = []
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ros.executor.spin_once(timeout_sec=0.01)
+        if not seen or seen[-1] != controller.monitor:
+            seen.append(controller.monitor)
+    assert "lost" in seen and seen[-1] == "alive", seen
+    assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
+    assert controller.supervisor.self_stalls > stalls, controller.supervisor.counters()

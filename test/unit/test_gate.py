@@ -270,3 +270,53 @@ def test_a_batch_limit_below_one_or_a_span_below_it_is_refused() -> None:
         NewestOutputs(0, 20)
     with pytest.raises(ValueError, match="at least the limit 3, got 2"):
         NewestOutputs(3, 2)
+
+
+def _started(**config) -> StreamSupervisor:
+    """A supervisor whose states have started and keep coming (no state timeout in these tests)."""
+    states, _, supervisor = _supervised(state_timeout_s=100.0, observer_timeout_s=100.0, **config)
+    states.admit(state(1), now_s=0.0)
+    states.admit(state(2), now_s=0.0)
+    return supervisor
+
+
+#: Regular checks 1/32 s apart and a grace of four of them: binary fractions, so that no sum lands a hair short.
+PERIOD_S, GRACE_S = 1 / 32, 4 / 32
+
+
+def test_a_lost_monitor_faults_after_the_grace_of_judged_checks() -> None:
+    """Lost at every regular check: no fault before monitor_grace_s, the fault at the first check past it; regained
+    within it, nothing; not required, or before the states started, never."""
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1)
+    reasons = [(k, supervisor.check(PERIOD_S * k, monitor_lost=True)) for k in range(1, 8)]
+    assert [k for k, reason in reasons if reason] == [5, 6, 7]  # lost since check 1, four periods before check 5
+    assert reasons[4][1] == "collision monitor lost (liveliness)"
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1)
+    assert all(supervisor.check(PERIOD_S * k, monitor_lost=k < 4) is None for k in range(1, 5))
+    assert all(supervisor.check(PERIOD_S * k, monitor_lost=True) is None for k in range(5, 9))  # lost afresh
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1, require_monitor=False)
+    assert all(supervisor.check(PERIOD_S * k, monitor_lost=True) is None for k in range(1, 50))
+    _, _, supervisor = _supervised(monitor_grace_s=GRACE_S, self_stall_s=0.1)  # no state yet: nothing to command
+    assert all(supervisor.check(PERIOD_S * k, monitor_lost=True) is None for k in range(1, 50))
+
+
+def test_a_lease_lost_in_a_stall_of_this_process_is_not_the_monitors_loss() -> None:
+    """The process stalls 0.3 s: the monitor's lease runs out meanwhile, and the loss is what the executor sees
+    first after the stall (the monitor, held back too, asserts again at once; that reaches the executor at its
+    next poll of the QoS events, 50 ms). The check after the stall is skipped, and the regular ones within the
+    grace do not fault before the monitor is alive again. A monitor that stays lost still faults, the grace after
+    the first regular check; and a process late for every check judges the monitor at every other one."""
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1)
+    assert supervisor.check(0.0) is None and supervisor.check(PERIOD_S) is None
+    stalled = PERIOD_S + 0.3
+    assert supervisor.check(stalled, monitor_lost=True) is None and supervisor.self_stalls == 1  # skipped
+    assert supervisor.check(stalled + PERIOD_S, monitor_lost=True) is None  # the first judged check: grace starts
+    assert supervisor.check(stalled + 2 * PERIOD_S, monitor_lost=True) is None
+    assert supervisor.check(stalled + 3 * PERIOD_S, monitor_lost=False) is None  # alive again: nothing happened
+    reasons = [supervisor.check(stalled + (3 + k) * PERIOD_S, monitor_lost=True) for k in range(1, 7)]
+    assert reasons[:4] == [None] * 4 and reasons[4] == "collision monitor lost (liveliness)", reasons
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1)
+    reasons = [supervisor.check(0.15 * k, monitor_lost=True) for k in range(1, 5)]  # every check 0.15 s late
+    # The first check starts the grace, the second is skipped, the third is judged (late) and faults.
+    assert reasons[:2] == [None, None], reasons
+    assert reasons[2] == "collision monitor lost (liveliness); this process was late too, its checks 0.150 s apart"
