@@ -336,8 +336,8 @@ reaction_controller:
     observer_max_delay_s: 0.0
     # FAULT when the observer's residuals stop
     require_observer: true
-    # FAULT when the collision monitor's liveliness is lost, at supervision checks 0.1 s apart that were not
-    # stalls of this process
+    # FAULT when the collision monitor's liveliness is lost, once it has stayed lost for 0.15 s of supervision
+    # checks that were not stalls of this process
     require_monitor: true
     # SCHED_FIFO priority of the node's spin loop and its DDS threads (1-99; needs root or an rtprio limit),
     # so that the 1 kHz loop pre-empts everything else on the machine; the node is built and ended under the

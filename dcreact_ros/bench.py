@@ -500,7 +500,6 @@ def run_bench(config: BenchConfig | None = None, progress: Callable[[str], None]
 
 def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: Callable[[str], None]) -> None:
     """Every section of the bench in turn, each adding its figures to ``result`` as it ends."""
-    from dcreact_ros.ros.graph_floor import graph_round
     from dcreact_ros.ros.pingpong import round_trips
 
     progress("control laws and observer ...")
@@ -515,8 +514,8 @@ def _measure(config: BenchConfig, work: Path, result: dict[str, Any], progress: 
     progress(f"the message graph's floor in real time at {rate} Hz, {config.realtime_s:g} s, both schedulings ...")
     warmup = _graph_warmup_steps(rate, config.realtime_s)
     result["floor"]["realtime_graph"] = {
-        "default": graph_round(config.realtime_s, warmup_steps=warmup, rate_hz=rate),
-        "priority": graph_round(config.realtime_s, warmup_steps=warmup, rate_hz=rate, priority=priority),
+        "default": _graph_floor(config.realtime_s, warmup_steps=warmup, rate_hz=rate),
+        "priority": _graph_floor(config.realtime_s, warmup_steps=warmup, rate_hz=rate, priority=priority),
     }
     result["floor"]["pingpong_priority_us"] = _stats(round_trips(config.pingpong_count, priority=priority))
     _, facts = _suite_run("lockstep", work, config.lockstep_s, realtime=False, priority=priority)
@@ -653,7 +652,6 @@ def _floors_and_lockstep(
     """The floors (``floor`` {``pingpong_us``, ``simulated_pingpong_us``, ``realtime_pingpong``, ``graph``}), the
     trivial pair and the full suite in lockstep under default scheduling (its RTF and CPU per step): the figures, and
     that run's facts."""
-    from dcreact_ros.ros.graph_floor import graph_round
     from dcreact_ros.ros.pingpong import round_trips
 
     progress("the floor: JointState round trips between two processes ...")
@@ -671,7 +669,7 @@ def _floors_and_lockstep(
     figures["lockstep_trivial_controller_steps_per_s"] = trivial_controller_step_rate(min(config.lockstep_s, 5.0) + 1.0)
     progress("the message graph's floor: the suite's processes in lockstep, their nodes' work taken out ...")
     duration = min(config.lockstep_s, 5.0) + 1.0
-    figures["floor"]["graph"] = graph_round(duration, warmup_steps=_graph_warmup_steps(1000.0, duration))
+    figures["floor"]["graph"] = _graph_floor(duration, warmup_steps=_graph_warmup_steps(1000.0, duration))
     progress(f"full suite in lockstep, {config.lockstep_s:g} s of simulated time ...")
     _, lockstep = _suite_run("lockstep_default", work, config.lockstep_s, realtime=False)
     figures["lockstep_rtf_default_scheduling"] = lockstep["rtf"]
@@ -698,6 +696,17 @@ def _floor_rate_runs(config: BenchConfig, work: Path, rate_hz: int, **options: A
             "floor_priority", work, config.realtime_s, config.realtime_priority, rate_hz, **options
         ),
     }
+
+
+def _graph_floor(duration_s: float, **options: Any) -> dict[str, Any]:
+    """:func:`dcreact_ros.ros.graph_floor.graph_round`, or ``{"error": ...}`` when it fails: a floor that could not
+    be measured leaves the rest of the run to be measured (its rows then show dashes)."""
+    from dcreact_ros.ros.graph_floor import graph_round
+
+    try:
+        return graph_round(duration_s, **options)
+    except RuntimeError as exc:
+        return {"error": str(exc).splitlines()[0]}
 
 
 def _graph_warmup_steps(rate_hz: float, duration_s: float) -> int:

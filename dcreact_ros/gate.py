@@ -244,8 +244,9 @@ class SupervisionConfig:
     monitor_grace_s : float
         The monitor's liveliness is judged lost once it has been lost at judged checks (not skipped as self-stalls)
         for this long [s]. A process that stalled may find the lease run out for nothing: the monitor's assertions
-        were held back too (in one process they run on the same executor), and that it is alive again reaches
-        the executor only at its next poll of the QoS events (``EVENT_POLL_S``, 50 ms).
+        were held back too (in one process they run on the same executor, every 50 ms), and that it is alive
+        again reaches the executor only at its next poll of the QoS events (``EVENT_POLL_S``, 50 ms): those two,
+        with half as much again of margin.
     self_stall_s : float
         A gap this long between two checks means this process itself was not running: that check
         is skipped, since inputs may be waiting in its queues [s]. The check after a skipped one is
@@ -259,7 +260,7 @@ class SupervisionConfig:
     observer_max_delay_s: float = 0.0
     require_observer: bool = True
     require_monitor: bool = True
-    monitor_grace_s: float = 0.1
+    monitor_grace_s: float = 0.15
     self_stall_s: float = 0.1
 
 
@@ -280,6 +281,8 @@ class StreamSupervisor:
         Wall time from the newest residual's state to the residual, both as this process took them [s].
     residual_delay_max_s : float
         The largest of them since the start or the last :meth:`resume` or :meth:`forget_lag` [s].
+    monitor_lost_checks : int
+        Judged checks that found the monitor's liveliness lost, within ``monitor_grace_s`` or past it.
     """
 
     #: States whose residual has not come yet, at most (10 s at 1 kHz): without an observer the oldest go.
@@ -293,8 +296,10 @@ class StreamSupervisor:
         self.late_checks = 0
         self._last_check_s: float | None = None
         self._skipped_last = False
-        # Wall time of the first judged check that found the monitor's liveliness lost, while it stays lost.
+        # Wall time of the first judged check that found the monitor's liveliness lost, while it stays lost (kept
+        # across resume(): a monitor lost while the controller was inactive is still lost when it activates).
         self._monitor_lost_since_s: float | None = None
+        self.monitor_lost_checks = 0
         # Wall time since which the residual stream has lagged the states without progress.
         self._lag_since_s: float | None = None
         # (stamp [ns], wall time [s]) of the states taken whose residual has not come yet, oldest first.
@@ -333,7 +338,6 @@ class StreamSupervisor:
         """Start judging afresh after a pause of the checks (a deactivated controller): no lag, no self-stall."""
         self.forget_lag()
         self._last_check_s = None
-        self._monitor_lost_since_s = None
 
     def counters(self) -> dict[str, int]:
         """The checks skipped as self-stalls and those judged late, and the residuals' largest delay [ms], for a
@@ -345,9 +349,19 @@ class StreamSupervisor:
         }
 
     def check(self, now_s: float, monitor_lost: bool = False) -> str | None:
-        """The reason the inputs count as lost at ``now_s`` [s, wall], or None.
+        """The reason the inputs count as lost at ``now_s``, or None.
 
-        ``monitor_lost``: the collision monitor's liveliness is lost now (it had been seen alive before).
+        Parameters
+        ----------
+        now_s : float
+            The check's time [s, wall clock of the ``after_*`` calls].
+        monitor_lost : bool
+            The collision monitor's liveliness is lost now (it had been seen alive before).
+
+        Returns
+        -------
+        str or None
+            Why the controller must fault, or None (also for a check skipped as a stall of this process).
         """
         last, self._last_check_s = self._last_check_s, now_s
         stalled = last is not None and now_s - last > self.config.self_stall_s
@@ -371,8 +385,10 @@ class StreamSupervisor:
             started = "" if self.states.started else " (the source had not started)"
             return f"no valid joint state for {age:.3f} s{started}{late}"
         if monitor_lost and config.require_monitor and self.states.started:
-            since = self._monitor_lost_since_s = self._monitor_lost_since_s or now_s
-            if now_s - since >= config.monitor_grace_s:
+            self.monitor_lost_checks += 1
+            if self._monitor_lost_since_s is None:
+                self._monitor_lost_since_s = now_s
+            if now_s - self._monitor_lost_since_s >= config.monitor_grace_s:
                 return f"collision monitor lost (liveliness){late}"
         lag = self._lag_since_s
         if config.require_observer and lag is not None and now_s - lag > config.observer_timeout_s:

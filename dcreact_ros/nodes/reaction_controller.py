@@ -17,7 +17,8 @@ first, since a forward command controller applies the last one for ever; leave i
 state for ``state_timeout_s`` (``startup_state_timeout_s`` until the states' stamps first advance); residuals
 lagging the states for ``observer_timeout_s`` once the observer was seen, or (if set) coming more than
 ``observer_max_delay_s`` after their state; the monitor's liveliness lost once it was seen (``monitor`` in the
-status: a monitor never heard from cannot be lost).
+status: a monitor never heard from cannot be lost), for 0.15 s of supervision checks that were not stalls of this
+process (a lease can run out while this process itself does not run).
 """
 
 from __future__ import annotations

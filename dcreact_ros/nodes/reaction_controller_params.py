@@ -369,8 +369,8 @@ _SUPERVISION = [
     Param(
         "require_monitor",
         True,
-        "FAULT when the collision monitor's liveliness is lost, at supervision checks 0.1 s apart that were not "
-        "stalls of this process",
+        "FAULT when the collision monitor's liveliness is lost, once it has stayed lost for 0.15 s of supervision "
+        "checks that were not stalls of this process",
     ),
     realtime_priority_param(),
     cpu_latency_param(),

@@ -27,6 +27,7 @@ nodes' code alone (``dcreact bench``: ``floor.graph``, ``ratios.graph_floor_over
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -59,8 +60,10 @@ STEP_NS = 1_000_000
 #: How long the sim stand-in waits for the graph, and then for any one command [s].
 GRAPH_TIMEOUT_S = 60.0
 ANSWER_TIMEOUT_S = 5.0
-#: The sim stand-in's line on stdout when the measured window starts.
-WINDOW = "window"
+#: The sim stand-in's lines on stdout when the measured window starts and ends.
+WINDOW, WINDOW_END = "window", "window end"
+#: How long the sim stand-in waits, in real time, for the commands of the window's last states [s].
+DRAIN_S = 2.0
 
 STATES, COMMANDS = "joint_states", "torque_command"
 RESIDUALS, WRENCH = "observer/external_torque", "observer/external_wrench"
@@ -85,11 +88,14 @@ def _types() -> dict[str, Any]:
     }
 
 
-def _qos(topic: str) -> Any:
-    from dcreact_ros.ros.io import CONTROL_QOS, heartbeat_qos
+def _qos(topic: str, reader: str = "") -> Any:
+    """The QoS the suite's process ``reader`` reads ``topic`` with, or its writer's (``reader`` empty)."""
+    from dcreact_ros.ros.io import CONTROL_QOS, HEARTBEAT_LEASE_S, heartbeat_qos
 
-    # The observer's residuals carry a liveliness lease, as in the suite.
-    return heartbeat_qos(CONTROL_QOS) if topic == RESIDUALS else CONTROL_QOS
+    if topic != RESIDUALS or reader == "monitor":
+        return CONTROL_QOS
+    # The observer offers a liveliness lease on its residuals; the controller asks for twice that.
+    return heartbeat_qos(CONTROL_QOS, 2 * HEARTBEAT_LEASE_S if reader == "controller" else HEARTBEAT_LEASE_S)
 
 
 class _Encoders:
@@ -144,7 +150,7 @@ def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
             return node.create_publisher(types[topic], topic, _qos(topic))
 
         def subscription(topic: str, callback: Callable[[bytes], None], polled: bool = False) -> Any:
-            sub = node.create_subscription(types[topic], topic, callback, _qos(topic), raw=True)
+            sub = node.create_subscription(types[topic], topic, callback, _qos(topic, role), raw=True)
             sub.dcreact_polled = polled
             return sub
 
@@ -192,12 +198,15 @@ def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
     return 0
 
 
-def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, priority: int) -> int:
-    """The sim stand-in: ``warmup_steps``, then ``duration_s`` [s] measured; prints WINDOW, then its figures (JSON).
+def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, priority: int, parent: int) -> int:
+    """The sim stand-in: ``warmup_steps``, then ``duration_s`` [s] measured; prints WINDOW and WINDOW_END around
+    the window, then its figures (JSON).
 
     In lockstep (``rate_hz`` 0) each command for its state makes the next one; in real time a wall-clock timer at
-    ``rate_hz`` [Hz] makes each state, and a tick that comes before the command for the state before it is late, as
-    lwr_sim counts a step without its command. The loop runs under SCHED_FIFO at ``priority`` (0 = default).
+    ``rate_hz`` [Hz] publishes each state, and a tick that comes before the command for the state before it is late,
+    as lwr_sim counts a step without its command; as lwr_sim, it steps the physics when that command arrives (at the
+    tick when it is late). The loop runs under SCHED_FIFO at ``priority`` (0 = default). It ends with an error when
+    ``parent``, the process that started it, has ended.
     """
     from rclpy.clock import Clock, ClockType
 
@@ -221,7 +230,7 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
 
     realtime = rate_hz > 0
     record, clock = LatencyRecord(), time.monotonic_ns
-    counts = {"newest": 0, "answered": 0, "state": 0, "late": 0, "judged": 0}
+    counts = {"newest": 0, "answered": 0, "state": 0, "late": 0, "judged": 0, "prepared": 0}
     with loop_node("dcreact_graph_sim", priority) as (node, executor, loop):
         streams = (STATES, CLOCK, SIM_TORQUE, SIM_FORCE)
         out = {topic: node.create_publisher(types[topic], topic, _qos(topic)) for topic in streams}
@@ -229,9 +238,9 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
         def publish(step: int) -> None:
             stamp = step * STEP_NS
             counts["state"] = step
-            out[STATES].publish(encode.state(stamp))  # first: it is what the controller waits for
             if counts["answered"]:
-                record.published(step, clock())
+                record.published(step, clock())  # as lwr_sim: the clock starts before the state goes out
+            out[STATES].publish(encode.state(stamp))  # first: it is what the controller waits for
             out[CLOCK].publish(encode_clock(stamp))
             out[SIM_TORQUE].publish(encode.efforts(stamp))
             out[SIM_FORCE].publish(encode.wrench(stamp))
@@ -242,16 +251,25 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
             if not counts["answered"]:
                 return
             record.arrived(step, clock())
-            if not realtime and step == counts["state"]:
+            if step != counts["state"]:
+                return
+            if not realtime:
                 physics()
                 publish(step + 1)
+            elif not counts["prepared"]:
+                # As lwr_sim in real time: the command for the newest state is stepped with on arrival, and its
+                # tick only publishes.
+                physics()
+                counts["prepared"] = 1
 
         def on_tick() -> None:
             if not counts["answered"]:
                 return
             counts["judged"] += 1
             counts["late"] += counts["newest"] < counts["state"]
-            physics()
+            if not counts["prepared"]:
+                physics()  # late: lwr_sim steps with the newest command it has at the tick
+            counts["prepared"] = 0
             publish(counts["state"] + 1)
 
         node.create_subscription(types[COMMANDS], COMMANDS, on_command, _qos(COMMANDS), raw=True)
@@ -266,7 +284,7 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
         first = first_answer(publish, lambda t: spin(timeout_sec=t), lambda: counts["newest"], deadline)
         counts["answered"] = 1
         if realtime:
-            node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            timer = node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             physics()
             publish(first + 1)
@@ -274,6 +292,8 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
         def run_until(step: int | None, until: float) -> None:
             last, last_at = counts["newest"], time.monotonic()
             while (step is None or counts["state"] < step) and time.monotonic() < until:
+                if os.getppid() != parent:
+                    raise RuntimeError("the process that started the stand-ins has ended")
                 executor.spin_once(timeout_sec=0.1)
                 if counts["newest"] != last:
                     last, last_at = counts["newest"], time.monotonic()
@@ -287,8 +307,13 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
             start_step, start, counts["late"], counts["judged"] = counts["state"], time.monotonic(), 0, 0
             run_until(None, start + duration_s)
             steps, wall_s = counts["state"] - start_step, time.monotonic() - start
+            print(WINDOW_END, flush=True)  # the window's CPU time is read when this line comes
             figures: dict[str, Any] = {"steps": steps, "wall_s": wall_s, "steps_per_s": steps / wall_s}
             if realtime:
+                timer.cancel()
+                drain_until = time.monotonic() + DRAIN_S  # the last states' commands, so that each has its latency
+                while counts["newest"] < counts["state"] and time.monotonic() < drain_until:
+                    executor.spin_once(timeout_sec=0.05)
                 summary = record.summary(1.0 / rate_hz)
                 figures.update(
                     rate_hz=rate_hz,
@@ -303,7 +328,6 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
                     },
                     latency_histogram_us=summary.get("histogram_us", {}),
                 )
-            # Before the teardown: the window's CPU time is read when this line comes.
             print(json.dumps(figures), flush=True)
     return 0
 
@@ -317,59 +341,94 @@ def graph_round(
 ) -> dict[str, Any]:
     """The suite's message graph for ``duration_s`` [s] of wall time, in stand-ins of its own.
 
-    ``simulate``: the sim stand-in steps lwr_sim's physics once per step (as the physics' floor does). ``rate_hz``:
-    0 for lockstep, else real time on a wall clock at that rate, with the sim's and the controller's loops under
-    SCHED_FIFO at ``priority`` (0 = default scheduling), as lwr_sim's and the controller's under the priority
-    option. Returns
-    ``steps``, ``steps_per_s``, ``rtf`` (simulated seconds per wall second, at 1 ms per step) and
-    ``cpu_us_per_step`` {process: µs, ``total``}: each stand-in's CPU time (all its threads, from /proc) over the
-    measured window, per step, under the name of the suite's process it stands for (:data:`PROCESSES`); in real
-    time also those of a real-time run of the suite: ``rate_hz``, ``realtime_priority``, ``scheduling``,
-    ``late_fraction``, ``latency_us`` {``median``, ``p99``, ``samples``, ``never_fraction``} of every state in the
-    window, and ``latency_histogram_us``.
+    Parameters
+    ----------
+    duration_s : float
+        The measured window [s, wall time], after ``warmup_steps`` steps.
+    simulate : bool
+        The sim stand-in steps lwr_sim's physics once per step, as the physics' floor does.
+    warmup_steps : int
+        Steps before the window.
+    rate_hz : float
+        0 for lockstep, else real time on a wall clock at this rate [Hz].
+    priority : int
+        SCHED_FIFO priority of the sim's and the controller's loops (0 = default scheduling), as lwr_sim's and the
+        controller's under the priority option.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``wall_s``, ``steps_per_s``, ``rtf`` (simulated seconds per wall second, at 1 ms per step),
+        ``simulate`` and ``cpu_us_per_step`` {process: µs, ``total``}: each stand-in's CPU time (all its threads,
+        from /proc) over the window, per step, under the name of the suite's process it stands for
+        (:data:`PROCESSES`). In real time also the figures of a real-time run of the suite: ``rate_hz``,
+        ``realtime_priority``, ``scheduling``, ``late_fraction``, ``latency_us`` {``median``, ``p99``,
+        ``samples``, ``never_fraction``} of every state of the window, and ``latency_histogram_us``.
 
     Raises
     ------
     RuntimeError
-        When a stand-in fails or the sim stand-in gives no figures.
+        When a stand-in fails or ends early, or the sim stand-in gives no figures in time.
     """
+    import selectors
+    import tempfile
+
     from dcreact_ros.ros.domains import claim_domain
     from dcreact_ros.scenarios.runner import cpu_seconds
 
-    with claim_domain():
+    # Start-up and warm-up, the window, the drain, the teardown, with room for a machine at half speed.
+    deadline = time.monotonic() + 2 * GRAPH_TIMEOUT_S + duration_s + warmup_steps * 0.01 + DRAIN_S + 60.0
+    realtime = str(int(rate_hz > 0))
+    with claim_domain(), contextlib.ExitStack() as stack:
+        errors = {role: stack.enter_context(tempfile.TemporaryFile("w+")) for role in ROLES}
         processes = {
             role: subprocess.Popen(
-                [*_MODULE, role, str(int(rate_hz > 0)), str(int(priority))],
+                [*_MODULE, role, realtime, str(int(priority)), str(os.getpid())],
                 stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
+                stderr=errors[role],
             )
             for role in ROLES[1:]
         }
         sim_args = [*_MODULE, "sim", repr(float(duration_s)), str(int(warmup_steps)), str(int(simulate))]
-        sim_args += [repr(float(rate_hz)), str(int(priority))]
-        processes["sim"] = sim = subprocess.Popen(sim_args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            assert sim.stdout is not None
-            lines, before, after = [], {}, {}
-            for line in sim.stdout:
-                if line.strip() == WINDOW:
-                    before = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-                else:
-                    after = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-                    lines.append(line)
-            sim.wait(timeout=30)
-            if sim.returncode != 0 or not lines or not before:
-                error = sim.stderr.read() if sim.stderr else ""
-                raise RuntimeError(f"the sim stand-in failed (exit code {sim.returncode}): {error.strip()[-2000:]}")
-        finally:
-            for process in processes.values():
-                if process.poll() is None:
-                    process.terminate()
-            for process in processes.values():
-                try:
-                    process.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    process.kill()
+        sim_args += [repr(float(rate_hz)), str(int(priority)), str(os.getpid())]
+        processes["sim"] = sim = subprocess.Popen(sim_args, stdout=subprocess.PIPE, stderr=errors["sim"])
+        stack.callback(_end, processes)
+        assert sim.stdout is not None
+        lines: list[str] = []
+        before: dict[str, float | None] = {}
+        after: dict[str, float | None] = {}
+        ended: list[str] = []
+        pending = b""
+        with selectors.DefaultSelector() as selector:
+            selector.register(sim.stdout, selectors.EVENT_READ)
+            # Unbuffered reads: each line is seen as it comes (the window's edges time its CPU reading), and the
+            # figures end the wait even if the stand-in then hangs in its teardown.
+            while not lines and time.monotonic() < deadline:
+                if not selector.select(timeout=1.0):
+                    continue
+                chunk = os.read(sim.stdout.fileno(), 65536)
+                if not chunk:
+                    break  # the sim stand-in has ended
+                *complete, pending = (pending + chunk).split(b"\n")
+                for line in (raw.decode().strip() for raw in complete):
+                    if line == WINDOW:
+                        before = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+                    elif line == WINDOW_END:
+                        after = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+                        ended = [role for role, p in processes.items() if role != "sim" and p.poll() is not None]
+                    elif line:
+                        lines.append(line)
+        if ended or not (lines and before and after):
+
+            def tail(role: str) -> str:
+                errors[role].seek(0)
+                return errors[role].read().strip()[-1500:]
+
+            which = ended or ["sim"]
+            raise RuntimeError(
+                f"the message graph's floor failed: {', '.join(which)} ended early or gave no figures; "
+                + "; ".join(f"{role}: {tail(role) or 'no output'}" for role in which)
+            )
     figures = json.loads(lines[-1])
     steps = max(int(figures["steps"]), 1)
     cpu = {
@@ -382,12 +441,31 @@ def graph_round(
     return figures
 
 
+def _end(processes: dict[str, subprocess.Popen]) -> None:
+    """Stop the stand-ins (SIGTERM, then SIGKILL after 20 s) and reap them."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.terminate()
+    for process in processes.values():
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
 def main(argv: list[str]) -> int:
-    if argv and argv[0] == "sim":
-        return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])), float(argv[4]), int(argv[5]))
-    parent = os.getppid()  # before the imports: the process that started this one may end meanwhile
-    if len(argv) != 3:
-        raise SystemExit(f"usage: python -m dcreact_ros.ros.graph_floor ROLE REALTIME PRIORITY (ROLE one of {ROLES})")
+    """One stand-in, by its command line: ``sim DURATION WARMUP SIMULATE RATE PRIORITY PARENT`` or ``ROLE REALTIME
+    PRIORITY PARENT``, PARENT being the process id of the process that starts it."""
+    usage = f"usage: python -m dcreact_ros.ros.graph_floor ROLE REALTIME PRIORITY PARENT (ROLE one of {ROLES})"
+    if len(argv) != (7 if argv and argv[0] == "sim" else 4):
+        raise SystemExit(usage)
+    # Named by its parent, not read from getppid(): a parent that ended while this one started would go unseen.
+    parent = int(argv[-1])
+    if os.getppid() != parent:
+        return 1
+    if argv[0] == "sim":
+        return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])), float(argv[4]), int(argv[5]), parent)
     return _stand_in(argv[0], parent, bool(int(argv[1])), int(argv[2]))
 
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["first_answer", "realtime_round_trips", "round_trips"]
+__all__ = ["first_answer", "loop_node", "realtime_round_trips", "round_trips"]
 
 #: The echo's argument that makes it step the physics before each answer.
 SIMULATE = "simulate"

@@ -4,6 +4,9 @@ send and take the suite's messages, in lockstep over real DDS."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -13,7 +16,7 @@ from dcreact_ros.ros import graph_floor
 
 
 def _stand_ins_of(pid: int) -> list[int]:
-    """Processes running this module whose parent is ``pid``."""
+    """The running processes of this module whose parent is ``pid``."""
     found = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -28,7 +31,7 @@ def _stand_ins_of(pid: int) -> list[int]:
     return found
 
 
-def test_the_stand_ins_step_in_lockstep_each_at_a_cost_and_are_gone_after() -> None:
+def test_the_stand_ins_step_in_lockstep_each_at_a_cost() -> None:
     figures = graph_floor.graph_round(1.5, simulate=False, warmup_steps=200)
     # Even at half speed a step of bare messages takes well under 10 ms: 1.5 s holds more than 150 of them.
     assert figures["steps"] > 150, figures
@@ -36,11 +39,10 @@ def test_the_stand_ins_step_in_lockstep_each_at_a_cost_and_are_gone_after() -> N
     assert figures["rtf"] == pytest.approx(figures["steps_per_s"] / 1000.0, rel=1e-12)
     cpu = figures["cpu_us_per_step"]
     assert set(cpu) == {*graph_floor.PROCESSES.values(), "total"}, cpu
-    # Every stand-in works at every step (the recorder at least takes what is queued): none costs nothing.
-    assert all(cpu[name] > 0 for name in graph_floor.PROCESSES.values()), cpu
+    # /proc counts in 10-ms ticks: the sim's stand-in, which publishes four streams per step, always shows some.
+    assert cpu["lwr_sim"] > 0 and all(value >= 0 for value in cpu.values()), cpu
     assert cpu["total"] == pytest.approx(sum(v for k, v in cpu.items() if k != "total"), rel=1e-12)
     assert figures["simulate"] is False
-    assert still_running(_stand_ins_of(os.getpid()), within_s=10.0) == []
 
 
 @pytest.mark.parametrize("priority", [0, 40])
@@ -52,11 +54,30 @@ def test_in_real_time_the_stand_ins_tick_at_the_rate_and_every_state_has_its_lat
     # A 5-ms timer ticks on even at half speed; the window cannot hold more ticks than its clock gives.
     assert 150 < figures["steps"] <= 1.5 * 200 + 2, figures
     assert 0.0 <= figures["late_fraction"] <= 1.0
-    assert figures["latency_us"]["samples"] >= figures["steps"] - 2, figures
+    # The window's last states get their commands in the drain after it: every state of the window has a latency.
+    assert figures["latency_us"]["samples"] >= figures["steps"], figures
     assert 0 < figures["latency_us"]["median"] <= figures["latency_us"]["p99"]
     assert sum(figures["latency_histogram_us"].values()) == figures["latency_us"]["samples"]
     expected = priority if os.geteuid() == 0 else 0
     assert figures["realtime_priority"] == expected, figures["scheduling"]
     assert ("SCHED_FIFO" in figures["scheduling"]) == bool(expected), figures["scheduling"]
-    assert all(figures["cpu_us_per_step"][name] > 0 for name in graph_floor.PROCESSES.values())
-    assert still_running(_stand_ins_of(os.getpid()), within_s=10.0) == []
+    assert figures["cpu_us_per_step"]["lwr_sim"] > 0
+
+
+def test_the_stand_ins_end_with_the_process_that_started_them() -> None:
+    """The process running graph_round is killed (SIGKILL) while its stand-ins run: none of them outlives it."""
+    runner = subprocess.Popen(
+        [sys.executable, "-c", "from dcreact_ros.ros.graph_floor import graph_round; graph_round(60.0)"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(stand_ins := _stand_ins_of(runner.pid)) < len(graph_floor.ROLES):
+            assert time.monotonic() < deadline and runner.poll() is None, "the stand-ins did not start"
+            time.sleep(0.1)
+    finally:
+        runner.kill()
+        runner.wait()
+    # Each checks its parent every 0.1 s of its spin loop; 30 s leaves room for a machine at half speed.
+    assert still_running(stand_ins, within_s=30.0) == []

@@ -185,8 +185,9 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
     """SIGKILL of the observer (heartbeat: residual progress) or of the monitor (DDS liveliness) mid-run.
 
     Once the controller has heard from the victim (the monitor "alive" in its status, or a residual taken), kill
-    it. Pass: the controller enters FAULT within its timeout (observer_timeout_s = 0.5 s; the monitor's
-    liveliness lease, 0.5 s requested) plus FAULT_SLACK_S, judged in the controller's own thread; from
+    it. Pass: the controller enters FAULT, for that victim's reason, within its timeout (observer_timeout_s = 0.5
+    s; the monitor's liveliness lease, 0.5 s requested, then 0.15 s of grace) plus FAULT_SLACK_S, judged in the
+    controller's own thread; from
     then on no command is published; lwr_sim, whose commander is then lost (command_timeout_s = 20 ms:
     a FAULT publishes nothing, so only that deadline lets lockstep go on), free-runs and its watchdog
     holds the arm (WATCHDOG_HOLD) after 5 ms of simulated time, and it comes to rest. After the node is
@@ -230,6 +231,8 @@ def test_killed_node_faults_the_controller_and_a_restart_recovers(
         print(f"{victim} killed: FAULT after {delay:.3f} s ({controller.controller.fault_reason})")
         assert delay <= 0.5 + FAULT_SLACK_S
         assert controller.monitor == ("lost" if victim == "collision_monitor" else "alive")
+        expected = "collision monitor lost" if victim == "collision_monitor" else "the observer's residuals lag"
+        assert controller.controller.fault_reason.startswith(expected), controller.controller.fault_reason
         ros.spin_until(lambda: "FAULT" in probe.controller_states, 10.0, "FAULT on /controller/state")
         fault_stamp = probe.states[-1].stamp_ns
         # The watchdog holds the arm: 5 ms of simulated time without commands, then brakes.
@@ -482,16 +485,17 @@ def test_a_lease_that_runs_out_in_a_stall_of_the_controllers_own_process_faults_
     runs). The monitor's assertions stall with it, so DDS reports its liveliness lost, then regained once the
     executor runs again.
 
-    Pass: the controller saw the monitor lost after the stall (so the test made the condition it is for), then
-    alive, and did not fault; it counted the stall as its own. (Faulting at the lost event, as it did before the
-    supervision judged the monitor, it went to FAULT on the first rounds after the stall.)
+    Pass: the controller saw the monitor lost after the stall (so the test made the condition it is for), judged it
+    so at regular checks within its grace, then saw it alive, and did not fault; it counted the stall as its own.
+    (Faulting at the lost event, as it did before the supervision judged the monitor, it went to FAULT on the first
+    rounds after the stall.)
     """
     params = {"lwr_sim": _sim_params(), "reaction_controller": MOTION}
     probe = ReliabilityProbe(ros.node("probe"))
     nodes = start_inprocess(ros, params, SUITE)
     controller = nodes["reaction_controller"]
     ros.spin_until(lambda: probe.sim_time >= 0.3 and controller.monitor == "alive", 120.0, "0.3 s of motion")
-    stalls = controller.supervisor.self_stalls
+    stalls, lost_checks = controller.supervisor.self_stalls, controller.supervisor.monitor_lost_checks
     time.sleep(STALL_S)
     seen = []
     end = time.monotonic() + 1.0
@@ -502,3 +506,5 @@ def test_a_lease_that_runs_out_in_a_stall_of_the_controllers_own_process_faults_
     assert "lost" in seen and seen[-1] == "alive", seen
     assert controller.controller.state is not ControllerState.FAULT, controller.controller.fault_reason
     assert controller.supervisor.self_stalls > stalls, controller.supervisor.counters()
+    # Judged checks saw the monitor lost, within the grace: the grace, not a skipped check alone, kept the FAULT away.
+    assert controller.supervisor.monitor_lost_checks > lost_checks

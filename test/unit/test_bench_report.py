@@ -478,3 +478,31 @@ def test_the_idle_poll_rows_do_not_repeat_the_graphs_realtime_floor_measured_wit
     figures = [figure for figure, _, _, _ in targets(doc)]
     assert sum(f.startswith("the message graph's real-time floor") for f in figures) == 2
     assert sum(f.endswith("idle CPUs kept busy (`--idle-poll`)") for f in figures) == 3
+
+
+def test_a_graph_floor_that_failed_is_an_error_in_the_document_and_dashes_in_the_report(monkeypatch) -> None:
+    """A failed graph floor does not end the bench: its figures are ``{"error": ...}``, and the report still renders
+    (the ratio unknown, the row and the comparison with dashes, no CPU column)."""
+    import dcreact_ros.ros.graph_floor as graph_floor
+    from dcreact_ros.bench import _graph_floor, _step_ratios
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("the message graph's floor failed: recorder ended early\nits log")
+
+    monkeypatch.setattr(graph_floor, "graph_round", fail)
+    figures = _graph_floor(1.0, rate_hz=700)
+    assert figures == {"error": "the message graph's floor failed: recorder ended early"}
+    doc = copy.deepcopy(_doc())
+    doc["floor"]["graph"] = figures
+    doc["floor"]["realtime_graph"] = {"default": figures, "priority": figures}
+    doc["cpus"] = 2
+    doc["lockstep_cpu_us_per_step"] = {"total": 750.0}
+    doc["ratios"]["graph_floor_over_trivial_rtf"] = _step_ratios(doc)["graph_floor_over_trivial_rtf"]
+    assert doc["ratios"]["graph_floor_over_trivial_rtf"] is None
+    rows = {figure: measured for figure, _, measured, _ in targets(doc)}
+    graph = next(measured for figure, measured in rows.items() if figure.startswith("the message graph's floor"))
+    assert graph.startswith("– (– against"), graph
+    text = markdown_report(doc)
+    assert "the message graph's floor, lockstep (stand-ins)" not in text
+    compared = _rows(comparison([("a", doc)]))
+    assert compared["the message graph's floor / trivial RTF; its CPU per step [µs]"] == ["–; –"]

@@ -284,6 +284,13 @@ def _started(**config) -> StreamSupervisor:
 PERIOD_S, GRACE_S = 1 / 32, 4 / 32
 
 
+def test_the_monitors_grace_covers_the_event_poll_and_the_monitors_assertion_period() -> None:
+    from dcreact_ros.nodes.collision_monitor import LIVELINESS_ASSERT_S
+    from dcreact_ros.ros.executor import EVENT_POLL_S
+
+    assert SupervisionConfig().monitor_grace_s >= 1.5 * (EVENT_POLL_S + LIVELINESS_ASSERT_S) - 1e-12
+
+
 def test_a_lost_monitor_faults_after_the_grace_of_judged_checks() -> None:
     """Lost at every regular check: no fault before monitor_grace_s, the fault at the first check past it; regained
     within it, nothing; not required, or before the states started, never."""
@@ -320,3 +327,11 @@ def test_a_lease_lost_in_a_stall_of_this_process_is_not_the_monitors_loss() -> N
     # The first check starts the grace, the second is skipped, the third is judged (late) and faults.
     assert reasons[:2] == [None, None], reasons
     assert reasons[2] == "collision monitor lost (liveliness); this process was late too, its checks 0.150 s apart"
+
+
+def test_a_monitor_lost_while_the_controller_was_inactive_faults_at_once_when_it_activates() -> None:
+    supervisor = _started(monitor_grace_s=GRACE_S, self_stall_s=0.1)
+    assert supervisor.check(0.0, monitor_lost=True) is None  # the grace starts
+    supervisor.resume()  # deactivated, then activated again 5 s later, the monitor still lost
+    assert supervisor.check(5.0, monitor_lost=True) == "collision monitor lost (liveliness)"
+    assert supervisor.monitor_lost_checks == 2

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dcreact_ros.nodes.bag_recorder_params import SUITE_TOPICS
 from dcreact_ros.ros import graph_floor
-from dcreact_ros.scenarios.runner import STATE_READER_NODES
+from dcreact_ros.scenarios.runner import RESIDUAL_READER_NODES, STATE_READER_NODES
 
 
 def test_the_graph_is_the_suites() -> None:
@@ -17,7 +17,8 @@ def test_the_graph_is_the_suites() -> None:
         package, _, message = SUITE_TOPICS[name].partition("/msg/")
         assert (types[topic].__module__.split(".")[0], types[topic].__name__) == (package, message), topic
     assert graph_floor.READERS[graph_floor.STATES] == len(STATE_READER_NODES)
-    assert graph_floor.READERS[graph_floor.COMMANDS] == 2 and graph_floor.READERS[graph_floor.RESIDUALS] == 3
+    assert graph_floor.READERS[graph_floor.RESIDUALS] == len(RESIDUAL_READER_NODES)
+    assert graph_floor.READERS[graph_floor.COMMANDS] == 2  # lwr_sim and the recorder (the runner's graph check)
     assert set(graph_floor.READERS) == {
         "joint_states",
         "torque_command",
