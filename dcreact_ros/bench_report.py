@@ -115,11 +115,10 @@ def targets(doc: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
         rows += _step_rows(section, suffix) + _floor_rate_rows(section, suffix)
     idle = doc.get("idle_poll") or {}
     if "realtime_floor_rate" in idle:
-        # Against the bench's own round-trip floor, and the real-time floor measured with the pollers (the graph's
-        # real-time floor was measured without them).
-        main_floor = {k: v for k, v in doc.get("floor", {}).items() if k != "realtime_graph"}
+        # Against the bench's own round-trip floor, and the floors measured with the pollers (not the main section's
+        # real-time floors, which were measured without them).
         view = {
-            "floor": {**main_floor, **idle.get("floor", {})},
+            "floor": {"pingpong_us": _get(doc, "floor", "pingpong_us"), **idle.get("floor", {})},
             "realtime_floor_rate": idle["realtime_floor_rate"],
         }
         rows += _floor_rate_rows(view, IDLE_POLL_SUFFIX)
@@ -227,8 +226,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
                     f"the real-time floor: the round trip on a wall clock at {_fmt(bare.get('rate_hz'), 0)} Hz, "
                     f"{scheduling}, two processes that do nothing else{suffix}",
                     "reported: the least the row below can reach",
-                    f"late {_percent(bare.get('late_fraction'), 2)}, p99 {_fmt(_get(bare, 'latency_us', 'p99'), 0)} µs "
-                    f"({bare.get('steps')} steps)",
+                    f"{_late_p99(bare)} ({bare.get('steps')} steps)",
                     None,
                 )
             )
@@ -239,9 +237,8 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
                     f"the message graph's real-time floor: the suite's five processes as stand-ins that only send and "
                     f"take its messages, at {_fmt(graph.get('rate_hz'), 0)} Hz, {scheduling}{suffix}",
                     "reported: the least any code of the nodes can reach in these processes",
-                    f"late {_percent(graph.get('late_fraction'), 2)}, p99 {_fmt(_get(graph, 'latency_us', 'p99'), 0)} "
-                    f"µs ({graph.get('steps')} steps; {_fmt(_get(graph, 'cpu_us_per_step', 'total'), 0)} µs of CPU "
-                    "per step)",
+                    f"{_late_p99(graph)} ({graph.get('steps')} steps; "
+                    f"{_fmt(_get(graph, 'cpu_us_per_step', 'total'), 0)} µs of CPU per step)",
                     None,
                 )
             )
@@ -256,7 +253,7 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
                 f"real time at the floor rate ({_fmt(run.get('rate_hz'), 0)} Hz), {scheduling}{suffix}",
                 f"late ≤ 1 %, p99 ≤ 2.5 × pingpong p99 = {_fmt(bound, 0)} µs; no FAULT, watchdog hold, safety stop "
                 f"or re-seed of the observer, no residual over {LATE_RESIDUAL_MS} ms late",
-                f"late {_percent(late, 2)}, p99 {_fmt(p99, 0)} µs ({run.get('steps')} steps{incidents}{_skipped(run)})",
+                f"{_late_p99(run)} ({run.get('steps')} steps{incidents}{_skipped(run)})",
                 met,
             )
         )
@@ -278,6 +275,11 @@ def _floor_rate_rows(doc: dict[str, Any], suffix: str) -> list[tuple[str, str, s
         )
     )
     return rows
+
+
+def _late_p99(run: dict[str, Any]) -> str:
+    """A real-time run's late fraction and latency p99, as a row writes them."""
+    return f"late {_percent(run.get('late_fraction'), 2)}, p99 {_fmt(_get(run, 'latency_us', 'p99'), 0)} µs"
 
 
 def _incidents(run: dict[str, Any]) -> str:

@@ -281,8 +281,6 @@ class StreamSupervisor:
         Wall time from the newest residual's state to the residual, both as this process took them [s].
     residual_delay_max_s : float
         The largest of them since the start or the last :meth:`resume` or :meth:`forget_lag` [s].
-    monitor_lost_checks : int
-        Judged checks that found the monitor's liveliness lost, within ``monitor_grace_s`` or past it.
     """
 
     #: States whose residual has not come yet, at most (10 s at 1 kHz): without an observer the oldest go.
@@ -299,7 +297,6 @@ class StreamSupervisor:
         # Wall time of the first judged check that found the monitor's liveliness lost, while it stays lost (kept
         # across resume(): a monitor lost while the controller was inactive is still lost when it activates).
         self._monitor_lost_since_s: float | None = None
-        self.monitor_lost_checks = 0
         # Wall time since which the residual stream has lagged the states without progress.
         self._lag_since_s: float | None = None
         # (stamp [ns], wall time [s]) of the states taken whose residual has not come yet, oldest first.
@@ -365,8 +362,10 @@ class StreamSupervisor:
         """
         last, self._last_check_s = self._last_check_s, now_s
         stalled = last is not None and now_s - last > self.config.self_stall_s
-        if not (monitor_lost and self.config.require_monitor and self.states.started):
-            self._monitor_lost_since_s = None  # judged once the states have started: nothing to command before
+        # Judged once the states have started: nothing is commanded before.
+        monitor_lost = monitor_lost and self.config.require_monitor and self.states.started
+        if not monitor_lost:
+            self._monitor_lost_since_s = None
         if stalled and not self._skipped_last:
             self.self_stalls += 1
             self._skipped_last = True
@@ -384,8 +383,7 @@ class StreamSupervisor:
         if age is not None and age > timeout:
             started = "" if self.states.started else " (the source had not started)"
             return f"no valid joint state for {age:.3f} s{started}{late}"
-        if monitor_lost and config.require_monitor and self.states.started:
-            self.monitor_lost_checks += 1
+        if monitor_lost:
             if self._monitor_lost_since_s is None:
                 self._monitor_lost_since_s = now_s
             if now_s - self._monitor_lost_since_s >= config.monitor_grace_s:

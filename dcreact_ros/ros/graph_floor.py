@@ -22,7 +22,7 @@ recorder      every ``TAKE_PERIOD_S``: takes what is queued on all seven streams
 What this graph reaches in lockstep (:func:`graph_round`) is the most any code of the suite's nodes could reach
 with these processes and these messages on this machine, so a lockstep target above it cannot be met by the
 nodes' code alone (``dcreact bench``: ``floor.graph``, ``ratios.graph_floor_over_trivial_rtf``).
-``python -m dcreact_ros.ros.graph_floor ROLE`` runs one stand-in; :func:`graph_round` runs all of them.
+``python -m dcreact_ros.ros.graph_floor ROLE …`` runs one stand-in (:func:`main`); :func:`graph_round` runs all of them.
 """
 
 from __future__ import annotations
@@ -68,7 +68,8 @@ DRAIN_S = 2.0
 STATES, COMMANDS = "joint_states", "torque_command"
 RESIDUALS, WRENCH = "observer/external_torque", "observer/external_wrench"
 CLOCK, SIM_TORQUE, SIM_FORCE = "/clock", "sim/external_torque", "sim/contact_force"
-#: Readers of each stream in the graph (the suite's: the recorder reads every stream).
+#: Readers of each stream in the graph (the suite's: the recorder reads every stream). Literals, since the runner's
+#: lists are a heavy import for each stand-in; ``unit/test_graph_floor_topology.py`` holds them to those lists.
 READERS = {STATES: 3, COMMANDS: 2, RESIDUALS: 3, WRENCH: 1, CLOCK: 1, SIM_TORQUE: 1, SIM_FORCE: 1}
 
 
@@ -119,19 +120,6 @@ class _Encoders:
         return self._wrench.encode(stamp_ns, self._zero3, self._zero3)
 
 
-def _serve(executor: Any, loop: Any, parent: int) -> None:
-    """Spin until SIGINT, SIGTERM or the end of the process that started this one."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    try:
-        with loop.spinning():
-            while rclpy.ok() and os.getppid() == parent:
-                executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-
-
 def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
     """One stand-in other than ``sim``, serving until its parent ends, for a ``realtime`` run or a lockstep one; the
     controller's loop under SCHED_FIFO at ``priority`` (0 = default scheduling), as the suite's is under the
@@ -140,7 +128,7 @@ def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
     from dcreact_ros.joint_state import header_stamp_ns
     from dcreact_ros.nodes.momentum_observer_params import BATCH_SPAN_STATES
     from dcreact_ros.ros.executor import BatchCallback, take_polled
-    from dcreact_ros.ros.pingpong import loop_node
+    from dcreact_ros.ros.pingpong import loop_node, serve
     from dcreact_ros.scenarios.runner import REALTIME_RESIDUALS_PER_BATCH
 
     types, encode = _types(), _Encoders()
@@ -194,7 +182,7 @@ def _stand_in(role: str, parent: int, realtime: bool, priority: int) -> int:
             node.create_timer(TAKE_PERIOD_S, take_queued)
         else:
             raise ValueError(f"unknown stand-in {role!r}; one of {ROLES}")
-        _serve(executor, loop, parent)
+        serve(executor, loop, parent)
     return 0
 
 
@@ -211,7 +199,7 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
     from rclpy.clock import Clock, ClockType
 
     from dcreact_ros.joint_state import encode_clock, header_stamp_ns
-    from dcreact_ros.ros.pingpong import first_answer, loop_node
+    from dcreact_ros.ros.pingpong import first_answer, loop_node, parent_alive
     from sim_bridge.stepper import LatencyRecord
 
     types, encode = _types(), _Encoders()
@@ -273,15 +261,21 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
             publish(counts["state"] + 1)
 
         node.create_subscription(types[COMMANDS], COMMANDS, on_command, _qos(COMMANDS), raw=True)
+
+        def spin(timeout_s: float) -> None:
+            # Every wait of this stand-in ends with the process that started it, as the others' serve() does.
+            if not parent_alive(parent):
+                raise RuntimeError("the process that started the stand-ins has ended")
+            executor.spin_once(timeout_sec=timeout_s)
+
         deadline = time.monotonic() + GRAPH_TIMEOUT_S
         while not all(node.count_subscribers(topic) >= n for topic, n in READERS.items()) or not all(
             node.count_publishers(topic) for topic in READERS
         ):
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the stand-ins did not come up within {GRAPH_TIMEOUT_S:g} s")
-            executor.spin_once(timeout_sec=0.05)
-        spin = executor.spin_once
-        first = first_answer(publish, lambda t: spin(timeout_sec=t), lambda: counts["newest"], deadline)
+            spin(0.05)
+        first = first_answer(publish, spin, lambda: counts["newest"], deadline)
         counts["answered"] = 1
         if realtime:
             timer = node.create_timer(1.0 / rate_hz, on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -292,9 +286,7 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
         def run_until(step: int | None, until: float) -> None:
             last, last_at = counts["newest"], time.monotonic()
             while (step is None or counts["state"] < step) and time.monotonic() < until:
-                if os.getppid() != parent:
-                    raise RuntimeError("the process that started the stand-ins has ended")
-                executor.spin_once(timeout_sec=0.1)
+                spin(0.1)
                 if counts["newest"] != last:
                     last, last_at = counts["newest"], time.monotonic()
                 elif time.monotonic() - last_at > ANSWER_TIMEOUT_S:
@@ -313,7 +305,7 @@ def _sim(duration_s: float, warmup_steps: int, simulate: bool, rate_hz: float, p
                 timer.cancel()
                 drain_until = time.monotonic() + DRAIN_S  # the last states' commands, so that each has its latency
                 while counts["newest"] < counts["state"] and time.monotonic() < drain_until:
-                    executor.spin_once(timeout_sec=0.05)
+                    spin(0.05)
                 summary = record.summary(1.0 / rate_hz)
                 figures.update(
                     rate_hz=rate_hz,
@@ -460,9 +452,10 @@ def main(argv: list[str]) -> int:
     usage = f"usage: python -m dcreact_ros.ros.graph_floor ROLE REALTIME PRIORITY PARENT (ROLE one of {ROLES})"
     if len(argv) != (7 if argv and argv[0] == "sim" else 4):
         raise SystemExit(usage)
-    # Named by its parent, not read from getppid(): a parent that ended while this one started would go unseen.
+    from dcreact_ros.ros.pingpong import parent_alive
+
     parent = int(argv[-1])
-    if os.getppid() != parent:
+    if not parent_alive(parent):
         return 1
     if argv[0] == "sim":
         return _sim(float(argv[1]), int(argv[2]), bool(int(argv[3])), float(argv[4]), int(argv[5]), parent)

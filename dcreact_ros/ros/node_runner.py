@@ -263,16 +263,12 @@ def run_node(factory: Callable[..., Built], name: str, args: Sequence[str] | Non
         try:
             # A signal is seen within STOP_POLL_S: every wait of the executor is bounded by it.
             with loop.spinning(), CpuLatencyHold() as latency, IdlePollers() as pollers:
-                _hold_latency(nodes, latency)
-                with loop.paused():  # the pollers start under the default scheduling, not the loop's
-                    _hold_idle_poll(nodes, pollers)
+                _hold_loop_options(nodes, loop, latency, pollers)
                 while not stop.requested and rclpy.ok():
                     executor.spin_once(timeout_sec=STOP_POLL_S)
                     if control is not None and control.pending():
                         nodes = control.serve(nodes, factory, name, loop.description)
-                        _hold_latency(nodes, latency)
-                        with loop.paused():
-                            _hold_idle_poll(nodes, pollers)
+                        _hold_loop_options(nodes, loop, latency, pollers)
                     if control is not None and control.runner_gone:
                         break
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -332,6 +328,16 @@ def _asking(
 def _report_hold(nodes: list[Node], topic: str, text: str, held: bool) -> None:
     for node in nodes:
         (node.get_logger().info if held else node.get_logger().warning)(f"{topic}: {text}")
+
+
+def _hold_loop_options(
+    nodes: tuple[Node, ...], loop: LoopThreads, latency: CpuLatencyHold, pollers: IdlePollers
+) -> None:
+    """The CPU latency limit and the idle pollers as the process's nodes ask for them, at the loop's start and after
+    each of the runner's stops and starts."""
+    _hold_latency(nodes, latency)
+    with loop.paused():  # the pollers start under the default scheduling: a child inherits the loop's SCHED_FIFO
+        _hold_idle_poll(nodes, pollers)
 
 
 def _hold_latency(nodes: tuple[Node, ...], latency: CpuLatencyHold) -> None:

@@ -1,8 +1,9 @@
 """The floor of a 1 kHz loop over DDS: a raw 7-joint JointState round trip between two processes.
 
 Both ends use what the suite's nodes use and nothing else: the WaitSetExecutor, raw subscriptions,
-the CDR codec of :mod:`dcreact_ros.joint_state`, ``CONTROL_QOS``. ``python -m dcreact_ros.ros.pingpong``
-is the echo end (it answers every ``/ping`` with the same bytes on ``/pong``);
+the CDR codec of :mod:`dcreact_ros.joint_state`, ``CONTROL_QOS``. ``python -m dcreact_ros.ros.pingpong
+PRIORITY [simulate] PARENT`` is the echo end (it answers every ``/ping`` with the same bytes on ``/pong``, and ends
+with process PARENT, :func:`parent_alive`);
 :func:`round_trips` is the measuring end. Every figure of ``dcreact bench`` about the loop is set
 against this floor, measured in the same run, so that a slower machine or a busier day moves the
 floor and the figure together.
@@ -30,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["first_answer", "loop_node", "realtime_round_trips", "round_trips"]
+__all__ = ["first_answer", "loop_node", "parent_alive", "realtime_round_trips", "round_trips", "serve"]
 
 #: The echo's argument that makes it step the physics before each answer.
 SIMULATE = "simulate"
@@ -121,11 +122,33 @@ def loop_node(name: str, priority: int) -> Iterator[tuple[Any, Any, Any]]:
         rclpy.try_shutdown()
 
 
+def parent_alive(parent: int) -> bool:
+    """Whether process ``parent``, which started this one and named itself on its command line, is still its parent.
+
+    Named, not read from ``os.getppid()`` at start-up: a parent that ends while its child imports would leave the
+    child taking init for its parent, and running on for good.
+    """
+    return os.getppid() == parent
+
+
+def serve(executor: Any, loop: Any, parent: int) -> None:
+    """Spin ``executor`` under ``loop``'s scheduling until SIGINT, SIGTERM or the end of process ``parent``."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        with loop.spinning():
+            while rclpy.ok() and parent_alive(parent):
+                executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT, or SIGTERM through rclpy's handler
+        pass
+
+
 @contextlib.contextmanager
 def _echo_process(priority: int, simulate: bool = False) -> Iterator[None]:
     """The echo end, a process of its own on this process's domain, for the block."""
     echo = subprocess.Popen(
-        [*_MODULE, str(priority), *([SIMULATE] if simulate else [])],
+        [*_MODULE, str(priority), SIMULATE if simulate else "", str(os.getpid())],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -183,27 +206,20 @@ class _PingEnd:
         return first_answer(self.send, lambda timeout: spin(timeout_sec=timeout), lambda: self.newest, deadline)
 
 
-def _echo() -> int:
-    parent = os.getppid()  # before the slow start (imports, PyBullet): the measuring end may die meanwhile
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+def _echo(priority: int, simulate: bool, parent: int) -> int:
+    """The echo end, started by process ``parent``; it ends with it, however that ends."""
+    if not parent_alive(parent):
+        return 1
     from sensor_msgs.msg import JointState
 
     from dcreact_ros.ros.io import CONTROL_QOS
 
-    priority = int(sys.argv[1]) if len(sys.argv) > 1 else 0
-    simulate = len(sys.argv) > 2 and sys.argv[2] == SIMULATE
     # As the suite's nodes do: DDS's threads and the spin loop under SCHED_FIFO with the option.
     with loop_node("dcreact_pingpong_echo", priority) as (node, executor, loop):
         publisher = node.create_publisher(JointState, PONG, CONTROL_QOS)
         answer = _simulating_answer(publisher.publish) if simulate else publisher.publish
         node.create_subscription(JointState, PING, answer, CONTROL_QOS, raw=True)
-        try:
-            with loop.spinning():
-                while rclpy.ok() and os.getppid() == parent:  # not beyond the measuring end, however that ends
-                    executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT, or SIGTERM through rclpy's handler
-            pass
+        serve(executor, loop, parent)
     return 0
 
 
@@ -338,4 +354,4 @@ def realtime_round_trips(rate_hz: float, duration_s: float, priority: int = 0) -
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == TICK:
         raise SystemExit(_tick(float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])))
-    raise SystemExit(_echo())
+    raise SystemExit(_echo(int(sys.argv[1]), sys.argv[2] == SIMULATE, int(sys.argv[3])))

@@ -64,20 +64,51 @@ def test_in_real_time_the_stand_ins_tick_at_the_rate_and_every_state_has_its_lat
     assert figures["cpu_us_per_step"]["lwr_sim"] > 0
 
 
-def test_the_stand_ins_end_with_the_process_that_started_them() -> None:
-    """The process running graph_round is killed (SIGKILL) while its stand-ins run: none of them outlives it."""
+def _in_the_graph(pid: int) -> bool:
+    """Whether the process has made its DDS participant: Fast DDS starts its threads with a process's first node."""
+    try:
+        return len(os.listdir(f"/proc/{pid}/task")) >= DDS_THREADS
+    except FileNotFoundError:
+        return False
+
+
+#: Threads a stand-in has once its node exists (the main thread and Fast DDS's; measured: 9 and more).
+DDS_THREADS = 6
+
+
+@pytest.mark.parametrize("when", ["starting", "in the graph"])
+def test_the_stand_ins_end_with_the_process_that_started_them(when: str) -> None:
+    """The process running graph_round is killed (SIGKILL) while its stand-ins start, or once every one of them has
+    its node: none of them outlives it, the simulator's stand-in waiting for the others included."""
     runner = subprocess.Popen(
         [sys.executable, "-c", "from dcreact_ros.ros.graph_floor import graph_round; graph_round(60.0)"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     try:
-        deadline = time.monotonic() + 60.0
-        while len(stand_ins := _stand_ins_of(runner.pid)) < len(graph_floor.ROLES):
-            assert time.monotonic() < deadline and runner.poll() is None, "the stand-ins did not start"
-            time.sleep(0.1)
+        deadline = time.monotonic() + 120.0
+        while True:
+            stand_ins = _stand_ins_of(runner.pid)
+            if len(stand_ins) == len(graph_floor.ROLES) and (
+                when == "starting" or all(_in_the_graph(pid) for pid in stand_ins)
+            ):
+                break
+            assert time.monotonic() < deadline and runner.poll() is None, f"the stand-ins did not get {when}"
+            time.sleep(0.05)
     finally:
         runner.kill()
         runner.wait()
-    # Each checks its parent every 0.1 s of its spin loop; 30 s leaves room for a machine at half speed.
+    # Each checks its parent every 0.1 s of its waits; 30 s leaves room for a machine at half speed.
     assert still_running(stand_ins, within_s=30.0) == []
+
+
+def test_the_pingpong_echo_ends_at_once_when_its_named_parent_is_not_its_parent() -> None:
+    """The echo end of the round-trip floor is named its parent on its command line, as the stand-ins are: one whose
+    parent is gone by the time it starts (here: named as init, not its parent) ends at once instead of echoing for
+    good."""
+    echo = subprocess.run(
+        [sys.executable, "-m", "dcreact_ros.ros.pingpong", "0", "", "1"],
+        capture_output=True,
+        timeout=60,
+    )
+    assert echo.returncode == 1, echo.stderr[-2000:]

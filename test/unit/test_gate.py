@@ -334,4 +334,3 @@ def test_a_monitor_lost_while_the_controller_was_inactive_faults_at_once_when_it
     assert supervisor.check(0.0, monitor_lost=True) is None  # the grace starts
     supervisor.resume()  # deactivated, then activated again 5 s later, the monitor still lost
     assert supervisor.check(5.0, monitor_lost=True) == "collision monitor lost (liveliness)"
-    assert supervisor.monitor_lost_checks == 2
