@@ -81,10 +81,11 @@ class PlausibleBounds:
         )
 
     def admits(self, position: np.ndarray, velocity: np.ndarray) -> bool:
+        # The arrays' own all() (np.all dispatches through Python first: a few µs per call at 1 kHz).
         return bool(
-            np.all(position >= self.position_lower)
-            and np.all(position <= self.position_upper)
-            and np.all(np.abs(velocity) <= self.speed)
+            (position >= self.position_lower).all()
+            and (position <= self.position_upper).all()
+            and (np.abs(velocity) <= self.speed).all()
         )
 
 

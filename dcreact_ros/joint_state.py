@@ -211,12 +211,21 @@ def decode_joint_state(
     return DecodedJointState(sec * 1_000_000_000 + nanosec, names, *arrays, name_block, tuple(spans))
 
 
+#: Bytes between a layout's arrays that read as doubles at least this large would fail its one check every time.
+_SMALL_GAP = 1e100
+
+
 class _Layout:
     """The byte layout of one well-formed serialized JointState, to read the next ones of the same layout fast.
 
     A message of the same length whose bytes other than the stamp and the doubles are the same (the
     encapsulation, frame_id, names, counts and padding: everything the decoder reads to find its way) has its
     doubles at the same offsets, so they are read there without parsing. Anything else is parsed in full.
+
+    The arrays are views of one run of doubles from the first array's start to the last one's end. The bytes
+    between the arrays (a count and its padding) are fixed; when they read as small doubles, the run's squared
+    norm is finite only if every array's is (JointStateReader's rule for its values): one check for the whole
+    message, and the arrays one by one only when it fails.
     """
 
     def __init__(self, data: bytes | memoryview, decoded: DecodedJointState) -> None:
@@ -232,9 +241,27 @@ class _Layout:
         if pos < self.size:
             fixed.append((pos, self.size, bytes(data[pos:])))
         self.fixed = tuple(fixed)
+        filled = [(offset, count) for offset, count in self.spans if count]
+        self.run: tuple[int, int] | None = None  # (offset, count) of the run of doubles
+        self.slices: tuple[slice | None, ...] = ()
+        if filled:
+            first = filled[0][0]
+            count = (filled[-1][0] + 8 * filled[-1][1] - first) // 8
+            if all((offset - first) % 8 == 0 for offset, _ in filled):
+                run = np.frombuffer(data, dtype="<f8", count=count, offset=first).copy()
+                gaps = np.ones(count, dtype=bool)
+                for offset, n in filled:
+                    gaps[(offset - first) // 8 : (offset - first) // 8 + n] = False
+                if (np.abs(run[gaps]) < _SMALL_GAP).all():
+                    self.run = (first, count)
+                    self.slices = tuple(
+                        slice((offset - first) // 8, (offset - first) // 8 + n) if n else None
+                        for offset, n in self.spans
+                    )
 
-    def read(self, data: bytes | memoryview) -> tuple[int, tuple[np.ndarray, ...]] | None:
-        """(stamp_ns, (position, velocity, effort)) of a message of this layout, or None for any other."""
+    def read(self, data: bytes | memoryview) -> tuple[int, tuple[np.ndarray, ...], bool] | None:
+        """(stamp_ns, (position, velocity, effort), all finite) of a message of this layout, or None for any
+        other. ``all finite``: every value of the three arrays is known finite (False: not known)."""
         if len(data) != self.size:
             return None
         for start, end, chunk in self.fixed:
@@ -243,11 +270,15 @@ class _Layout:
         sec, nanosec = _STAMP.unpack_from(data, 4)
         if nanosec >= 1_000_000_000:
             return None
+        if self.run is not None:
+            run = np.frombuffer(data, dtype="<f8", count=self.run[1], offset=self.run[0])
+            arrays = tuple(_EMPTY if part is None else run[part] for part in self.slices)
+            return sec * 1_000_000_000 + nanosec, arrays, math.isfinite(float(run @ run))
         arrays = tuple(
             np.frombuffer(data, dtype="<f8", count=count, offset=offset) if count else _EMPTY
             for offset, count in self.spans
         )
-        return sec * 1_000_000_000 + nanosec, arrays
+        return sec * 1_000_000_000 + nanosec, arrays, False
 
 
 class JointStateCodec:
@@ -401,6 +432,7 @@ class JointStateReader:
         self._known_names: tuple[bytes, tuple[str, ...]] | None = None
         self._cached_order: np.ndarray | object | None = _INVALID
         self._layout: _Layout | None = None  # of the last well-formed message
+        self._layout_checked = False  # a message of that layout passed every check but its values' finiteness
 
     def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
         """Message index of each model joint; ``None`` when already in model order; ``_INVALID``."""
@@ -434,7 +466,11 @@ class JointStateReader:
         """
         fast = self._layout.read(data) if self._layout is not None else None
         if fast is not None:  # the layout of the last message: same names, arrays at the same offsets
-            stamp_ns, arrays = fast
+            stamp_ns, arrays, finite = fast
+            if finite and self._layout_checked:
+                # The names and lengths are the layout's, which passed the checks in model order: only the
+                # values' finiteness was left to check.
+                return stamp_ns, {name: arrays[index] for name, index, _ in self._read_fields}
             names = self._known_names[1]
         else:
             try:
@@ -444,9 +480,17 @@ class JointStateReader:
             if self._known_names is None or msg.name_block != self._known_names[0]:
                 self._known_names = (msg.name_block, msg.names)
             self._layout = _Layout(data, msg)
+            self._layout_checked = False
             stamp_ns, arrays, names = msg.stamp_ns, (msg.position, msg.velocity, msg.effort), msg.names
         fields = self._validate(names, arrays)
-        return None if fields is None else (stamp_ns, fields)
+        if fields is None:
+            return None
+        if not self._layout_checked:
+            # Whether the layout alone passes the checks: its fields in model order, none of them empty.
+            self._layout_checked = self._cached_order is None and all(
+                len(arrays[index]) == self.n for _, index, _ in self._read_fields
+            )
+        return stamp_ns, fields
 
     def _validate(self, names: Sequence[str], arrays: Sequence[np.ndarray]) -> dict[str, np.ndarray] | None:
         """The checks both readers share: names, lengths, finiteness; the fields in model order.

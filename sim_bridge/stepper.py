@@ -604,7 +604,7 @@ class Stepper:
     def _check_speed(self, state: SimState) -> None:
         if self.config.velocity_stop_factor <= 0.0 or self.safety_stop_ns is not None:
             return
-        if np.any(np.abs(state.dq_true) > self._speed_limit):
+        if (np.abs(state.dq_true) > self._speed_limit).any():
             ratio = np.abs(state.dq_true) / np.asarray(self.world.model.velocity_limit)
             joint = int(np.argmax(ratio))
             self.safety_stop_ns = state.t_ns

@@ -835,7 +835,7 @@ class SwitchingController:
             self._switch_to_reaction(terms, residual, time)
         if self.state is ControllerState.REACTION:
             guard = self.config.speed_guard
-            if guard > 0.0 and np.any(np.abs(terms.dq) > self._speed_guard_limit):
+            if guard > 0.0 and (np.abs(terms.dq) > self._speed_guard_limit).any():
                 # The reaction drives a joint past its speed limit (near a singularity, or an unstable
                 # reflex): end it here and hold, before the hardware's own speed monitoring stops the arm.
                 self.speed_guard_stops += 1

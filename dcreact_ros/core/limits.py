@@ -137,7 +137,7 @@ class TorqueLimiter:
         """
         check_finite(tau, "torque command")
         limit = self.limit
-        ratio = float(np.max(np.abs(tau) / limit))
+        ratio = float((np.abs(tau) / limit).max())
         if ratio > 1.0:
             self.saturated_count += 1
             out = tau / ratio if self.preserve_direction else np.clip(tau, -limit, limit)
@@ -152,16 +152,16 @@ class TorqueLimiter:
             step = out - previous
             if self.preserve_direction:
                 if dt_usable:
-                    excess = float(np.max(np.abs(step) / max_step))  # max_step > 0 (inf where unlimited)
+                    excess = float((np.abs(step) / max_step).max())  # max_step > 0 (inf where unlimited)
                 else:
                     excess = math.inf if step[self._finite_rate].any() else 0.0
                 if excess > 1.0:
                     out = previous + step / excess if np.isfinite(excess) else previous.copy()
                     self.rate_limited_count += 1
-            elif np.any(np.abs(step) > max_step):
+            elif (np.abs(step) > max_step).any():
                 out = previous + np.clip(step, -max_step, max_step)
                 self.rate_limited_count += 1
-            if np.any(np.abs(out) > limit):
+            if (np.abs(out) > limit).any():
                 # The limits were lowered below the last command: the limit wins over the rate limit.
                 out = saturate(out, limit, self.preserve_direction)
         self._previous = out

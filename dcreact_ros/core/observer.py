@@ -238,7 +238,9 @@ class MomentumObserver:
             dt = None
         try:
             r = self.update(q, dq, tau_applied, dt, check=False)
-            if not (np.isfinite(r).all() and np.isfinite(self._p_prev).all() and np.isfinite(self._n_prev).all()):
+            # One sum of squares is non-finite iff an entry is (or beyond 1e154, which no torque or momentum is).
+            p, n_term = self._p_prev, self._n_prev
+            if not math.isfinite(float(r @ r) + float(p @ p) + float(n_term @ n_term)):
                 raise ValueError("the residual is not finite")
         except ValueError:
             self.reset()

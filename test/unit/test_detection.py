@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from dcreact_ros.core.detection import (
@@ -127,3 +129,45 @@ def test_noise_floor_and_proposal_come_from_collision_free_samples() -> None:
     assert not det.noise_floor.any() and det.quiet_samples == 0
     with pytest.raises(ValueError, match="collision-free"):
         det.propose()
+
+
+def _oracle(samples: list[np.ndarray], debounce: int) -> tuple[int | None, float | None, np.ndarray, int]:
+    """Written apart from the detector: (index of the detection, its first sample's index, noise floor, quiet
+    samples) of a sequence of residuals against PAPER_THRESHOLDS."""
+    run = np.zeros(7, dtype=int)  # consecutive samples over the limit, per joint
+    floor, quiet = np.zeros(7), 0
+    for k, r in enumerate(samples):
+        over = np.abs(r) > PAPER_THRESHOLDS
+        run = np.where(over, run + 1, 0)
+        confirmed = run >= debounce
+        if confirmed.any():
+            return k, k - int(run[confirmed].max()) + 1, floor, quiet
+        floor, quiet = np.maximum(floor, np.abs(r)), quiet + 1
+    return None, None, floor, quiet
+
+
+# Mostly quiet samples, some over the limit on some joints: runs that start, break off, or last.
+_SAMPLES = st.lists(
+    st.lists(st.sampled_from([0.0, 0.5, -1.0, 1.49, 2.0, -5.0, 9.5]), min_size=7, max_size=7).map(np.array),
+    min_size=1,
+    max_size=30,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_SAMPLES, st.integers(1, 4))
+def test_detections_noise_floor_and_quiet_samples_follow_the_rule(samples: list[np.ndarray], debounce: int) -> None:
+    """|r_j| > r_limit,j for ``debounce`` samples in a row sets the latch, dated by the run's first sample; the
+    samples before it make the noise floor."""
+    detector = CollisionDetector(PAPER_THRESHOLDS, debounce_samples=debounce)
+    events = [(k, detector.update(r, 0.001 * k)) for k, r in enumerate(samples)]
+    found = [(k, event) for k, event in events if event is not None]
+    at, first, floor, quiet = _oracle(samples, debounce)
+    assert len(found) == (0 if at is None else 1)
+    if at is not None:
+        k, event = found[0]
+        assert k == at and event.time == 0.001 * at
+        assert event.first_exceed_time == pytest.approx(0.001 * first)
+        assert event.joints == tuple(int(j) for j in np.flatnonzero(np.abs(samples[at]) > PAPER_THRESHOLDS))
+    assert_allclose(detector.noise_floor, floor)
+    assert detector.quiet_samples == quiet

@@ -193,13 +193,20 @@ def _sequences(draw: st.DrawFn) -> list[bytes]:
     return out
 
 
+# The suite's readers: the controller's states (and a reader of all three), the monitor's residuals, lwr_sim's
+# commands. A field not read may hold anything, and must not matter.
+_READERS = ({"required": ("position", "velocity"), "optional": ("effort",)}, {"required": ("effort",)})
+
+
 @settings(max_examples=300, deadline=None)
-@given(_sequences())
-def test_a_reader_that_saw_earlier_messages_reads_each_as_a_fresh_reader_does(messages: list[bytes]) -> None:
+@given(_sequences(), st.sampled_from(_READERS))
+def test_a_reader_that_saw_earlier_messages_reads_each_as_a_fresh_reader_does(
+    messages: list[bytes], reads: dict[str, tuple[str, ...]]
+) -> None:
     """The layout of the last message is reused only where it is that message's layout: same result, same reason."""
-    warm = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+    warm = JointStateReader(NAMES, **reads)
     for data in messages:
-        fresh = JointStateReader(NAMES, required=("position", "velocity"), optional=("effort",))
+        fresh = JointStateReader(NAMES, **reads)
         expected, got = fresh.read_raw(data), warm.read_raw(data)
         assert (got is None) == (expected is None)
         if expected is None:
