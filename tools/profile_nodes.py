@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
-"""Where each node's main thread spends its CPU per step, measured in place: the Sec. IV projected run in lockstep.
+"""Where each node's main thread spends its CPU per step, measured in place: the Sec. IV projected run.
 
 Every node process of the run loads ``tools/profile_nodes/sitecustomize.py``, which wraps the functions of the
 suite's 1-kHz paths (FUNCTIONS, or ``--functions``) to add up their main-thread CPU time. Unlike cProfile, which
-times every call and slowed the run to a third, this times a few functions only (about a microsecond per call),
-so the nodes run as they do in ``dcreact bench``, cold caches and all: a function's cost here is what it costs in
-the loop, several times what a tight loop of it alone measures. Times are inclusive (a function's callees are in
-it too).
+times every call and slowed the run to a third, this times a few functions only, so the nodes run almost as they do
+in ``dcreact bench``, cold caches and all: a function's cost here is what it costs in the loop, several times what
+a tight loop of it alone measures. Times are inclusive: a function's figure holds its callees, and the timing of
+those that are wrapped too (about 3 µs per call, two ``clock_gettime`` system calls).
 
-    .venv/bin/python tools/profile_nodes.py [--duration 8] [--functions module:Class.method,...]
+    .venv/bin/python tools/profile_nodes.py [--duration 8] [--realtime [--rt-priority 40]] [--layout composed]
+                                            [--functions module:Class.method,...]
+
+In lockstep by default; ``--realtime`` runs on a 1-kHz wall clock (``dcreact run --realtime``).
 """
 
 from __future__ import annotations
@@ -51,6 +54,9 @@ FUNCTIONS = (
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=8.0, help="simulated seconds of the run (default 8)")
+    parser.add_argument("--realtime", action="store_true", help="on a 1-kHz wall clock instead of lockstep")
+    parser.add_argument("--rt-priority", type=int, default=0, help="the priority option with --realtime (default 0)")
+    parser.add_argument("--layout", choices=("separate", "composed"), default="separate", help="dcreact run --layout")
     parser.add_argument("--functions", default=",".join(FUNCTIONS), help="module:Qualified.name,... to time")
     args = parser.parse_args()
 
@@ -62,9 +68,16 @@ def main() -> int:
         )
         os.environ["DCREACT_PROFILE_FUNCTIONS"] = args.functions
         os.environ["DCREACT_PROFILE_OUT"] = out
-        _, facts = _suite_run("profile", Path(work), args.duration, realtime=False)
-        steps = max(int(facts["diagnostics"].get("lwr_sim", {}).get("steps", "0")), 1)
-        print(f"lockstep {args.duration:g} s: {steps} steps at {facts['rtf']:.3f} × real time")
+        _, facts = _suite_run(
+            "profile", Path(work), args.duration, args.realtime, priority=args.rt_priority, layout=args.layout
+        )
+        sim = facts["diagnostics"].get("lwr_sim", {})
+        steps = max(int(sim.get("steps", "0")), 1)
+        if args.realtime:
+            late = int(sim.get("late", "0")) / steps
+            print(f"real time {args.duration:g} s at 1 kHz: {steps} steps, {100 * late:.1f} % without their command")
+        else:
+            print(f"lockstep {args.duration:g} s: {steps} steps at {facts['rtf']:.3f} × real time")
         processes = cpu_per_step(facts)
         for path in sorted(Path(out).glob("*.json")):
             name = path.name.rsplit("-", 1)[0]

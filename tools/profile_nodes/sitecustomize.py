@@ -19,7 +19,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-_EXECUTABLES = ("lwr_sim", "momentum_observer", "collision_monitor", "reaction_controller", "bag_recorder")
+_EXECUTABLES = (
+    "lwr_sim",
+    "momentum_observer",
+    "collision_monitor",
+    "reaction_controller",
+    "bag_recorder",
+    "reaction_stack",
+)
 
 
 def _install(specs: list[str], out_dir: str) -> None:
