@@ -26,6 +26,12 @@ force, the observer's wrench) and ``rosgraph_msgs/Clock``::
 
     WrenchStamped  stamp (int32, uint32), frame_id (uint32 length, bytes, NUL), pad to 8, 6 doubles
     Clock          int32 sec, uint32 nanosec
+
+So is every node's status (:func:`encode_diagnostic_array`): built as rclpy message objects it cost a node's
+loop 300 to 500 µs per status, at 20 Hz during a run::
+
+    DiagnosticArray  stamp, frame_id "", uint32 count 1, then one DiagnosticStatus: level (1 byte), name,
+                     message, hardware_id (strings, 4-aligned), uint32 count, then per KeyValue: key, value
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from __future__ import annotations
 import math
 import struct
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +53,7 @@ __all__ = [
     "WrenchStampedCodec",
     "decode_joint_state",
     "encode_clock",
+    "encode_diagnostic_array",
     "header_stamp_ns",
 ]
 
@@ -356,6 +363,55 @@ class WrenchStampedCodec:
 def encode_clock(stamp_ns: int) -> bytes:
     """Serialized ``rosgraph_msgs/Clock`` at ``stamp_ns`` [ns]: the stamp alone."""
     return _cdr_stamp(stamp_ns)
+
+
+# The stamp is followed by an empty frame_id (payload bytes 8 to 12), padding and a count of one status: the
+# status's level byte is at payload offset 20.
+_DIAGNOSTIC_ARRAY_HEAD = _U32.pack(1) + b"\x00" + b"\x00" * 3 + _U32.pack(1)
+
+
+def encode_diagnostic_array(
+    stamp_ns: int,
+    level: bytes | int,
+    name: str,
+    message: str,
+    hardware_id: str,
+    values: Iterable[tuple[str, str]],
+) -> bytes:
+    """Serialized ``diagnostic_msgs/DiagnosticArray`` of one status, stamped ``stamp_ns`` [ns], frame_id empty.
+
+    Parameters
+    ----------
+    level : bytes or int
+        The status level: a DiagnosticStatus constant (``OK`` = ``b"\\x00"``, ...) or its value.
+    name, message, hardware_id : str
+        The status's strings (each cut at a NUL, as rclpy cuts them).
+    values : iterable of (str, str)
+        Its key/value pairs, in order.
+    """
+    level_byte = level if isinstance(level, bytes) else bytes((int(level),))
+    if len(level_byte) != 1:
+        raise ValueError(f"a status level is one byte, got {level!r}")
+    parts = [_cdr_stamp(stamp_ns), _DIAGNOSTIC_ARRAY_HEAD, level_byte]
+    offset = 21  # payload offset after the level byte
+    pairs = list(values)
+    for text in (name, message, hardware_id, None, *(text for pair in pairs for text in pair)):
+        pad = -offset & 3
+        if pad:
+            parts.append(b"\x00" * pad)
+            offset += pad
+        if text is None:  # the values' count, between hardware_id and the first key
+            parts.append(_U32.pack(len(pairs)))
+            offset += 4
+            continue
+        raw = text.encode("utf-8")
+        if b"\x00" in raw:
+            raw = raw[: raw.index(b"\x00")]  # a CDR string ends at its first NUL, as rclpy's own serialization cuts it
+        raw += b"\x00"
+        parts.append(_U32.pack(len(raw)))
+        parts.append(raw)
+        offset += 4 + len(raw)
+    return b"".join(parts)
 
 
 def _cdr_stamp(stamp_ns: int) -> bytes:

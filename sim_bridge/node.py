@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger
 from dcreact_ros.commands import ArrayCommandGate
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
-from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec, encode_clock
+from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec, encode_clock, encode_diagnostic_array
 from dcreact_ros.ros.executor import take_polled
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, with_message_info
 from dcreact_ros.ros.node_runner import run_node
@@ -350,29 +350,25 @@ class LwrSimNode(Node):
 
     def publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
-        status = DiagnosticStatus()
-        status.name = NODE_NAME
-        status.hardware_id = "lwr4plus_sim"
         held = values["state"] == "WATCHDOG_HOLD"
-        status.level = DiagnosticStatus.WARN if held else DiagnosticStatus.OK
+        level = DiagnosticStatus.WARN if held else DiagnosticStatus.OK
         if values["state"] == "SAFETY_STOP":
-            status.level = DiagnosticStatus.ERROR
-            status.message = f"safety stop (joint speed) at t = {values['safety_stop_s']} s; ~/reset to release"
+            level = DiagnosticStatus.ERROR
+            message = f"safety stop (joint speed) at t = {values['safety_stop_s']} s; ~/reset to release"
         elif self.stepper.free_running:
-            status.level = DiagnosticStatus.ERROR
-            status.message = "lockstep: commander lost; running without commands"
+            level = DiagnosticStatus.ERROR
+            message = "lockstep: commander lost; running without commands"
         elif held:
-            status.message = "watchdog hold: no valid /torque_command"
+            message = "watchdog hold: no valid /torque_command"
         elif not self.stepper.started:
-            status.message = "waiting for the first /torque_command"
+            message = "waiting for the first /torque_command"
         else:
-            status.message = "running"
-        status.level, status.message = self.commander.status(status.level, status.message)
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [status]
-        self._pub_diag.publish(array)
+            message = "running"
+        level, message = self.commander.status(level, message)
+        stamp_ns = self.get_clock().now().nanoseconds
+        self._pub_diag.publish(
+            encode_diagnostic_array(stamp_ns, level, NODE_NAME, message, "lwr4plus_sim", list(values.items()))
+        )
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

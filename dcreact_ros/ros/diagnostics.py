@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from dcreact_ros.joint_state import encode_diagnostic_array
 from dcreact_ros.ros.io import CONTROL_QOS
 
 __all__ = ["DiagnosticsPublisher"]
@@ -44,8 +45,7 @@ class DiagnosticsPublisher:
         params = getattr(self._node, "params", None)
         if params is not None and hasattr(params, "refused"):
             values = {**values, "refused_parameter_changes": params.refused}
-        status = DiagnosticStatus(level=level, name=self._node.get_name(), message=message, hardware_id=HARDWARE_ID)
-        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self._node.get_clock().now().to_msg()
-        self._pub.publish(array)
+        # Serialized here: as rclpy message objects a status cost the node's loop 300 to 500 µs (BENCHMARKS.md).
+        pairs = [(str(k), str(v)) for k, v in values.items()]
+        stamp_ns = self._node.get_clock().now().nanoseconds
+        self._pub.publish(encode_diagnostic_array(stamp_ns, level, self._node.get_name(), message, HARDWARE_ID, pairs))

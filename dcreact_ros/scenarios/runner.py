@@ -444,7 +444,7 @@ def _node_parameters(
     # The recorder's matches gate the start (Follower.recorder_matched), and every node's last two statuses
     # its end (Follower.statuses_settled).
     for node in ("bag_recorder", *STATUS_NODES):
-        params[node]["diagnostics_rate_hz"] = RUN_STATUS_RATE_HZ
+        params[node]["diagnostics_rate_hz"] = REALTIME_RUN_STATUS_RATE_HZ if options.realtime else RUN_STATUS_RATE_HZ
     return params
 
 
@@ -1320,6 +1320,10 @@ FORGET_DRAIN_S = 0.05
 #: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)
 #: and end (two equal statuses of every node) wait for statuses.
 RUN_STATUS_RATE_HZ = 20.0
+#: The same in real time: at 20 Hz the statuses made about a point more of the steps late at 1 kHz with the priority
+#: option on busy quarters of an hour (BENCHMARKS.md, "The nodes' statuses"); the price: a start and an end about a
+#: second slower.
+REALTIME_RUN_STATUS_RATE_HZ = 2.0
 
 
 def _stop_together(processes: dict[str, _Process], names: Sequence[str], codes: dict[str, int]) -> None:

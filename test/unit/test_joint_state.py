@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers.model import JOINTS
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -11,7 +12,13 @@ from numpy.testing import assert_array_equal
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from dcreact_ros.joint_state import CdrError, JointStateCodec, JointStateReader, decode_joint_state
+from dcreact_ros.joint_state import (
+    CdrError,
+    JointStateCodec,
+    JointStateReader,
+    decode_joint_state,
+    encode_diagnostic_array,
+)
 
 NAMES = list(JOINTS)
 
@@ -233,3 +240,41 @@ def test_a_message_of_the_last_layout_is_read_without_parsing(monkeypatch: pytes
         assert_array_equal(fields[key], scale * values)
     with pytest.raises(AssertionError, match="parsed"):  # another layout (no effort) is parsed
         reader.read_raw(codec.encode(3, values, values))
+
+
+_TEXT = st.text(max_size=12)  # any Unicode, the empty string too
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**40),
+    st.sampled_from([DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE, 2]),
+    _TEXT,
+    _TEXT,
+    _TEXT,
+    st.lists(st.tuples(_TEXT, _TEXT), max_size=6),
+)
+def test_a_status_encoded_by_hand_is_the_one_rclpy_reads(
+    stamp_ns: int, level: bytes | int, name: str, message: str, hardware_id: str, pairs: list[tuple[str, str]]
+) -> None:
+    data = encode_diagnostic_array(stamp_ns, level, name, message, hardware_id, pairs)
+    array = deserialize_message(data, DiagnosticArray)
+    assert (array.header.stamp.sec, array.header.stamp.nanosec) == divmod(stamp_ns, 1_000_000_000)
+    assert array.header.frame_id == ""
+    (status,) = array.status
+    assert status.level == (level if isinstance(level, bytes) else bytes((level,)))
+
+    def cut(text: str) -> str:  # a string ends at its first NUL, as rclpy cuts it too
+        return text.split("\x00", 1)[0]
+
+    assert (status.name, status.message, status.hardware_id) == (cut(name), cut(message), cut(hardware_id))
+    assert [(kv.key, kv.value) for kv in status.values] == [(cut(k), cut(v)) for k, v in pairs]
+    # rclpy's own serialization has the same length (its padding bytes are not zeroed, so only the length compares).
+    reference = DiagnosticArray(status=[status])
+    reference.header.stamp = array.header.stamp
+    assert len(serialize_message(reference)) == len(data)
+
+
+def test_a_status_level_is_one_byte() -> None:
+    with pytest.raises(ValueError, match="one byte"):
+        encode_diagnostic_array(0, b"\x00\x01", "n", "", "", [])

@@ -14,8 +14,11 @@ from dcreact_ros.scenarios.runner import (
     PAUSED_TRIGGER_RETRY_S,
     PAUSED_TRIGGER_WAIT_S,
     REALTIME_RESIDUALS_PER_BATCH,
+    REALTIME_RUN_STATUS_RATE_HZ,
     RESIDUAL_READER_NODES,
+    RUN_STATUS_RATE_HZ,
     STATE_READER_NODES,
+    STATUS_NODES,
     RunError,
     RunOptions,
     _HeldTrigger,
@@ -46,6 +49,17 @@ def test_an_observer_in_real_time_publishes_the_newest_residual_of_each_batch(tm
     (lockstep,) = plan_runs("sim_sec4", tmp_path / "l", RunOptions(strategies=["projected"]))
     assert realtime.params["momentum_observer"]["max_residuals_per_batch"] == REALTIME_RESIDUALS_PER_BATCH == 1
     assert lockstep.params["momentum_observer"]["max_residuals_per_batch"] == 0
+
+
+def test_the_nodes_send_their_statuses_less_often_in_real_time(tmp_path: Path) -> None:
+    """Every node's status at RUN_STATUS_RATE_HZ in lockstep (the run's start and end wait for them), at
+    REALTIME_RUN_STATUS_RATE_HZ on a wall clock, where the statuses cost the loop its deadlines."""
+    (realtime,) = plan_runs("sim_sec4", tmp_path / "r", RunOptions(strategies=["projected"], realtime=True))
+    (lockstep,) = plan_runs("sim_sec4", tmp_path / "l", RunOptions(strategies=["projected"]))
+    assert REALTIME_RUN_STATUS_RATE_HZ < RUN_STATUS_RATE_HZ
+    for node in ("bag_recorder", *STATUS_NODES):
+        assert realtime.params[node]["diagnostics_rate_hz"] == REALTIME_RUN_STATUS_RATE_HZ
+        assert lockstep.params[node]["diagnostics_rate_hz"] == RUN_STATUS_RATE_HZ
 
 
 def test_the_cpu_latency_limit_reaches_the_loops_nodes_and_keeps_their_processes_apart(tmp_path: Path) -> None:
