@@ -238,6 +238,8 @@ class _Layout:
     def __init__(self, data: bytes | memoryview, decoded: DecodedJointState) -> None:
         self.size = len(data)
         self.spans = decoded.array_spans
+        #: A message of this layout passed the reader's every check but its values' finiteness (set by the reader).
+        self.checked = False
         cuts = [(4, 12), *((offset, offset + 8 * count) for offset, count in self.spans if count)]
         fixed = []
         pos = 0
@@ -365,9 +367,9 @@ def encode_clock(stamp_ns: int) -> bytes:
     return _cdr_stamp(stamp_ns)
 
 
-# The stamp is followed by an empty frame_id (payload bytes 8 to 12), padding and a count of one status: the
-# status's level byte is at payload offset 20.
-_DIAGNOSTIC_ARRAY_HEAD = _U32.pack(1) + b"\x00" + b"\x00" * 3 + _U32.pack(1)
+# After the stamp: an empty frame_id (its length 1 and its NUL, payload bytes 8 to 12), padding to 16, and a count of
+# one status, whose level byte is at payload offset 20.
+_DIAGNOSTIC_ARRAY_HEAD = _U32.pack(1) + b"\x00" * 4 + _U32.pack(1)
 
 
 def encode_diagnostic_array(
@@ -392,26 +394,21 @@ def encode_diagnostic_array(
     level_byte = level if isinstance(level, bytes) else bytes((int(level),))
     if len(level_byte) != 1:
         raise ValueError(f"a status level is one byte, got {level!r}")
-    parts = [_cdr_stamp(stamp_ns), _DIAGNOSTIC_ARRAY_HEAD, level_byte]
-    offset = 21  # payload offset after the level byte
     pairs = list(values)
-    for text in (name, message, hardware_id, None, *(text for pair in pairs for text in pair)):
-        pad = -offset & 3
-        if pad:
-            parts.append(b"\x00" * pad)
-            offset += pad
-        if text is None:  # the values' count, between hardware_id and the first key
-            parts.append(_U32.pack(len(pairs)))
-            offset += 4
-            continue
-        raw = text.encode("utf-8")
-        if b"\x00" in raw:
-            raw = raw[: raw.index(b"\x00")]  # a CDR string ends at its first NUL, as rclpy's own serialization cuts it
-        raw += b"\x00"
-        parts.append(_U32.pack(len(raw)))
-        parts.append(raw)
-        offset += 4 + len(raw)
-    return b"".join(parts)
+    out = bytearray(_cdr_stamp(stamp_ns) + _DIAGNOSTIC_ARRAY_HEAD + level_byte)
+    for text in (name, message, hardware_id):
+        _append_4_aligned(out, _cdr_string(text))
+    _append_4_aligned(out, _U32.pack(len(pairs)))
+    for key, value in pairs:
+        _append_4_aligned(out, _cdr_string(key))
+        _append_4_aligned(out, _cdr_string(value))
+    return bytes(out)
+
+
+def _append_4_aligned(out: bytearray, field: bytes) -> None:
+    """Append a field that starts 4-aligned in the payload (after the 4-byte encapsulation), padding before it."""
+    out += b"\x00" * (-(len(out) - 4) & 3)
+    out += field
 
 
 def _cdr_stamp(stamp_ns: int) -> bytes:
@@ -420,8 +417,9 @@ def _cdr_stamp(stamp_ns: int) -> bytes:
 
 
 def _cdr_string(text: str) -> bytes:
-    """A CDR string at a 4-aligned offset: uint32 length (with the NUL), UTF-8 bytes, NUL."""
-    raw = text.encode("utf-8") + b"\x00"
+    """A CDR string at a 4-aligned offset: uint32 length (with the NUL), UTF-8 bytes, NUL. A string ends at its first
+    NUL, as rclpy's own serialization cuts it."""
+    raw = text.encode("utf-8").split(b"\x00", 1)[0] + b"\x00"
     return _U32.pack(len(raw)) + raw
 
 
@@ -488,7 +486,6 @@ class JointStateReader:
         self._known_names: tuple[bytes, tuple[str, ...]] | None = None
         self._cached_order: np.ndarray | object | None = _INVALID
         self._layout: _Layout | None = None  # of the last well-formed message
-        self._layout_checked = False  # a message of that layout passed every check but its values' finiteness
 
     def _order(self, names: Sequence[str]) -> np.ndarray | object | None:
         """Message index of each model joint; ``None`` when already in model order; ``_INVALID``."""
@@ -523,7 +520,7 @@ class JointStateReader:
         fast = self._layout.read(data) if self._layout is not None else None
         if fast is not None:  # the layout of the last message: same names, arrays at the same offsets
             stamp_ns, arrays, finite = fast
-            if finite and self._layout_checked:
+            if finite and self._layout.checked:
                 # The names and lengths are the layout's, which passed the checks in model order: only the
                 # values' finiteness was left to check.
                 return stamp_ns, {name: arrays[index] for name, index, _ in self._read_fields}
@@ -536,14 +533,13 @@ class JointStateReader:
             if self._known_names is None or msg.name_block != self._known_names[0]:
                 self._known_names = (msg.name_block, msg.names)
             self._layout = _Layout(data, msg)
-            self._layout_checked = False
             stamp_ns, arrays, names = msg.stamp_ns, (msg.position, msg.velocity, msg.effort), msg.names
         fields = self._validate(names, arrays)
         if fields is None:
             return None
-        if not self._layout_checked:
+        if not self._layout.checked:
             # Whether the layout alone passes the checks: its fields in model order, none of them empty.
-            self._layout_checked = self._cached_order is None and all(
+            self._layout.checked = self._cached_order is None and all(
                 len(arrays[index]) == self.n for _, index, _ in self._read_fields
             )
         return stamp_ns, fields

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -27,7 +27,8 @@ from std_srvs.srv import Trigger
 from dcreact_ros.commands import ArrayCommandGate
 from dcreact_ros.core.model import ModelError
 from dcreact_ros.gate import StateGate
-from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec, encode_clock, encode_diagnostic_array
+from dcreact_ros.joint_state import RejectCounter, WrenchStampedCodec, encode_clock
+from dcreact_ros.ros.diagnostics import DiagnosticsPublisher
 from dcreact_ros.ros.executor import take_polled
 from dcreact_ros.ros.io import CONTROL_QOS, JointStateWriter, log_at, log_throttled, with_message_info
 from dcreact_ros.ros.node_runner import run_node
@@ -85,7 +86,6 @@ class LwrSimNode(Node):
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CONTROL_QOS)
         self._pub_ext = self.create_publisher(JointState, "sim/external_torque", CONTROL_QOS)
         self._pub_wrench = self.create_publisher(WrenchStamped, "sim/contact_force", CONTROL_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", CONTROL_QOS)
         self._command_sub = self.create_subscription(
             JointState if stamped else Float64MultiArray,
             P["command_topic"],
@@ -105,7 +105,7 @@ class LwrSimNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(REPUBLISH_S, self._on_timer, clock=self._wall)
         self._fast_timer = None
-        self.create_timer(1.0 / P["diagnostics_rate_hz"], self.publish_diagnostics, clock=self._wall)
+        self._diagnostics = DiagnosticsPublisher(self, self._status, P["diagnostics_rate_hz"], "lwr4plus_sim")
         self.params.on_change(self._on_params)
 
         self._publish([self.stepper.first_output()])
@@ -349,6 +349,10 @@ class LwrSimNode(Node):
         }
 
     def publish_diagnostics(self) -> None:
+        """The status now: on the timer, and at once on a transition (:meth:`_status_key`) or a refused commander."""
+        self._diagnostics.publish()
+
+    def _status(self) -> tuple[bytes, str, dict[str, str]]:
         values = self.diagnostics_values()
         held = values["state"] == "WATCHDOG_HOLD"
         level = DiagnosticStatus.WARN if held else DiagnosticStatus.OK
@@ -365,10 +369,7 @@ class LwrSimNode(Node):
         else:
             message = "running"
         level, message = self.commander.status(level, message)
-        stamp_ns = self.get_clock().now().nanoseconds
-        self._pub_diag.publish(
-            encode_diagnostic_array(stamp_ns, level, NODE_NAME, message, "lwr4plus_sim", list(values.items()))
-        )
+        return level, message, values
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

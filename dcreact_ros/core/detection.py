@@ -124,7 +124,6 @@ class CollisionDetector:
         )
         n = len(config.thresholds)
         self._over_count = np.zeros(n, dtype=int)
-        self._counting = False  # any joint's count above zero
         self._first_exceed = np.full(n, np.nan)
         self.noise_floor = np.zeros(n)
         self.quiet_samples = 0
@@ -153,7 +152,6 @@ class CollisionDetector:
         self.latched = False
         self.event = None
         self._over_count[:] = 0
-        self._counting = False
         self._first_exceed[:] = np.nan
         self.noise_floor[:] = 0.0
         self.quiet_samples = 0
@@ -194,9 +192,12 @@ class CollisionDetector:
         if not math.isfinite(magnitude.max()):  # a NaN anywhere makes the max NaN
             raise ValueError(f"residual is not finite: {r.tolist()}")
         over = magnitude > self.thresholds
-        if not self._counting and not over.any():
-            # The usual sample: no joint over its limit now or at the last sample, so the counters stay zero and
-            # the first-exceed times NaN; only the noise floor moves.
+        if not over.any():
+            # The usual sample, no joint over its limit: every count restarts and no first-exceed time is kept
+            # (the general path below does the same, in five array operations), and nothing can be confirmed.
+            if self._over_count.any():
+                self._over_count[:] = 0
+                self._first_exceed[:] = np.nan
             if not self.latched:
                 np.maximum(self.noise_floor, magnitude, out=self.noise_floor)
                 self.quiet_samples += 1
@@ -205,7 +206,6 @@ class CollisionDetector:
         self._first_exceed[newly] = time
         self._over_count = np.where(over, self._over_count + 1, 0)
         self._first_exceed[~over] = np.nan
-        self._counting = bool(over.any())
         if self.latched:
             return None
         confirmed = self._over_count >= self.debounce_samples

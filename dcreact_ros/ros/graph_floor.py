@@ -366,6 +366,7 @@ def graph_round(
     import tempfile
 
     from dcreact_ros.ros.domains import claim_domain
+    from dcreact_ros.ros.pingpong import end_processes
     from dcreact_ros.scenarios.runner import cpu_seconds
 
     # Start-up and warm-up, the window, the drain, the teardown, with room for a machine at half speed.
@@ -384,7 +385,7 @@ def graph_round(
         sim_args = [*_MODULE, "sim", repr(float(duration_s)), str(int(warmup_steps)), str(int(simulate))]
         sim_args += [repr(float(rate_hz)), str(int(priority)), str(os.getpid())]
         processes["sim"] = sim = subprocess.Popen(sim_args, stdout=subprocess.PIPE, stderr=errors["sim"])
-        stack.callback(_end, processes)
+        stack.callback(end_processes, processes.values())
         assert sim.stdout is not None
         lines: list[str] = []
         before: dict[str, float | None] = {}
@@ -431,19 +432,6 @@ def graph_round(
     cpu["total"] = sum(cpu.values())
     figures.update(rtf=figures["steps_per_s"] * STEP_NS * 1e-9, cpu_us_per_step=cpu, simulate=bool(simulate))
     return figures
-
-
-def _end(processes: dict[str, subprocess.Popen]) -> None:
-    """Stop the stand-ins (SIGTERM, then SIGKILL after 20 s) and reap them."""
-    for process in processes.values():
-        if process.poll() is None:
-            process.terminate()
-    for process in processes.values():
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 def main(argv: list[str]) -> int:

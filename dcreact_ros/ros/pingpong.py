@@ -26,12 +26,20 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import numpy as np
 
-__all__ = ["first_answer", "loop_node", "parent_alive", "realtime_round_trips", "round_trips", "serve"]
+__all__ = [
+    "end_processes",
+    "first_answer",
+    "loop_node",
+    "parent_alive",
+    "realtime_round_trips",
+    "round_trips",
+    "serve",
+]
 
 #: The echo's argument that makes it step the physics before each answer.
 SIMULATE = "simulate"
@@ -144,6 +152,20 @@ def serve(executor: Any, loop: Any, parent: int) -> None:
         pass
 
 
+def end_processes(processes: Iterable[subprocess.Popen]) -> None:
+    """Stop the floors' helper processes (SIGTERM, then SIGKILL to one still running after 20 s) and reap them."""
+    processes = list(processes)
+    for process in processes:
+        if process.poll() is None:
+            process.terminate()
+    for process in processes:
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
 @contextlib.contextmanager
 def _echo_process(priority: int, simulate: bool = False) -> Iterator[None]:
     """The echo end, a process of its own on this process's domain, for the block."""
@@ -155,8 +177,7 @@ def _echo_process(priority: int, simulate: bool = False) -> Iterator[None]:
     try:
         yield
     finally:
-        echo.terminate()
-        echo.wait(timeout=20)
+        end_processes([echo])
 
 
 class _PingEnd:

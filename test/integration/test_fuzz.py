@@ -350,7 +350,9 @@ def test_controller_handlers(controller_node, model: RobotModel, events) -> None
 @pytest.fixture(scope="module")
 def sim_node(fuzz_ros: RosHarness):
     node = fuzz_ros.add(LwrSimNode(context=fuzz_ros.context))
-    return node, _recording(node, "_pub_state", "_pub_ext", "_pub_wrench", "_pub_clock", "_pub_diag")
+    pubs = _recording(node, "_pub_state", "_pub_ext", "_pub_wrench", "_pub_clock")
+    pubs["_pub_diag"] = _recording(node._diagnostics, "_pub")["_pub"]  # its statuses, decoded as they are published
+    return node, pubs
 
 
 @given(st.lists(joint_states(), min_size=1, max_size=20), st.lists(st.booleans(), min_size=20, max_size=20))

@@ -33,8 +33,9 @@ def _stand_ins_of(pid: int) -> list[int]:
 
 def test_the_stand_ins_step_in_lockstep_each_at_a_cost() -> None:
     figures = graph_floor.graph_round(1.5, simulate=False, warmup_steps=200)
-    # Even at half speed a step of bare messages takes well under 10 ms: 1.5 s holds more than 150 of them.
-    assert figures["steps"] > 150, figures
+    # Each step needs the command for the state before it: 30 steps show the loop goes round. Not a speed (a step of
+    # bare messages takes about 1 ms here; 30 in 1.5 s allow 50 ms each, for a machine starved beside a CPU hog).
+    assert figures["steps"] >= 30, figures
     assert figures["steps_per_s"] == pytest.approx(figures["steps"] / figures["wall_s"], rel=1e-12)
     assert figures["rtf"] == pytest.approx(figures["steps_per_s"] / 1000.0, rel=1e-12)
     cpu = figures["cpu_us_per_step"]
@@ -51,8 +52,9 @@ def test_in_real_time_the_stand_ins_tick_at_the_rate_and_every_state_has_its_lat
     recorded (a command that never comes counts as more than a period); SCHED_FIFO where permitted (root)."""
     figures = graph_floor.graph_round(1.5, simulate=False, warmup_steps=50, rate_hz=200.0, priority=priority)
     assert figures["rate_hz"] == 200.0
-    # A 5-ms timer ticks on even at half speed; the window cannot hold more ticks than its clock gives.
-    assert 150 < figures["steps"] <= 1.5 * 200 + 2, figures
+    # Never more states than the clock's ticks; and the timer ticks (a fifth of its 300 ticks: how many a loaded
+    # machine lets through on time is the bench's figure, the late fraction, not this test's).
+    assert 60 < figures["steps"] <= 1.5 * 200 + 2, figures
     assert 0.0 <= figures["late_fraction"] <= 1.0
     # The window's last states get their commands in the drain after it: every state of the window has a latency.
     assert figures["latency_us"]["samples"] >= figures["steps"], figures
