@@ -153,6 +153,8 @@ def _realtime_figures(facts: dict[str, Any], duration: float) -> dict[str, Any]:
         },
         "incidents": incidents(facts),
         "residuals": residuals_published(facts),
+        # Each process's threads' niceness: the recorder's at REALTIME_RECORDER_NICENESS under default scheduling.
+        "niceness": facts.get("niceness", {}),
     }
 
 

@@ -61,6 +61,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(no root needed; every CPU shows 100 %% busy while held)",
     )
     parser.add_argument(
+        "--recorder-nice",
+        type=int,
+        default=None,
+        metavar="N",
+        help="niceness of the bag recorder's process (0-19, no root needed); default: 10 with --realtime and no "
+        "--rt-priority, where at nice 0 its bursts of work delay the loop (BENCHMARKS.md), else 0",
+    )
+    parser.add_argument(
         "--profile",
         choices=PROFILES,
         default=None,
@@ -142,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         realtime_priority=args.rt_priority,
         cpu_latency_us=args.cpu_latency_us,
         idle_poll=args.idle_poll,
+        recorder_niceness=args.recorder_nice,
         seed=args.seed,
         placement=args.placement,
         layout=args.layout,

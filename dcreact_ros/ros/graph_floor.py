@@ -355,7 +355,9 @@ def graph_round(
         from /proc) over the window, per step, under the name of the suite's process it stands for
         (:data:`PROCESSES`). In real time also the figures of a real-time run of the suite: ``rate_hz``,
         ``realtime_priority``, ``scheduling``, ``late_fraction``, ``latency_us`` {``median``, ``p99``,
-        ``samples``, ``never_fraction``} of every state of the window, and ``latency_histogram_us``.
+        ``samples``, ``never_fraction``} of every state of the window, and ``latency_histogram_us``. Always
+        ``niceness`` {process: the niceness values of its threads at the window's end}: the recorder's stand-in
+        has that of the suite's recorder in such a run (:func:`dcreact_ros.scenarios.runner.recorder_niceness`).
 
     Raises
     ------
@@ -367,16 +369,18 @@ def graph_round(
 
     from dcreact_ros.ros.domains import claim_domain
     from dcreact_ros.ros.pingpong import end_processes
-    from dcreact_ros.scenarios.runner import cpu_seconds
+    from dcreact_ros.scenarios.runner import cpu_seconds, nice_command, recorder_niceness, thread_niceness
 
     # Start-up and warm-up, the window, the drain, the teardown, with room for a machine at half speed.
     deadline = time.monotonic() + 2 * GRAPH_TIMEOUT_S + duration_s + warmup_steps * 0.01 + DRAIN_S + 60.0
     realtime = str(int(rate_hz > 0))
     with claim_domain(), contextlib.ExitStack() as stack:
         errors = {role: stack.enter_context(tempfile.TemporaryFile("w+")) for role in ROLES}
+        # The recorder's stand-in at the niceness the suite's recorder has in such a run.
+        niceness = {"recorder": recorder_niceness(rate_hz > 0, priority)}
         processes = {
             role: subprocess.Popen(
-                [*_MODULE, role, realtime, str(int(priority)), str(os.getpid())],
+                [*nice_command(niceness.get(role, 0)), *_MODULE, role, realtime, str(int(priority)), str(os.getpid())],
                 stdout=subprocess.DEVNULL,
                 stderr=errors[role],
             )
@@ -390,6 +394,7 @@ def graph_round(
         lines: list[str] = []
         before: dict[str, float | None] = {}
         after: dict[str, float | None] = {}
+        nice: dict[str, list[int]] = {}
         ended: list[str] = []
         pending = b""
         with selectors.DefaultSelector() as selector:
@@ -408,6 +413,7 @@ def graph_round(
                         before = {role: cpu_seconds(p.pid) for role, p in processes.items()}
                     elif line == WINDOW_END:
                         after = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+                        nice = {PROCESSES[role]: thread_niceness(p.pid) for role, p in processes.items()}
                         ended = [role for role, p in processes.items() if role != "sim" and p.poll() is not None]
                     elif line:
                         lines.append(line)
@@ -431,6 +437,7 @@ def graph_round(
     }
     cpu["total"] = sum(cpu.values())
     figures.update(rtf=figures["steps_per_s"] * STEP_NS * 1e-9, cpu_us_per_step=cpu, simulate=bool(simulate))
+    figures["niceness"] = nice
     return figures
 
 

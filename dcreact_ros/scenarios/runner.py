@@ -13,6 +13,7 @@ run's own parameter file, with its own bag and logs (``--new-processes``: new pr
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -111,6 +112,9 @@ class RunOptions:
     cpu_latency_us: int = -1
     #: The controller's ``idle_poll``: a SCHED_IDLE busy process on each CPU while the loop runs (no root needed).
     idle_poll: bool = False
+    #: Niceness of the bag recorder's process, every thread of it (0-19); None = :func:`recorder_niceness`'s
+    #: default: REALTIME_RECORDER_NICENESS in real time under default scheduling, else 0.
+    recorder_niceness: int | None = None
     seed: int | None = None
     #: Simulation (and control) rate [Hz]; None = lwr_sim's default, 1 kHz.
     rate_hz: float | None = None
@@ -172,6 +176,8 @@ class PlannedRun:
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: CPUs each node process is pinned to, by process (none: the scheduler decides).
     cpus: CpuSets = field(default_factory=dict)
+    #: Niceness each node process starts with (``nice -n``, so every thread has it), by process (none: 0).
+    niceness: dict[str, int] = field(default_factory=dict)
     prefix: str = ""
     #: The node processes (:data:`LAYOUTS`).
     layout: str = "separate"
@@ -301,6 +307,8 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
         raise RunError(f"--cpu-latency-us must be in -1..{NO_LIMIT_US}, got {options.cpu_latency_us}")
     if options.urdf is not None and options.model != DEFAULT_MODEL:
         raise RunError(f"--model {options.model} is an inertia set of the package's LWR, not of {options.urdf}")
+    if options.recorder_niceness is not None and not 0 <= options.recorder_niceness <= MAX_NICENESS:
+        raise RunError(f"--recorder-nice must be in 0..{MAX_NICENESS}, got {options.recorder_niceness}")
     try:
         model = RobotModel.from_urdf(run_urdf(options), ee_frame=options.ee_frame or DEFAULT_EE_FRAME)
     except ModelError as exc:
@@ -333,8 +341,24 @@ def plan_runs(name: str, out_dir: Path, options: RunOptions | None = None) -> li
         )
         run.params = _node_parameters(scenario, spec, run.a_des0, options, run)
         run.cpus = _process_cpus(PLACEMENTS[options.placement], LAYOUTS[options.layout])
+        niceness = recorder_niceness(options.realtime, options.realtime_priority, options.recorder_niceness)
+        run.niceness = {"bag_recorder": niceness} if niceness else {}
         planned.append(run)
     return planned
+
+
+def recorder_niceness(realtime: bool, realtime_priority: int, requested: int | None = None) -> int:
+    """The bag recorder's niceness: ``requested``, or by default REALTIME_RECORDER_NICENESS in real time under
+    default scheduling and 0 otherwise (lockstep waits for no deadline; the priority option pre-empts the recorder
+    anyway, and beside it a niced recorder gets too little of what CPU the loop leaves: BENCHMARKS.md)."""
+    if requested is not None:
+        return requested
+    return REALTIME_RECORDER_NICENESS if realtime and not realtime_priority else 0
+
+
+def nice_command(niceness: int) -> list[str]:
+    """The prefix that starts a process at ``niceness``, every thread it will have (none for 0)."""
+    return ["nice", "-n", str(niceness)] if niceness else []
 
 
 def _process_cpus(placement: CpuSets, layout: dict[str, tuple[str, ...]]) -> CpuSets:
@@ -467,7 +491,9 @@ class _Process:
     """One node's process, under the runner's control: it builds a new node for a run on request (see _Suite), and
     it ends when its control pipe (stdin) closes, so that none outlives a runner that was killed."""
 
-    def __init__(self, name: str, args: Sequence[str], log_path: Path, cpus: Sequence[int] = ()) -> None:
+    def __init__(
+        self, name: str, args: Sequence[str], log_path: Path, cpus: Sequence[int] = (), niceness: int = 0
+    ) -> None:
         self.name = name
         self.log_path = log_path
         self._log: IO[str] = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
@@ -476,6 +502,7 @@ class _Process:
             # Pinned from its start (taskset execs it), so that every thread it starts, DDS's too, inherits the
             # CPU set (a preexec_fn is unsafe in this process, which runs DDS threads).
             cmd = ["taskset", "-c", ",".join(str(c) for c in cpus), *cmd]
+        cmd = [*nice_command(niceness), *cmd]  # from its start too, for the same reason
         read_fd, write_fd = os.pipe()
         env = {**os.environ, SUITE_CONTROL_VARIABLE: str(write_fd)}
         self._replies: IO[bytes] = os.fdopen(read_fd, "rb", buffering=0)
@@ -581,7 +608,11 @@ class _Suite:
         try:
             for name in LAYOUTS[run.layout]:
                 self.processes[name] = _Process(
-                    name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ())
+                    name,
+                    _node_args(name, params_file),
+                    log_dir / f"{name}.log",
+                    run.cpus.get(name, ()),
+                    run.niceness.get(name, 0),
                 )
         except BaseException:
             self.close()
@@ -631,7 +662,11 @@ class _Suite:
             self.processes[name].proc.kill()
             self.processes[name].stop()
             self.processes[name] = _Process(
-                name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ())
+                name,
+                _node_args(name, params_file),
+                log_dir / f"{name}.log",
+                run.cpus.get(name, ()),
+                run.niceness.get(name, 0),
             )
         self._hung.clear()
 
@@ -671,11 +706,13 @@ def _process_options(run: PlannedRun) -> dict[str, Any]:
 
 
 def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
-    """Whether ``following`` can run in ``run``'s processes: the CPUs and the scheduling are set per process, and
+    """Whether ``following`` can run in ``run``'s processes: the CPUs, the niceness and the scheduling are set per
+    process, and
     the follower follows the clock for a manual trigger only."""
     return (
         following.layout == run.layout
         and following.cpus == run.cpus
+        and following.niceness == run.niceness
         and _process_options(following) == _process_options(run)
         and (following.scenario.trigger == "topic") == (run.scenario.trigger == "topic")
     )
@@ -922,6 +959,19 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def thread_niceness(pid: int) -> list[int]:
+    """The niceness values of a process's threads, sorted and each once (from /proc); [] if it is gone."""
+    values = set()
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return []
+    for tid in tasks:
+        with contextlib.suppress(OSError, IndexError, ValueError):  # a thread that ended meanwhile
+            values.add(int(Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()[16]))
+    return sorted(values)
+
+
 def _cpu_of(processes: dict[str, _Process]) -> dict[str, float | None]:
     return {name: cpu_seconds(process.proc.pid) for name, process in processes.items()}
 
@@ -1087,6 +1137,7 @@ def _execute(
                 progress(f"  {run.label}: t = {follower.sim_time:.2f} / {duration:.2f} s ({rate:.2f}× real time)")
         running_until = time.monotonic()
         cpu_until = _cpu_of(processes)
+        niceness = {name: thread_niceness(process.proc.pid) for name, process in processes.items()}
         cpu_s = {
             name: until - cpu_since[name]
             for name, until in cpu_until.items()
@@ -1193,6 +1244,8 @@ def _execute(
         "last_state_s": last_state_s,
         # CPU time of each node's process while the run ran (user and system, every thread) [s].
         "cpu_s": cpu_s,
+        # The niceness of each node process's threads at the run's end, each value once.
+        "niceness": niceness,
     }
     if rss_period_s > 0:
         facts["rss_mb"] = rss
@@ -1317,6 +1370,13 @@ REUSED_SETTLE_S = 0.05
 STAMP_CLOCK_WINDOW_NS = 86_400 * 1_000_000_000
 #: How long the follower takes what was still on its way before it forgets a run [s].
 FORGET_DRAIN_S = 0.05
+#: Highest niceness (nice(1)); raising it needs no privilege.
+MAX_NICENESS = 19
+#: The bag recorder's niceness in real time under default scheduling. It takes what is queued every 5 ms, a burst of
+#: some 35 messages, and at nice 0 the loop's processes waking meanwhile wait behind it: at nice 10 about half as many
+#: steps were late at 1 kHz, with no message lost beside up to six CPU hogs (BENCHMARKS.md, "The recorder at nice
+#: 10"). At 5 no gain was measured, at 19 it lost messages beside two hogs.
+REALTIME_RECORDER_NICENESS = 10
 #: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)
 #: and end (two equal statuses of every node) wait for statuses.
 RUN_STATUS_RATE_HZ = 20.0

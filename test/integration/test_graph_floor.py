@@ -13,6 +13,7 @@ import pytest
 from helpers.processes import still_running
 
 from dcreact_ros.ros import graph_floor
+from dcreact_ros.scenarios.runner import MAX_NICENESS, REALTIME_RECORDER_NICENESS
 
 
 def _stand_ins_of(pid: int) -> list[int]:
@@ -44,6 +45,8 @@ def test_the_stand_ins_step_in_lockstep_each_at_a_cost() -> None:
     assert cpu["lwr_sim"] > 0 and all(value >= 0 for value in cpu.values()), cpu
     assert cpu["total"] == pytest.approx(sum(v for k, v in cpu.items() if k != "total"), rel=1e-12)
     assert figures["simulate"] is False
+    # Lockstep: every stand-in at this process's niceness (which they inherit).
+    assert figures["niceness"] == {process: [os.nice(0)] for process in graph_floor.PROCESSES.values()}, figures
 
 
 @pytest.mark.parametrize("priority", [0, 40])
@@ -60,10 +63,18 @@ def test_in_real_time_the_stand_ins_tick_at_the_rate_and_every_state_has_its_lat
     assert figures["latency_us"]["samples"] >= figures["steps"], figures
     assert 0 < figures["latency_us"]["median"] <= figures["latency_us"]["p99"]
     assert sum(figures["latency_histogram_us"].values()) == figures["latency_us"]["samples"]
-    expected = priority if os.geteuid() == 0 else 0
-    assert figures["realtime_priority"] == expected, figures["scheduling"]
-    assert ("SCHED_FIFO" in figures["scheduling"]) == bool(expected), figures["scheduling"]
+    granted = priority if os.geteuid() == 0 else 0
+    assert figures["realtime_priority"] == granted, figures["scheduling"]
+    assert ("SCHED_FIFO" in figures["scheduling"]) == bool(granted), figures["scheduling"]
     assert figures["cpu_us_per_step"]["lwr_sim"] > 0
+    # Every thread of the recorder's stand-in at the suite's recorder's niceness (10 under default scheduling only)
+    # above this process's, which the others inherit.
+    base = os.nice(0)
+    recorder = min(base + (REALTIME_RECORDER_NICENESS if priority == 0 else 0), MAX_NICENESS)
+    expected = {
+        process: [recorder if process == "bag_recorder" else base] for process in graph_floor.PROCESSES.values()
+    }
+    assert figures["niceness"] == expected, figures["niceness"]
 
 
 def _in_the_graph(pid: int) -> bool:

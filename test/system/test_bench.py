@@ -13,7 +13,7 @@ from helpers.ros import BIN
 
 from dcreact_ros.bench import floor_rate
 from dcreact_ros.cpu_latency import DEVICE, current_limit_us
-from dcreact_ros.scenarios.runner import RunOptions, plan_runs
+from dcreact_ros.scenarios.runner import MAX_NICENESS, REALTIME_RECORDER_NICENESS, RunOptions, plan_runs
 
 
 def _number(value: object) -> bool:
@@ -124,6 +124,19 @@ def test_bench_quick_writes_every_figure(tmp_path: Path) -> None:
     for kind, run in realtime_graph.items():
         assert run["rate_hz"] == rate and run["steps"] > 50 and 0.0 <= run["late_fraction"] <= 1.0, (kind, run)
     assert realtime_graph["priority"]["realtime_priority"] == (40 if os.geteuid() == 0 else 0)
+    # The recorder (and its stand-in) niced in real time under default scheduling only, every thread of its process;
+    # every other process at the niceness it inherits from this one.
+    base = os.nice(0)
+    for key, runs in (
+        ("realtime", (doc["realtime"], composed_realtime, doc["realtime_default_scheduling"])),
+        ("floor rate", tuple(doc["realtime_floor_rate"].values())),
+        ("graph", tuple(realtime_graph.values())),
+    ):
+        for run, niced in zip(runs, (False, True, True) if key == "realtime" else (True, False), strict=True):
+            recorder = min(base + REALTIME_RECORDER_NICENESS, MAX_NICENESS) if niced else base
+            others = {name: values for name, values in run["niceness"].items() if name != "bag_recorder"}
+            assert run["niceness"]["bag_recorder"] == [recorder], (key, run["niceness"])
+            assert others and all(values == [base] for values in others.values()), (key, run["niceness"])
     assert isinstance(doc["bag_dropped"], int) and doc["bag_dropped"] >= 0
     counts = doc["bag_counts"]
     assert counts["states"] > 100 and counts["commands"] > 100, counts

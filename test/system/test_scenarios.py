@@ -240,6 +240,7 @@ def test_projected_exact_from_a_configuration_of_our_own(
         (["run", "sim_sec4", "--strategy", "fly"], "invalid choice"),
         (["run", "exp1", "--seed", "-1"], "--seed must be in 0.."),
         (["run", "sim_sec4", "--cpu-latency-us", "-2"], "--cpu-latency-us must be in -1.."),
+        (["run", "sim_sec4", "--realtime", "--recorder-nice", "20"], "--recorder-nice must be in 0..19"),
     ],
 )
 def test_bad_options_fail_before_anything_starts(tmp_path: Path, args: list[str], message: str) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +15,7 @@ from dcreact_ros.scenarios.runner import (
     LAYOUTS,
     PAUSED_TRIGGER_RETRY_S,
     PAUSED_TRIGGER_WAIT_S,
+    REALTIME_RECORDER_NICENESS,
     REALTIME_RESIDUALS_PER_BATCH,
     REALTIME_RUN_STATUS_RATE_HZ,
     RESIDUAL_READER_NODES,
@@ -24,7 +27,10 @@ from dcreact_ros.scenarios.runner import (
     _HeldTrigger,
     _shareable,
     dds_readers,
+    nice_command,
     plan_runs,
+    recorder_niceness,
+    thread_niceness,
     trigger_pause_s,
 )
 
@@ -86,6 +92,51 @@ def test_idle_polling_is_the_controllers_alone_and_keeps_its_processes_apart(tmp
     assert [node for node, block in polled.params.items() if block.get("idle_poll", False)] == ["reaction_controller"]
     assert not any(block.get("idle_poll", False) for block in plain.params.values())
     assert _shareable(polled, polled) and not _shareable(plain, polled) and not _shareable(polled, plain)
+
+
+def test_the_recorder_is_niced_in_real_time_under_default_scheduling_only(tmp_path: Path) -> None:
+    """``--recorder-nice``: by default REALTIME_RECORDER_NICENESS for the recorder's process in real time without
+    the priority option, nothing in lockstep or with it; an explicit value for any run. A process keeps its
+    niceness for life, so runs with another need processes of their own."""
+
+    def niceness(**options: object) -> dict[str, int]:
+        return plan_runs("sim_sec4", tmp_path, RunOptions(strategies=["projected"], **options))[0].niceness
+
+    assert REALTIME_RECORDER_NICENESS == 10
+    assert niceness(realtime=True) == {"bag_recorder": 10}
+    assert niceness(realtime=True, layout="composed") == {"bag_recorder": 10}
+    assert niceness() == {} and niceness(realtime=True, realtime_priority=40) == {}
+    assert niceness(realtime=True, recorder_niceness=0) == {}
+    assert niceness(recorder_niceness=19) == {"bag_recorder": 19}
+    assert niceness(realtime=True, realtime_priority=40, recorder_niceness=5) == {"bag_recorder": 5}
+    assert recorder_niceness(True, 0) == 10 and recorder_niceness(False, 0) == recorder_niceness(True, 1) == 0
+    (niced,) = plan_runs("sim_sec4", tmp_path / "n", RunOptions(strategies=["projected"], realtime=True))
+    (plain,) = plan_runs(
+        "sim_sec4", tmp_path / "p", RunOptions(strategies=["projected"], realtime=True, recorder_niceness=0)
+    )
+    assert _shareable(niced, niced) and not _shareable(niced, plain) and not _shareable(plain, niced)
+    # Started through nice(1), so that every thread the process makes has it; the others as they are.
+    assert nice_command(10) == ["nice", "-n", "10"] and nice_command(0) == []
+
+
+def test_thread_niceness_reads_every_thread_of_a_process() -> None:
+    code = (
+        "import os, threading, time; os.nice(3); threading.Thread(target=time.sleep, args=(5,)).start(); "
+        "print(1, flush=True); time.sleep(5)"
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == b"1"
+        base = os.nice(0)
+        assert thread_niceness(child.pid) == [min(base + 3, 19)]
+        # A thread of its own niceness: both values, each once.
+        tid = next(int(t) for t in sorted(os.listdir(f"/proc/{child.pid}/task")) if int(t) != child.pid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(base + 5, 19))
+        assert thread_niceness(child.pid) == sorted({min(base + 3, 19), min(base + 5, 19)})
+    finally:
+        child.kill()
+        child.wait()
+    assert thread_niceness(child.pid) == []
 
 
 def test_a_lockstep_manual_trigger_holds_lwr_sim_at_the_state_before_the_trigger_time(tmp_path: Path) -> None:
@@ -265,6 +316,8 @@ def test_friction_compensation_and_error_reach_only_the_runs_with_friction(tmp_p
         (RunOptions(model="kuka"), "--model must be one of"),
         (RunOptions(friction_compensation=1.5), "--friction-compensation must be within"),
         (RunOptions(friction_error=-0.1), "--friction-error must be within"),
+        (RunOptions(recorder_niceness=-1), "--recorder-nice must be in 0..19"),
+        (RunOptions(recorder_niceness=20), "--recorder-nice must be in 0..19"),
     ],
 )
 def test_bad_options_are_refused_before_anything_starts(tmp_path: Path, options: RunOptions, message: str) -> None:
