@@ -63,7 +63,9 @@ def flange_wrench(J: np.ndarray, residual: np.ndarray, damping: float = 1e-2) ->
     (6,) array
         [force (N); torque (Nm)] at the flange, base axes.
     """
-    return np.linalg.solve(J @ J.T + damping**2 * np.eye(6), J @ residual)
+    normal = J @ J.T
+    normal.flat[:: normal.shape[0] + 1] += damping**2  # + λ² I, without building I at 1 kHz
+    return np.linalg.solve(normal, J @ residual)
 
 
 @dataclass(frozen=True)

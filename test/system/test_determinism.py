@@ -23,12 +23,13 @@ from dcreact_ros.analysis.data import load_run
 from dcreact_ros.bag.reader import iter_messages
 from dcreact_ros.joint_state import header_stamp_ns
 
-#: Keys of a run's metrics that measure wall time or the run's own set-up and end, not the simulation. (The exit
-#: codes are checked on their own, by _assert_clean_exits.)
+#: Keys of a run's metrics that measure wall time or the run's own set-up and end, not the simulation, or that name
+#: its processes (which the layout decides). (The exit codes are checked on their own, by _assert_clean_exits.)
 WALL_KEYS = {
     "wall_time_s",
     "phases_s",
     "cpu_s",
+    "niceness",
     "exit_codes",
     "rtf",
     "domain_id",
