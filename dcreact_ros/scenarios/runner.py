@@ -586,6 +586,13 @@ SUITE_COMMAND_TIMEOUT_S = 20.0
 SUITE_START_TIMEOUT_S = 20.0
 
 
+def _start_process(name: str, run: PlannedRun, params_file: Path, log_dir: Path) -> _Process:
+    """The process of ``name`` for ``run``: its CPUs and niceness from the plan, its log in ``log_dir``."""
+    return _Process(
+        name, _node_args(name, params_file), log_dir / f"{name}.log", run.cpus.get(name, ()), run.niceness.get(name, 0)
+    )
+
+
 class _Suite:
     """The node processes of one or more runs.
 
@@ -607,13 +614,7 @@ class _Suite:
         self.processes: dict[str, _Process] = {}
         try:
             for name in LAYOUTS[run.layout]:
-                self.processes[name] = _Process(
-                    name,
-                    _node_args(name, params_file),
-                    log_dir / f"{name}.log",
-                    run.cpus.get(name, ()),
-                    run.niceness.get(name, 0),
-                )
+                self.processes[name] = _start_process(name, run, params_file, log_dir)
         except BaseException:
             self.close()
             raise
@@ -661,13 +662,7 @@ class _Suite:
             progress(f"  {run.label}: {name}'s process did not answer the runner; a new process replaces it")
             self.processes[name].proc.kill()
             self.processes[name].stop()
-            self.processes[name] = _Process(
-                name,
-                _node_args(name, params_file),
-                log_dir / f"{name}.log",
-                run.cpus.get(name, ()),
-                run.niceness.get(name, 0),
-            )
+            self.processes[name] = _start_process(name, run, params_file, log_dir)
         self._hung.clear()
 
     def close(self) -> dict[str, int]:
@@ -707,8 +702,7 @@ def _process_options(run: PlannedRun) -> dict[str, Any]:
 
 def _shareable(run: PlannedRun, following: PlannedRun) -> bool:
     """Whether ``following`` can run in ``run``'s processes: the CPUs, the niceness and the scheduling are set per
-    process, and
-    the follower follows the clock for a manual trigger only."""
+    process, and the follower follows the clock for a manual trigger only."""
     return (
         following.layout == run.layout
         and following.cpus == run.cpus
