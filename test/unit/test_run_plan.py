@@ -121,8 +121,8 @@ def test_the_recorder_is_niced_in_real_time_under_default_scheduling_only(tmp_pa
 
 def test_thread_niceness_reads_every_thread_of_a_process() -> None:
     code = (
-        "import os, threading, time; os.nice(3); threading.Thread(target=time.sleep, args=(5,)).start(); "
-        "print(1, flush=True); time.sleep(5)"
+        "import os, threading, time; os.nice(3); threading.Thread(target=time.sleep, args=(60,)).start(); "
+        "print(1, flush=True); time.sleep(60)"
     )
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
     try:
