@@ -51,7 +51,7 @@ class DiagnosticsPublisher:
         if params is not None and hasattr(params, "refused"):
             values = {**values, "refused_parameter_changes": params.refused}
         # Serialized here: as rclpy message objects a status cost the node's loop 300 to 500 µs (BENCHMARKS.md).
-        pairs = [(str(k), str(v)) for k, v in values.items()]
+        pairs = ((str(k), str(v)) for k, v in values.items())
         stamp_ns = self._node.get_clock().now().nanoseconds
         name = self._node.get_name()
         self._pub.publish(encode_diagnostic_array(stamp_ns, level, name, message, self._hardware_id, pairs))

@@ -954,15 +954,15 @@ def cpu_seconds(pid: int) -> float | None:
 
 
 def thread_niceness(pid: int) -> list[int]:
-    """The niceness values of a process's threads, sorted and each once (from /proc); [] if it is gone."""
+    """The niceness values of a process's threads, sorted and each once; [] if it is gone."""
     values = set()
     try:
         tasks = os.listdir(f"/proc/{pid}/task")
     except OSError:
         return []
     for tid in tasks:
-        with contextlib.suppress(OSError, IndexError, ValueError):  # a thread that ended meanwhile
-            values.add(int(Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()[16]))
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            values.add(os.getpriority(os.PRIO_PROCESS, int(tid)))  # Linux: a thread id gives that thread's
     return sorted(values)
 
 
@@ -1367,9 +1367,10 @@ FORGET_DRAIN_S = 0.05
 #: Highest niceness (nice(1)); raising it needs no privilege.
 MAX_NICENESS = 19
 #: The bag recorder's niceness in real time under default scheduling. It takes what is queued every 5 ms, a burst of
-#: some 35 messages, and at nice 0 the loop's processes waking meanwhile wait behind it: at nice 10 about half as many
-#: steps were late at 1 kHz, with no message lost beside up to six CPU hogs (BENCHMARKS.md, "The recorder at nice
-#: 10"). At 5 no gain was measured, at 19 it lost messages beside two hogs.
+#: some 35 messages, and at nice 0 the loop's processes waking meanwhile wait behind it: at nice 10 a quarter to a
+#: half fewer steps were late at 1 kHz, with no message lost beside up to six CPU hogs, though beside them lwr_sim's
+#: watchdog held the arm more often (BENCHMARKS.md, "The recorder at nice 10"). At 5 no gain was measured, at 19 it
+#: lost messages beside two hogs.
 REALTIME_RECORDER_NICENESS = 10
 #: Rate of every node's status during a run [Hz]: the runner's start (lwr_sim holding, the recorder's matches)
 #: and end (two equal statuses of every node) wait for statuses.
